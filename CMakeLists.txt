@@ -1,0 +1,89 @@
+cmake_minimum_required(VERSION 3.16)
+project(ironcal VERSION 0.1.0 LANGUAGES CXX)
+
+option(IRONCAL_BUILD_TESTS "Build the GoogleTest suites" ON)
+option(IRONCAL_BUILD_TOOLS "Build the ironcal command" ON)
+option(IRONCAL_WERROR "Treat warnings in ironcal's own code as errors" OFF)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+
+set(IRONCAL_WARNINGS -Wall -Wextra -Wpedantic)
+if(IRONCAL_WERROR)
+  list(APPEND IRONCAL_WARNINGS -Werror)
+endif()
+
+# ---- ironcal::core: Eigen only ----------------------------------------------
+add_library(ironcal_core
+  core/src/calibrate.cc
+  core/src/calibrator.cc
+  core/src/ekf.cc
+  core/src/ellipsoid_fit.cc
+  core/src/mahony.cc
+  core/src/metrics.cc
+  core/src/residuals.cc
+  core/src/rotation.cc
+  core/src/simulator.cc
+  core/src/status.cc
+)
+add_library(ironcal::core ALIAS ironcal_core)
+set_target_properties(ironcal_core PROPERTIES EXPORT_NAME core OUTPUT_NAME ironcal_core)
+target_include_directories(ironcal_core PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/core/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(ironcal_core PUBLIC Eigen3::Eigen)
+target_compile_options(ironcal_core PRIVATE ${IRONCAL_WARNINGS})
+
+# ---- tools: log I/O library and the ironcal command ------------------------
+if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS)
+  add_library(ironcal_io tools/io/log_csv.cc tools/io/json.cc)
+  add_library(ironcal::io ALIAS ironcal_io)
+  set_target_properties(ironcal_io PROPERTIES EXPORT_NAME io OUTPUT_NAME ironcal_io)
+  target_include_directories(ironcal_io PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/tools/io/include>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  target_link_libraries(ironcal_io PUBLIC ironcal_core)
+  target_compile_options(ironcal_io PRIVATE ${IRONCAL_WARNINGS})
+endif()
+if(IRONCAL_BUILD_TOOLS)
+  add_executable(ironcal tools/ironcal_main.cc)
+  target_link_libraries(ironcal PRIVATE ironcal_io)
+  target_compile_options(ironcal PRIVATE ${IRONCAL_WARNINGS})
+endif()
+
+# ---- install and export: find_package(ironcal) -> ironcal::core -------------
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS ironcal_core EXPORT ironcalTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY core/include/ironcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+if(IRONCAL_BUILD_TOOLS)
+  install(TARGETS ironcal_io EXPORT ironcalTargets
+    ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+    LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+  install(DIRECTORY tools/io/include/ironcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(TARGETS ironcal RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endif()
+install(EXPORT ironcalTargets NAMESPACE ironcal:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
+configure_package_config_file(cmake/ironcalConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/ironcalConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/ironcalConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/ironcalConfig.cmake
+  ${CMAKE_CURRENT_BINARY_DIR}/ironcalConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
+
+# ---- tests -----------------------------------------------------------------
+if(IRONCAL_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

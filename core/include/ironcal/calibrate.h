@@ -1,0 +1,75 @@
+// Whole-log calibration: the loop the `ironcal calibrate` command and the
+// Python batch API run. Rows are time-ordered; each holds an IMU sample, a
+// magnetometer sample, or both, and optionally a reference attitude.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "ironcal/calibrator.h"
+#include "ironcal/simulator.h"
+
+namespace ironcal {
+
+struct SensorLog {
+  std::vector<double> t;                  // s
+  std::vector<Vec3d> gyr, acc, mag;       // rad/s, m/s², µT (unset parts are ignored)
+  std::vector<std::uint8_t> has_imu, has_mag, has_ref;
+  std::vector<Eigen::Quaterniond> ref_q_es;  // reference attitude, where has_ref
+  std::size_t size() const { return t.size(); }
+  void reserve(std::size_t n);
+  void push_back(double t, const Vec3d* gyr, const Vec3d* acc, const Vec3d* mag,
+                 const Eigen::Quaterniond* ref = nullptr);
+  // Throws std::invalid_argument if the column lengths disagree.
+  void validate() const;
+};
+
+// Rows of a simulated log, IMU and magnetometer samples merged by time (equal
+// stamps share a row); the truth attitude becomes the reference.
+SensorLog to_sensor_log(const SimLog& sim);
+
+enum class Method { kEkf, kGyroEkf, kEllipsoid };
+const char* method_name(Method m);               // "ekf", "gyro-ekf", "ellipsoid"
+Method method_from_name(const std::string& name);  // throws std::invalid_argument
+
+struct CalibrationOptions {
+  Method method = Method::kEkf;
+  CalibratorConfig config;  // its ekf.field_strength sets the gauge of every method
+};
+
+struct CalibrationResult {
+  Method method = Method::kEkf;
+  bool usable = false;
+  std::string message;         // why not usable, or which parameters the data left undetermined
+  Mat3d W = Mat3d::Identity();
+  Vec3d V = Vec3d::Zero();     // µT
+  double field_strength = 0.0; // µT: given (gauge field_strength) or mean |Bc| (unit_determinant)
+  Gauge gauge = Gauge::kUnitDeterminant;
+  // 1-σ and the full 12×12 EKF covariance (state order of ekf.h); not set for
+  // the ellipsoid fit, which has no error model.
+  std::optional<Mat3d> sigma_W;
+  std::optional<Vec3d> sigma_V;
+  std::optional<StateCov> covariance;
+  std::vector<std::string> undetermined;  // parameters whose σ stayed above half the prior's
+  StatusCounts mag_counts, imu_counts;
+  double rms_before = 0.0;     // µT, RMS distance of raw |Bp| to field_strength
+  double rms_after = 0.0;      // µT, RMS distance of |W⁻¹(Bp − V)| to field_strength
+  std::optional<double> world_rms_angle_raw, world_rms_angle_after;  // rad, with a reference
+  // Per input row: calibrated reading (online methods: with the estimate at
+  // that row, causal; ellipsoid: the final estimate), and what happened.
+  std::vector<Vec3d> cal;
+  std::vector<std::uint8_t> has_cal;
+  std::vector<UpdateStatus> mag_status, imu_status;  // kAbsent where the row had none
+  std::uint64_t samples_used() const { return mag_counts.used(); }
+  std::uint64_t samples_skipped() const { return mag_counts.skipped(); }
+};
+
+// Throws std::invalid_argument for malformed logs (lengths) or configs.
+// Problems of the data itself end in usable = false with a message.
+CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options);
+
+}  // namespace ironcal

@@ -1,0 +1,159 @@
+// 12-state EKF for magnetometer calibration (Li et al. 2020, §4).
+//
+// State x = [Bc (3, µT), W11 W22 W33 W12 W13 W23 (6), V (3, µT)] (paper eq. 11).
+// Predict (eq. 12):  Bc ← dR·Bc; W, V constant (optionally a random walk).
+// Update (eq. 15):   Bp = W·Bc + V + n, n ~ N(0, σm²·I); H = [W, J_Bp_w, I]
+//                    (eq. 14, 16) from mag_jacobians(); Joseph form; P kept
+//                    symmetric.
+//
+// Process noise. The paper's eq. (13) is ad hoc; here it is derived from the
+// uncertainty δθ of the rotation increment, Bc ← Exp(δθ)·dR·Bc, so
+// Q_Bc = [Bc]× Σθ [Bc]×ᵀ = σθ²·(|Bc|²·I − Bc·Bcᵀ), with
+//   σθ² = (gyro_noise² + attitude_noise²)·Δt + (rotation_scale_noise·|dθ|)²
+//         + Σ(|correction|·dt)²
+// (angle random walk of the gyro, other attitude error, errors proportional
+// to the rotation itself — scale, misalignment, timing — and the rotation the
+// complementary filter added from the accelerometer, which is wrong under
+// linear acceleration; the Calibrator passes the last term to predict()).
+//
+// Start-up. A plain EKF started with V tens of µT off linearises its first
+// updates at a Bc that is just as far off, and keeps the wrong W information
+// for good (measured: V off by 10–40 µT after a minute of "phone call"
+// motion; divergence on BROAD trial 34 when motion starts after a rest).
+// So the first epochs are solved jointly — a Gauss-Newton MAP on the same
+// residual with the same prior, re-solved every init_solve_every epochs —
+// until every σ of V is below init_sigma_V (the state is then close enough
+// to linearise) or init_window seconds have passed (attitude drift would
+// then bias the window); the recursion starts from that solution and its
+// covariance. During the window, outputs come from the latest solve.
+//
+// Gauge. W·Bc = (W/s)·(s·Bc): the scale is not observable. Internally it is
+// held by the W prior (no measurement moves it); every output — W(), Bc(),
+// P(), calibrate() — is expressed in the gauge, with the covariance mapped
+// through the Jacobian of the rescaling (its null direction is the scale):
+//   Gauge::kFieldStrength    s such that |Bc| = field_strength (option set);
+//   Gauge::kUnitDeterminant  s such that det W = 1 (default).
+// A pseudo-measurement of the gauge at each update was tried first: applied
+// repeatedly it biased V by up to 4 µT (20σ) on simulated walking motion.
+// V is the same in every gauge.
+#pragma once
+
+#include <optional>
+
+#include <Eigen/Core>
+
+#include "ironcal/conventions.h"
+#include "ironcal/status.h"
+
+namespace ironcal {
+
+using StateVec = Eigen::Matrix<double, kStateDim, 1>;
+using StateCov = Eigen::Matrix<double, kStateDim, kStateDim>;
+
+enum class Gauge { kFieldStrength, kUnitDeterminant };
+const char* gauge_name(Gauge g);  // "field_strength" or "unit_determinant"
+
+struct EkfConfig {
+  double sigma_m = 0.83666;           // µT, magnetometer noise std (paper: σm² = 0.7 µT²)
+  double gyro_noise = 0.003;          // rad/s/√Hz, gyro angle random walk (MEMS, typical)
+  double attitude_noise = 0.01;       // rad/√s, error of the filter's corrections
+  double rotation_scale_noise = 0.01; // relative error of the rotation angle |dθ|
+  std::optional<double> field_strength;  // µT; set: gauge |Bc| = F, else det W = 1
+  Vec6d w0 = (Vec6d() << 1, 1, 1, 0, 0, 0).finished();  // initial W (identity)
+  Vec3d V0 = Vec3d::Zero();           // µT, initial hard iron
+  double sigma_w0_diag = 0.2;         // initial σ of W11, W22, W33
+  double sigma_w0_offdiag = 0.1;      // initial σ of W12, W13, W23
+  double sigma_V0 = 100.0;            // µT, initial σ of each V component
+  std::optional<double> w_random_walk;  // 1/√s; set: W drifts (slowly changing iron)
+  std::optional<double> V_random_walk;  // µT/√s; set: V drifts
+  std::optional<double> chi2_gate;    // set: reject updates whose NIS (3 dof) exceeds it
+  std::optional<double> init_window = 60.0;  // s, longest start-up window; unset: plain EKF
+  int init_solve_every = 20;          // epochs between window solves
+  double init_sigma_V = 2.0;          // µT; the window closes once every σ of V is below
+  Gauge gauge() const {
+    return field_strength ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
+  }
+  void validate() const;              // throws std::invalid_argument naming field and value
+};
+
+// Filter state: a copyable value (save/restore = assignment). x and P are in
+// the internal scale (see Gauge above); use MagEkf's accessors for outputs.
+struct EkfState {
+  StateVec x = StateVec::Zero();
+  StateCov P = StateCov::Zero();
+  bool initialized = false;
+  bool reopen_Bc = false;       // next update re-initialises Bc from the measurement
+  bool in_init_window = false;  // collecting the start-up window
+  double last_nis = 0.0;        // normalised innovation squared of the last update
+};
+
+// The estimate expressed in a gauge.
+struct GaugedEstimate {
+  StateVec x;   // [Bc, w, V] with the gauge applied
+  StateCov P;   // its covariance
+  double scale; // s: x.Bc = s·Bc_internal, x.w = w_internal / s
+};
+// Rescales x (internal) into the gauge of `config`, mapping P through the
+// Jacobian of the rescaling. Exposed for tests.
+GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig& config);
+
+class MagEkf {
+ public:
+  explicit MagEkf(const EkfConfig& config = EkfConfig());
+
+  // Prediction with the rotation increment dR (Bc_k = dR·Bc_{k−1}) over dt s.
+  // extra_var_theta (rad²) adds to σθ², e.g. the attitude filter's own
+  // corrections over the interval (MahonyState::correction_var).
+  // No-op before the first update. Non-finite input: state kept, returns false.
+  bool predict(const Mat3d& dR, double dt, double extra_var_theta = 0.0);
+
+  // Magnetometer update with a raw reading Bp (µT). The first call
+  // initialises: W = w0, V = V0, Bc = W⁻¹(Bp − V) with the prior covariance
+  // propagated (Bc is correlated with W and V through this reading); the
+  // following init_window − 1 readings are solved jointly with it.
+  // Never throws, never allocates.
+  UpdateStatus update(const Vec3d& Bp);
+
+  // Forget Bc (after an attitude gap): the next update re-derives it from W, V.
+  void reopen_Bc() { state_.reopen_Bc = true; }
+
+  // Gauged outputs (see Gauge above).
+  GaugedEstimate estimate() const { return apply_gauge(state_.x, state_.P, config_); }
+  Vec3d calibrate(const Vec3d& Bp) const;  // W⁻¹(Bp − V), |result| ≈ field strength
+  Mat3d W() const;
+  Vec3d V() const { return state_.x.segment<3>(kIdxV); }
+  Vec3d Bc() const;
+  StateCov P() const { return estimate().P; }
+  Mat3d sigma_W() const;  // 1-σ of each element of W
+  Vec3d sigma_V() const;  // 1-σ of each component of V (µT)
+
+  bool initialized() const { return state_.initialized; }
+  const EkfState& state() const { return state_; }
+  void set_state(const EkfState& s) { state_ = s; }
+  const EkfConfig& config() const { return config_; }
+  const StatusCounts& stats() const { return stats_; }
+
+ private:
+  void initialize_from(const Vec3d& Bp, bool keep_wV);
+  bool solve_init_window();
+  double rotation_variance(const Mat3d& dR, double dt) const;
+  double scale() const;
+
+  // Start-up window: fixed size, whatever its length (see solve_init_window).
+  struct InitWindow {
+    static constexpr double kBpScale = 100.0;  // µT; keeps Z's entries of similar size
+    Eigen::Matrix<double, 13, 13> Z = Eigen::Matrix<double, 13, 13>::Zero();  // Σ z zᵀ (lower)
+    Mat3d C_now = Mat3d::Identity();  // rotation from the first epoch: Bc_k = C_k·Bc_0
+    double var_theta = 0.0;           // rad², rotation noise accumulated over the window
+    double duration = 0.0;            // s
+    long n = 0;                       // epochs
+    StateVec theta = StateVec::Zero();  // last solution, at the first epoch
+    void add(const Vec3d& Bp);
+  };
+  EkfConfig config_;
+  EkfState state_;
+  InitWindow window_;
+  StatusCounts stats_;
+};
+
+}  // namespace ironcal

@@ -1,0 +1,59 @@
+// The magnetometer measurement model, written once (paper eq. 10 and 16).
+// The EKF takes its Jacobian from mag_jacobians(); the smoother puts the same
+// functors into Ceres (ceres::AutoDiffCostFunction). A test proves the
+// analytic Jacobian equal to the ceres::Jet one of MagResidual.
+#pragma once
+
+#include <Eigen/Geometry>
+
+#include "ironcal/conventions.h"
+
+namespace ironcal {
+
+// Predicted raw reading Bp = W(w)·Bc + V (paper eq. 10). T: double or ceres::Jet.
+template <typename T>
+Vec3<T> predict_raw(const T* w, const T* V, const Vec3<T>& Bc) {
+  return soft_iron_matrix(w) * Bc + Eigen::Map<const Vec3<T>>(V);
+}
+
+// r = (W·Bc + V − Bp) / σm: 3 values, unitless. Parameter blocks Bc (3, µT),
+// w (6, [W11 W22 W33 W12 W13 W23]), V (3, µT).
+struct MagResidual {
+  Vec3d Bp;            // µT, one raw sample
+  double inv_sigma_m;  // 1/µT
+
+  template <typename T>
+  bool operator()(const T* Bc, const T* w, const T* V, T* r) const {
+    const Vec3<T> pred = predict_raw(w, V, Eigen::Map<const Vec3<T>>(Bc));
+    Eigen::Map<Vec3<T>> res(r);
+    res = (pred - Bp.cast<T>()) * T(inv_sigma_m);
+    return true;
+  }
+};
+
+// The same residual with Bc = R_es^T · m_e from an attitude and the earth
+// field: parameter blocks q_es (4, Eigen order x y z w as ceres::EigenQuaternionManifold),
+// m_e (3, µT), w (6), V (3).
+struct MagAttitudeResidual {
+  Vec3d Bp;
+  double inv_sigma_m;
+
+  template <typename T>
+  bool operator()(const T* q_es, const T* m_e, const T* w, const T* V, T* r) const {
+    const Eigen::Quaternion<T> q(q_es[3], q_es[0], q_es[1], q_es[2]);
+    const Vec3<T> Bc = q.conjugate() * Eigen::Map<const Vec3<T>>(m_e);
+    return MagResidual{Bp, inv_sigma_m}(Bc.data(), w, V, r);
+  }
+};
+
+// Analytic Jacobians of predict_raw (paper eq. 16): the model is bilinear in
+// (W, Bc), so J_Bp_Bc = W, J_Bp_V = I and J_Bp_w is linear in Bc.
+struct MagJacobians {
+  Mat3d J_Bp_Bc;                     // = W
+  Eigen::Matrix<double, 3, 6> J_Bp_w;
+  // H = [J_Bp_Bc, J_Bp_w, I3], the 3×12 measurement matrix in state order.
+  Eigen::Matrix<double, 3, kStateDim> H() const;
+};
+MagJacobians mag_jacobians(const Vec3d& Bc, const Vec6d& w);
+
+}  // namespace ironcal

@@ -1,0 +1,37 @@
+// SO(3) and quaternion helpers on Eigen. Conventions: conventions.h.
+#pragma once
+
+#include <Eigen/Geometry>
+
+#include "ironcal/conventions.h"
+
+namespace ironcal {
+
+// Skew-symmetric matrix: skew(a) * b = a x b.
+Mat3d skew(const Vec3d& a);
+
+// Exponential map so(3) -> SO(3): rotation by |phi| rad about phi/|phi|
+// (Rodrigues; Taylor series below 1e-8 rad so that phi = 0 is exact).
+Mat3d so3_exp(const Vec3d& phi);
+// Logarithm SO(3) -> so(3), |result| in [0, pi]. Stable near 0 and near pi.
+// R must be a rotation matrix (orthonormal, det +1).
+Vec3d so3_log(const Mat3d& R);
+
+// Quaternion versions, q = exp(phi/2). quat_exp(0) = identity.
+Eigen::Quaterniond quat_exp(const Vec3d& phi);
+// Rotation vector of q, |result| in [0, pi] (q and -q give the same result).
+Vec3d quat_log(const Eigen::Quaterniond& q);
+
+// Scalar-first [w, x, y, z] <-> Eigen (stored x, y, z, w). The only crossing.
+Eigen::Quaterniond quat_from_wxyz(const Eigen::Vector4d& wxyz);
+Eigen::Vector4d quat_to_wxyz(const Eigen::Quaterniond& q);
+
+// Angle (rad) between two attitudes, in [0, pi].
+double rotation_angle_between(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b);
+
+// Attitude R_es whose "up" axis in the sensor frame is the measured
+// accelerometer direction, with zero yaw about up (heading is not observable
+// from gravity). acc must be finite and non-zero.
+Eigen::Quaterniond attitude_from_gravity(const Vec3d& acc);
+
+}  // namespace ironcal

@@ -1,0 +1,238 @@
+#include "ironcal/calibrate.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+
+#include "ironcal/ellipsoid_fit.h"
+#include "ironcal/metrics.h"
+
+namespace ironcal {
+namespace {
+
+const char* const kStateNames[kStateDim] = {"Bc_x", "Bc_y", "Bc_z", "W11", "W22", "W33",
+                                            "W12",  "W13",  "W23",  "V_x", "V_y", "V_z"};
+
+// The final estimate is usable when W is a plausible soft-iron matrix:
+// positive definite and not so ill-conditioned that W⁻¹ amplifies noise.
+bool plausible_W(const Mat3d& W, std::string* why) {
+  if (!W.allFinite()) {
+    *why = "W is not finite";
+    return false;
+  }
+  const Vec3d ev = Eigen::SelfAdjointEigenSolver<Mat3d>(W).eigenvalues();
+  if (ev.minCoeff() <= 0.0) {
+    *why = "W is not positive definite (eigenvalue " + std::to_string(ev.minCoeff()) + ")";
+    return false;
+  }
+  if (ev.maxCoeff() / ev.minCoeff() > 10.0) {
+    *why = "W is implausibly anisotropic (condition number " +
+           std::to_string(ev.maxCoeff() / ev.minCoeff()) + " > 10)";
+    return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+void SensorLog::reserve(std::size_t n) {
+  t.reserve(n);
+  gyr.reserve(n);
+  acc.reserve(n);
+  mag.reserve(n);
+  has_imu.reserve(n);
+  has_mag.reserve(n);
+  has_ref.reserve(n);
+  ref_q_es.reserve(n);
+}
+
+void SensorLog::push_back(double t_, const Vec3d* gyr_, const Vec3d* acc_, const Vec3d* mag_,
+                          const Eigen::Quaterniond* ref) {
+  const Vec3d nan = Vec3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  t.push_back(t_);
+  const bool imu = gyr_ != nullptr && acc_ != nullptr;
+  has_imu.push_back(imu);
+  gyr.push_back(imu ? *gyr_ : nan);
+  acc.push_back(imu ? *acc_ : nan);
+  has_mag.push_back(mag_ != nullptr);
+  mag.push_back(mag_ ? *mag_ : nan);
+  has_ref.push_back(ref != nullptr);
+  ref_q_es.push_back(ref ? *ref : Eigen::Quaterniond::Identity());
+}
+
+void SensorLog::validate() const {
+  const std::size_t n = t.size();
+  if (gyr.size() != n || acc.size() != n || mag.size() != n || has_imu.size() != n ||
+      has_mag.size() != n || has_ref.size() != n || ref_q_es.size() != n) {
+    throw std::invalid_argument("SensorLog: column lengths disagree with t (" + std::to_string(n) +
+                                " rows)");
+  }
+}
+
+SensorLog to_sensor_log(const SimLog& sim) {
+  SensorLog log;
+  log.reserve(sim.t_imu.size() + sim.t_mag.size());
+  std::size_t i = 0, j = 0;
+  while (i < sim.t_imu.size() || j < sim.t_mag.size()) {
+    const double ti = i < sim.t_imu.size() ? sim.t_imu[i] : INFINITY;
+    const double tj = j < sim.t_mag.size() ? sim.t_mag[j] : INFINITY;
+    // Stamps within 1 ns are one row (rates that divide evenly give equal stamps).
+    if (std::abs(ti - tj) < 1e-9) {
+      log.push_back(ti, &sim.gyr[i], &sim.acc[i], &sim.mag[j], &sim.q_es_imu[i]);
+      ++i;
+      ++j;
+    } else if (ti < tj) {
+      log.push_back(ti, &sim.gyr[i], &sim.acc[i], nullptr, &sim.q_es_imu[i]);
+      ++i;
+    } else {
+      log.push_back(tj, nullptr, nullptr, &sim.mag[j], &sim.q_es_mag[j]);
+      ++j;
+    }
+  }
+  return log;
+}
+
+const char* method_name(Method m) {
+  switch (m) {
+    case Method::kEkf: return "ekf";
+    case Method::kGyroEkf: return "gyro-ekf";
+    case Method::kEllipsoid: return "ellipsoid";
+  }
+  return "unknown";
+}
+
+Method method_from_name(const std::string& name) {
+  for (Method m : {Method::kEkf, Method::kGyroEkf, Method::kEllipsoid}) {
+    if (name == method_name(m)) return m;
+  }
+  throw std::invalid_argument("unknown method '" + name + "' (expected ekf, gyro-ekf or ellipsoid)");
+}
+
+CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options) {
+  log.validate();
+  options.config.validate();
+  const std::size_t n = log.size();
+  CalibrationResult r;
+  r.method = options.method;
+  r.cal.assign(n, Vec3d::Zero());
+  r.has_cal.assign(n, 0);
+  r.mag_status.assign(n, UpdateStatus::kAbsent);
+  r.imu_status.assign(n, UpdateStatus::kAbsent);
+  const std::optional<double> F_given = options.config.ekf.field_strength;
+  r.gauge = F_given ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
+
+  // Distinct readings (screened) used for the metrics, with their row.
+  std::vector<std::size_t> rows;
+  std::vector<Vec3d> Bp;
+  rows.reserve(n);
+  Bp.reserve(n);
+  auto keep_reading = [&](std::size_t i, UpdateStatus s) {
+    if (s != UpdateStatus::kSkippedNonFinite && s != UpdateStatus::kSkippedTimeNotIncreasing &&
+        s != UpdateStatus::kSkippedRepeated) {
+      rows.push_back(i);
+      Bp.push_back(log.mag[i]);
+    }
+  };
+
+  if (options.method == Method::kEllipsoid) {
+    MagScreen screen(options.config.skip_repeated_mag);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!log.has_mag[i]) continue;
+      const UpdateStatus s = screen.screen(log.t[i], log.mag[i]);
+      r.mag_status[i] = s;
+      r.mag_counts.add(s);
+      keep_reading(i, s);
+    }
+    try {
+      const EllipsoidFitResult fit = ellipsoid_fit(Bp, F_given);
+      r.W = fit.W;
+      r.V = fit.V;
+      r.field_strength = fit.field_strength;
+    } catch (const std::domain_error& e) {
+      r.usable = false;
+      r.message = e.what();
+      return r;
+    }
+    const Mat3d Winv = r.W.inverse();
+    for (std::size_t i = 0; i < n; ++i) {
+      if (log.has_mag[i] && log.mag[i].allFinite()) {
+        r.cal[i] = Winv * (log.mag[i] - r.V);
+        r.has_cal[i] = 1;
+      }
+    }
+  } else {
+    CalibratorConfig cfg = options.config;
+    if (options.method == Method::kGyroEkf) cfg.filter.use_accelerometer = false;
+    Calibrator cal(cfg);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (log.has_imu[i]) r.imu_status[i] = cal.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+      if (!log.has_mag[i]) continue;
+      const UpdateStatus s = cal.update_mag(log.t[i], log.mag[i]);
+      r.mag_status[i] = s;
+      keep_reading(i, s);
+      if (cal.ekf().initialized() && log.mag[i].allFinite()) {
+        r.cal[i] = cal.ekf().calibrate(log.mag[i]);
+        r.has_cal[i] = 1;
+      }
+    }
+    r.mag_counts = cal.mag_stats();
+    r.imu_counts = cal.filter().stats();
+    if (!cal.ekf().initialized()) {
+      r.usable = false;
+      r.message = "no magnetometer sample entered the EKF (" + std::to_string(Bp.size()) +
+                  " distinct readings; the attitude filter needs IMU samples first)";
+      return r;
+    }
+    const MagEkf& ekf = cal.ekf();
+    r.W = ekf.W();
+    r.V = ekf.V();
+    r.sigma_W = ekf.sigma_W();
+    r.sigma_V = ekf.sigma_V();
+    r.covariance = ekf.P();
+    const EkfConfig& e = cfg.ekf;
+    for (int k = kIdxW; k < kStateDim; ++k) {
+      const double prior = k >= kIdxV ? e.sigma_V0 : (k < kIdxW + 3 ? e.sigma_w0_diag : e.sigma_w0_offdiag);
+      if (std::sqrt(std::max(0.0, ekf.P()(k, k))) > 0.5 * prior) r.undetermined.push_back(kStateNames[k]);
+    }
+  }
+
+  const std::vector<Vec3d> Bc = apply_calibration(r.W, r.V, Bp);
+  if (!F_given) {
+    double sum = 0.0;
+    for (const auto& b : Bc) sum += b.norm();
+    r.field_strength = Bc.empty() ? 0.0 : sum / static_cast<double>(Bc.size());
+  } else {
+    r.field_strength = *F_given;
+  }
+  r.rms_before = distance_stats(Bp, r.field_strength).rms;
+  r.rms_after = distance_stats(Bc, r.field_strength).rms;
+
+  std::vector<Vec3d> raw_ref, cal_ref;
+  std::vector<Eigen::Quaterniond> q_ref;
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    if (!log.has_ref[rows[k]]) continue;
+    raw_ref.push_back(Bp[k]);
+    cal_ref.push_back(Bc[k]);
+    q_ref.push_back(log.ref_q_es[rows[k]]);
+  }
+  if (!q_ref.empty()) {
+    r.world_rms_angle_raw = world_field_stats(raw_ref, q_ref).rms_angle;
+    r.world_rms_angle_after = world_field_stats(cal_ref, q_ref).rms_angle;
+  }
+
+  std::string why;
+  r.usable = plausible_W(r.W, &why) && r.V.allFinite();
+  if (!r.usable) {
+    r.message = why;
+  } else if (!r.undetermined.empty()) {
+    r.message = "the data did not determine:";
+    for (const auto& s : r.undetermined) r.message += " " + s;
+    r.message += " (their σ stayed above half the prior's; they remain near the prior)";
+  }
+  return r;
+}
+
+}  // namespace ironcal

@@ -1,0 +1,409 @@
+#include "ironcal/ekf.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+
+#include "ironcal/residuals.h"
+#include "ironcal/rotation.h"
+
+namespace ironcal {
+namespace {
+
+void require(bool ok, const char* field, double value, const char* rule) {
+  if (!ok) {
+    throw std::invalid_argument(std::string("EkfConfig.") + field + " must be " + rule +
+                                " (got " + std::to_string(value) + ")");
+  }
+}
+
+bool positive_finite(double v) { return std::isfinite(v) && v > 0.0; }
+bool nonneg_finite(double v) { return std::isfinite(v) && v >= 0.0; }
+
+double det_w(const Vec6d& w) { return soft_iron_matrix(w.data()).determinant(); }
+
+// d det(W) / d[W11 W22 W33 W12 W13 W23]: cofactors, off-diagonals counted twice.
+Vec6d det_w_gradient(const Vec6d& w) {
+  Vec6d g;
+  g << w[1] * w[2] - w[5] * w[5], w[0] * w[2] - w[4] * w[4], w[0] * w[1] - w[3] * w[3],
+      2.0 * (w[4] * w[5] - w[2] * w[3]), 2.0 * (w[3] * w[5] - w[1] * w[4]),
+      2.0 * (w[3] * w[4] - w[0] * w[5]);
+  return g;
+}
+
+void symmetrize(StateCov& P) { P = 0.5 * (P + P.transpose()).eval(); }
+
+}  // namespace
+
+const char* gauge_name(Gauge g) {
+  return g == Gauge::kFieldStrength ? "field_strength" : "unit_determinant";
+}
+
+void EkfConfig::validate() const {
+  require(positive_finite(sigma_m), "sigma_m", sigma_m, "> 0");
+  require(nonneg_finite(gyro_noise), "gyro_noise", gyro_noise, ">= 0");
+  require(nonneg_finite(attitude_noise), "attitude_noise", attitude_noise, ">= 0");
+  require(nonneg_finite(rotation_scale_noise), "rotation_scale_noise", rotation_scale_noise,
+          ">= 0");
+  if (field_strength) {
+    require(positive_finite(*field_strength), "field_strength", *field_strength, "> 0");
+  }
+  for (int i = 0; i < 6; ++i) require(std::isfinite(w0[i]), "w0", w0[i], "finite");
+  require(std::abs(det_w(w0)) > 1e-6, "w0 (det W)", det_w(w0), "non-singular");
+  for (int i = 0; i < 3; ++i) require(std::isfinite(V0[i]), "V0", V0[i], "finite");
+  require(positive_finite(sigma_w0_diag), "sigma_w0_diag", sigma_w0_diag, "> 0");
+  require(positive_finite(sigma_w0_offdiag), "sigma_w0_offdiag", sigma_w0_offdiag, "> 0");
+  require(positive_finite(sigma_V0), "sigma_V0", sigma_V0, "> 0");
+  if (w_random_walk) require(positive_finite(*w_random_walk), "w_random_walk", *w_random_walk, "> 0");
+  if (V_random_walk) require(positive_finite(*V_random_walk), "V_random_walk", *V_random_walk, "> 0");
+  if (chi2_gate) require(positive_finite(*chi2_gate), "chi2_gate", *chi2_gate, "> 0");
+  if (init_window) require(positive_finite(*init_window), "init_window", *init_window, "> 0 s");
+  require(init_solve_every >= 1, "init_solve_every", init_solve_every, ">= 1");
+  require(positive_finite(init_sigma_V), "init_sigma_V", init_sigma_V, "> 0");
+}
+
+MagEkf::MagEkf(const EkfConfig& config) : config_(config) {
+  config_.validate();
+}
+
+void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
+  StateVec& x = state_.x;
+  StateCov& P = state_.P;
+  if (!keep_wV) {
+    x.setZero();
+    P.setZero();
+    x.segment<6>(kIdxW) = config_.w0;
+    x.segment<3>(kIdxV) = config_.V0;
+    for (int i = 0; i < 3; ++i) {
+      P(kIdxW + i, kIdxW + i) = config_.sigma_w0_diag * config_.sigma_w0_diag;
+      P(kIdxW + 3 + i, kIdxW + 3 + i) = config_.sigma_w0_offdiag * config_.sigma_w0_offdiag;
+      P(kIdxV + i, kIdxV + i) = config_.sigma_V0 * config_.sigma_V0;
+    }
+  }
+  // Bc = W⁻¹(Bp − V): first-order propagation of the (w, V) prior and the
+  // reading's noise, which keeps Bc correlated with W and V. Without the
+  // correlation the first updates would pull V and Bc apart.
+  const Vec6d w = x.segment<6>(kIdxW);
+  const Mat3d Winv = soft_iron_matrix(w.data()).inverse();
+  const Vec3d Bc = Winv * (Bp - x.segment<3>(kIdxV));
+  Eigen::Matrix<double, 3, 9> J_Bc_wV;
+  J_Bc_wV.leftCols<6>() = -Winv * mag_jacobians(Bc, w).J_Bp_w;
+  J_Bc_wV.rightCols<3>() = -Winv;
+  const Eigen::Matrix<double, 9, 9> P_wV = P.bottomRightCorner<9, 9>();
+  x.segment<3>(kIdxBc) = Bc;
+  P.block<3, 9>(kIdxBc, kIdxW) = J_Bc_wV * P_wV;
+  P.block<9, 3>(kIdxW, kIdxBc) = P.block<3, 9>(kIdxBc, kIdxW).transpose();
+  P.block<3, 3>(kIdxBc, kIdxBc) = J_Bc_wV * P_wV * J_Bc_wV.transpose() +
+                                  config_.sigma_m * config_.sigma_m * Winv * Winv.transpose();
+  symmetrize(P);
+  state_.initialized = true;
+  state_.reopen_Bc = false;
+}
+
+double MagEkf::rotation_variance(const Mat3d& dR, double dt) const {
+  const double rs = config_.rotation_scale_noise * so3_log(dR).norm();
+  const double an2 =
+      config_.gyro_noise * config_.gyro_noise + config_.attitude_noise * config_.attitude_noise;
+  return an2 * dt + rs * rs;
+}
+
+bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
+  if (!state_.initialized || state_.reopen_Bc) return true;
+  if (!dR.allFinite() || !std::isfinite(dt) || dt < 0.0 || !std::isfinite(extra_var_theta) ||
+      extra_var_theta < 0.0) {
+    return false;
+  }
+  if (state_.in_init_window) {
+    window_.C_now = dR * window_.C_now;
+    window_.var_theta += rotation_variance(dR, dt) + extra_var_theta;
+    window_.duration += dt;
+    state_.x.segment<3>(kIdxBc) = dR * state_.x.segment<3>(kIdxBc);
+    return true;
+  }
+  StateVec& x = state_.x;
+  StateCov& P = state_.P;
+  const Vec3d Bc = dR * x.segment<3>(kIdxBc);
+  x.segment<3>(kIdxBc) = Bc;
+  // P ← F·P·Fᵀ with F = blkdiag(dR, I9): only the Bc rows and columns change.
+  P.block<3, kStateDim>(kIdxBc, 0) = dR * P.block<3, kStateDim>(kIdxBc, 0);
+  P.block<kStateDim, 3>(0, kIdxBc) = P.block<kStateDim, 3>(0, kIdxBc) * dR.transpose();
+  const double var_theta = rotation_variance(dR, dt) + extra_var_theta;
+  P.block<3, 3>(kIdxBc, kIdxBc) +=
+      var_theta * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
+  if (config_.w_random_walk) {
+    const double q = *config_.w_random_walk * *config_.w_random_walk * dt;
+    for (int i = 0; i < 6; ++i) P(kIdxW + i, kIdxW + i) += q;
+  }
+  if (config_.V_random_walk) {
+    const double q = *config_.V_random_walk * *config_.V_random_walk * dt;
+    for (int i = 0; i < 3; ++i) P(kIdxV + i, kIdxV + i) += q;
+  }
+  symmetrize(P);
+  return true;
+}
+
+UpdateStatus MagEkf::update(const Vec3d& Bp) {
+  UpdateStatus status = UpdateStatus::kUsed;
+  if (!Bp.allFinite()) {
+    status = UpdateStatus::kSkippedNonFinite;
+  } else if (!state_.initialized || state_.reopen_Bc) {
+    const bool first = !state_.initialized;
+    initialize_from(Bp, state_.initialized);
+    status = UpdateStatus::kInitialized;
+    if (first && config_.init_window) {
+      state_.in_init_window = true;
+      window_ = InitWindow();
+      window_.theta = state_.x;
+      window_.add(Bp);
+    }
+  } else if (state_.in_init_window) {
+    window_.add(Bp);
+    const bool last = window_.duration >= *config_.init_window;
+    if ((window_.n % config_.init_solve_every == 0 || last) && !solve_init_window()) {
+      status = UpdateStatus::kNumericalFailure;
+    }
+    if (last) state_.in_init_window = false;  // the recursion takes over from here
+  } else {
+    StateVec& x = state_.x;
+    StateCov& P = state_.P;
+    const Vec3d Bc = x.segment<3>(kIdxBc);
+    const Vec6d w = x.segment<6>(kIdxW);
+    const Eigen::Matrix<double, 3, kStateDim> H = mag_jacobians(Bc, w).H();
+    const Vec3d y = Bp - predict_raw(w.data(), x.data() + kIdxV, Bc);
+    const double r = config_.sigma_m * config_.sigma_m;
+    const Eigen::Matrix<double, kStateDim, 3> PHt = P * H.transpose();
+    const Mat3d S = H * PHt + r * Mat3d::Identity();
+    const Eigen::LLT<Mat3d> llt(S);
+    if (llt.info() != Eigen::Success) {
+      status = UpdateStatus::kNumericalFailure;
+    } else {
+      state_.last_nis = y.dot(llt.solve(y));
+      if (config_.chi2_gate && state_.last_nis > *config_.chi2_gate) {
+        status = UpdateStatus::kGatedDisturbance;
+      } else {
+        const Eigen::Matrix<double, kStateDim, 3> K = llt.solve(PHt.transpose()).transpose();
+        const StateVec x_new = x + K * y;
+        const StateCov IKH = StateCov::Identity() - K * H;
+        const StateCov P_new = IKH * P * IKH.transpose() + r * K * K.transpose();
+        if (x_new.allFinite() && P_new.allFinite()) {
+          x = x_new;
+          P = 0.5 * (P_new + P_new.transpose());
+        } else {
+          status = UpdateStatus::kNumericalFailure;  // state kept as predicted
+        }
+      }
+    }
+  }
+  stats_.add(status);
+  return status;
+}
+
+void MagEkf::InitWindow::add(const Vec3d& Bp) {
+  Eigen::Matrix<double, 13, 1> z;
+  for (int i = 0; i < 3; ++i) z.segment<3>(3 * i) = C_now.row(i).transpose();
+  z.segment<3>(9) = Bp / kBpScale;
+  z[12] = 1.0;
+  Z.selfadjointView<Eigen::Lower>().rankUpdate(z);
+  ++n;
+}
+
+bool MagEkf::solve_init_window() {
+  // MAP of θ = [Bc_0 (first epoch), w, V] from every window reading and the
+  // (w, V) prior, by Gauss-Newton on the shared model r_k = Bp_k −
+  // (W·C_k·Bc_0 + V), C_k the rotation from the first epoch to epoch k.
+  //
+  // r_k and its Jacobian J_k = [W·C_k, J_Bp_w(C_k·Bc_0), I] are linear in
+  // z_k = [vec C_k; Bp_k; 1], so Σ J_kᵀJ_k and Σ J_kᵀr_k are linear in the
+  // moment matrix Z = Σ z_k z_kᵀ. Writing Z = Σ_i ẑ_i ẑ_iᵀ (13 terms, from
+  // its eigendecomposition) gives the exact normal equations from 13 virtual
+  // epochs ẑ_i: the window needs O(1) memory and O(1) time per solve however
+  // long it runs.
+  const EkfConfig& c = config_;
+  StateVec prior_info = StateVec::Zero();
+  for (int i = 0; i < 3; ++i) {
+    prior_info[kIdxW + i] = 1.0 / (c.sigma_w0_diag * c.sigma_w0_diag);
+    prior_info[kIdxW + 3 + i] = 1.0 / (c.sigma_w0_offdiag * c.sigma_w0_offdiag);
+    prior_info[kIdxV + i] = 1.0 / (c.sigma_V0 * c.sigma_V0);
+  }
+  StateVec prior_mean = StateVec::Zero();
+  prior_mean.segment<6>(kIdxW) = c.w0;
+  prior_mean.segment<3>(kIdxV) = c.V0;
+  const double inv_r = 1.0 / (c.sigma_m * c.sigma_m);
+
+  using Mat13 = Eigen::Matrix<double, 13, 13>;
+  const Mat13 Z = window_.Z.selfadjointView<Eigen::Lower>();
+  const Eigen::SelfAdjointEigenSolver<Mat13> eig(Z);
+  if (eig.info() != Eigen::Success) return false;
+  const Mat13 zhat = eig.eigenvectors() * eig.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
+
+  // Residuals of the 13 virtual epochs, their Jacobian and the cost at θ.
+  auto linearize = [&](const StateVec& theta, StateCov* Lambda, StateVec* b) -> double {
+    const StateVec dp = prior_mean - theta;
+    double cost = dp.dot(prior_info.cwiseProduct(dp));
+    if (Lambda) {
+      *Lambda = prior_info.asDiagonal();
+      *b = prior_info.cwiseProduct(dp);
+    }
+    const Vec3d Bc0 = theta.segment<3>(kIdxBc);
+    const Vec6d w = theta.segment<6>(kIdxW);
+    const Mat3d W = soft_iron_matrix(w.data());
+    const Vec3d V = theta.segment<3>(kIdxV);
+    for (int i = 0; i < 13; ++i) {
+      const auto z = zhat.col(i);
+      Mat3d C;
+      for (int row = 0; row < 3; ++row) C.row(row) = z.segment<3>(3 * row).transpose();
+      const Vec3d Bp = InitWindow::kBpScale * z.segment<3>(9);
+      const double one = z[12];
+      const Vec3d u = C * Bc0;
+      const Vec3d r = Bp - (W * u + one * V);
+      cost += inv_r * r.squaredNorm();
+      if (!Lambda) continue;
+      Eigen::Matrix<double, 3, kStateDim> J;
+      J.leftCols<3>() = W * C;
+      J.middleCols<6>(kIdxW) = mag_jacobians(u, w).J_Bp_w;
+      J.rightCols<3>() = one * Mat3d::Identity();
+      Lambda->noalias() += inv_r * J.transpose() * J;
+      b->noalias() += inv_r * J.transpose() * r;
+    }
+    return cost;
+  };
+
+  // Gauss-Newton with step halving: the cost is quartic in θ, and a full
+  // step from a poor start (a rest, where only the prior holds most
+  // directions) can overshoot.
+  auto gauss_newton = [&](StateVec theta, StateCov* Lambda, double* cost) -> StateVec {
+    StateVec b;
+    *cost = linearize(theta, Lambda, &b);
+    for (int it = 0; it < 30; ++it) {
+      const Eigen::LDLT<StateCov> ldlt(*Lambda);
+      if (ldlt.info() != Eigen::Success) break;
+      StateVec delta = ldlt.solve(b);
+      if (!delta.allFinite()) break;
+      double new_cost = linearize(theta + delta, nullptr, nullptr);
+      for (int halve = 0; halve < 20 && !(new_cost <= *cost); ++halve) {
+        delta *= 0.5;
+        new_cost = linearize(theta + delta, nullptr, nullptr);
+      }
+      if (!(new_cost <= *cost)) break;  // no descent left: at the minimum to round-off
+      theta += delta;
+      const bool converged = delta.norm() < 1e-9 * (1.0 + theta.norm()) ||
+                             *cost - new_cost < 1e-12 * (1.0 + *cost);
+      *cost = linearize(theta, Lambda, &b);
+      if (converged) break;
+    }
+    return theta;
+  };
+
+  // Two starts, keeping the lower cost: the previous solution, and the
+  // global minimum of the problem with W held at its prior, which is linear
+  // in (Bc_0, V) — so a bad basin found from early, inconsistent readings
+  // (BROAD 34 while the magnet is being attached) is not inherited.
+  StateVec linear_start = window_.theta;
+  linear_start.segment<6>(kIdxW) = c.w0;
+  {
+    StateCov L;
+    StateVec b;
+    linearize(linear_start, &L, &b);
+    Eigen::Matrix<int, 6, 1> idx;
+    idx << 0, 1, 2, 9, 10, 11;
+    Eigen::Matrix<double, 6, 6> L6;
+    Eigen::Matrix<double, 6, 1> b6;
+    for (int i = 0; i < 6; ++i) {
+      b6[i] = b[idx[i]];
+      for (int j = 0; j < 6; ++j) L6(i, j) = L(idx[i], idx[j]);
+    }
+    // One Newton step is exact: the residual is linear in (Bc_0, V) at fixed W.
+    const Eigen::Matrix<double, 6, 1> d6 = L6.ldlt().solve(b6);
+    if (d6.allFinite()) {
+      for (int i = 0; i < 6; ++i) linear_start[idx[i]] += d6[i];
+    }
+  }
+  StateCov Lambda, Lambda_b;
+  double cost_a, cost_b;
+  StateVec theta = gauss_newton(window_.theta, &Lambda, &cost_a);
+  const StateVec theta_b = gauss_newton(linear_start, &Lambda_b, &cost_b);
+  if (cost_b < cost_a) {
+    theta = theta_b;
+    Lambda = Lambda_b;
+  }
+  const StateCov cov0 = Lambda.ldlt().solve(StateCov::Identity());
+  if (!theta.allFinite() || !cov0.allFinite()) return false;
+  window_.theta = theta;
+  // Move to the latest epoch: Bc_N = C_N·Bc_0, P = T·cov·Tᵀ + accumulated rotation noise.
+  StateCov T = StateCov::Identity();
+  T.topLeftCorner<3, 3>() = window_.C_now;
+  state_.x = theta;
+  const Vec3d Bc = window_.C_now * theta.segment<3>(kIdxBc);
+  state_.x.segment<3>(kIdxBc) = Bc;
+  state_.P = T * cov0 * T.transpose();
+  state_.P.topLeftCorner<3, 3>() +=
+      window_.var_theta * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
+  symmetrize(state_.P);
+  if (state_.P.diagonal().segment<3>(kIdxV).maxCoeff() < c.init_sigma_V * c.init_sigma_V) {
+    state_.in_init_window = false;
+  }
+  return true;
+}
+
+GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig& config) {
+  // x' = g(x): Bc' = s·Bc, w' = w/s, V' = V, with s(x) from the gauge.
+  // J = ∂x'/∂x = D + [Bc; −w/s²; 0]·(∂s/∂x), D = diag(s·I3, I6/s, I3).
+  const Vec3d Bc = x.segment<3>(kIdxBc);
+  const Vec6d w = x.segment<6>(kIdxW);
+  double s;
+  StateVec ds = StateVec::Zero();  // ∂s/∂x
+  if (config.field_strength) {
+    const double F = *config.field_strength;
+    const double n = std::max(Bc.norm(), 1e-12);
+    s = F / n;
+    ds.segment<3>(kIdxBc) = -F / (n * n * n) * Bc;
+  } else {
+    const double d = std::max(det_w(w), 1e-300);
+    s = std::cbrt(d);
+    ds.segment<6>(kIdxW) = s / (3.0 * d) * det_w_gradient(w);
+  }
+  GaugedEstimate g;
+  g.scale = s;
+  g.x = x;
+  g.x.segment<3>(kIdxBc) = s * Bc;
+  g.x.segment<6>(kIdxW) = w / s;
+  StateVec dx_ds = StateVec::Zero();
+  dx_ds.segment<3>(kIdxBc) = Bc;
+  dx_ds.segment<6>(kIdxW) = -w / (s * s);
+  StateCov J = dx_ds * ds.transpose();
+  J.diagonal().segment<3>(kIdxBc).array() += s;
+  J.diagonal().segment<6>(kIdxW).array() += 1.0 / s;
+  J.diagonal().segment<3>(kIdxV).array() += 1.0;
+  g.P = J * P * J.transpose();
+  g.P = 0.5 * (g.P + g.P.transpose()).eval();
+  return g;
+}
+
+double MagEkf::scale() const {
+  if (config_.field_strength) {
+    return *config_.field_strength / std::max(state_.x.segment<3>(kIdxBc).norm(), 1e-12);
+  }
+  return std::cbrt(std::max(det_w(state_.x.segment<6>(kIdxW)), 1e-300));
+}
+
+Mat3d MagEkf::W() const { return soft_iron_matrix(state_.x.data() + kIdxW) / scale(); }
+
+Vec3d MagEkf::Bc() const { return scale() * state_.x.segment<3>(kIdxBc); }
+
+Vec3d MagEkf::calibrate(const Vec3d& Bp) const { return W().inverse() * (Bp - V()); }
+
+Mat3d MagEkf::sigma_W() const {
+  const Vec6d s = estimate().P.diagonal().segment<6>(kIdxW).cwiseMax(0.0).cwiseSqrt();
+  return soft_iron_matrix(s.data());
+}
+
+Vec3d MagEkf::sigma_V() const {
+  return state_.P.diagonal().segment<3>(kIdxV).cwiseMax(0.0).cwiseSqrt();
+}
+
+}  // namespace ironcal

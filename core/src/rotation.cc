@@ -1,0 +1,75 @@
+#include "ironcal/rotation.h"
+
+#include <cmath>
+
+namespace ironcal {
+
+Mat3d skew(const Vec3d& a) {
+  Mat3d S;
+  S << 0.0, -a.z(), a.y(),
+       a.z(), 0.0, -a.x(),
+       -a.y(), a.x(), 0.0;
+  return S;
+}
+
+Mat3d so3_exp(const Vec3d& phi) {
+  const double theta2 = phi.squaredNorm();
+  const Mat3d K = skew(phi);
+  double a, b;
+  if (theta2 < 1e-16) {
+    // sin(t)/t and (1-cos t)/t^2 to second order; exact in double below 1e-8 rad.
+    a = 1.0 - theta2 / 6.0;
+    b = 0.5 - theta2 / 24.0;
+  } else {
+    const double theta = std::sqrt(theta2);
+    a = std::sin(theta) / theta;
+    b = (1.0 - std::cos(theta)) / theta2;
+  }
+  return Mat3d::Identity() + a * K + b * K * K;
+}
+
+Vec3d so3_log(const Mat3d& R) {
+  // Through the quaternion: atan2-based, so accurate at both 0 and pi, where
+  // acos((tr R - 1)/2) loses all precision.
+  return quat_log(Eigen::Quaterniond(R));
+}
+
+Eigen::Quaterniond quat_exp(const Vec3d& phi) {
+  const double theta = phi.norm();
+  const double half = 0.5 * theta;
+  // sin(half)/theta -> 1/2 as theta -> 0; the series keeps it exact near 0.
+  const double k = theta < 1e-8 ? 0.5 - theta * theta / 48.0 : std::sin(half) / theta;
+  Eigen::Quaterniond q(std::cos(half), k * phi.x(), k * phi.y(), k * phi.z());
+  return q.normalized();
+}
+
+Vec3d quat_log(const Eigen::Quaterniond& q_in) {
+  Eigen::Quaterniond q = q_in.normalized();
+  if (q.w() < 0.0) q.coeffs() = -q.coeffs();  // shortest rotation, angle <= pi
+  const Vec3d v = q.vec();
+  const double s = v.norm();
+  if (s < 1e-12) return 2.0 * v / q.w();  // 2*atan2(s,w)/s -> 2/w
+  return 2.0 * std::atan2(s, q.w()) / s * v;
+}
+
+Eigen::Quaterniond quat_from_wxyz(const Eigen::Vector4d& wxyz) {
+  return Eigen::Quaterniond(wxyz[0], wxyz[1], wxyz[2], wxyz[3]);
+}
+
+Eigen::Vector4d quat_to_wxyz(const Eigen::Quaterniond& q) {
+  return Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+}
+
+double rotation_angle_between(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b) {
+  return quat_log(a.conjugate() * b).norm();
+}
+
+Eigen::Quaterniond attitude_from_gravity(const Vec3d& acc) {
+  // R_es maps the sensor's measured up (acc/|acc|) onto z_e. The shortest such
+  // rotation has no component about up, i.e. zero yaw in that sense.
+  const Vec3d up_s = acc.normalized();
+  Eigen::Quaterniond q_es = Eigen::Quaterniond::FromTwoVectors(up_s, Vec3d::UnitZ());
+  return q_es.normalized();
+}
+
+}  // namespace ironcal

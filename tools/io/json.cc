@@ -1,0 +1,91 @@
+#include "ironcal/json.h"
+
+#include <cmath>
+#include <iomanip>
+#include <sstream>
+
+namespace ironcal {
+namespace {
+
+std::string num(double v) {
+  if (!std::isfinite(v)) return "null";  // JSON has no NaN/Inf
+  std::ostringstream s;
+  s << std::setprecision(10) << v;
+  return s.str();
+}
+
+std::string str(const std::string& v) {
+  std::string o = "\"";
+  for (char c : v) {
+    if (c == '"' || c == '\\') {
+      o += '\\';
+      o += c;
+    } else if (static_cast<unsigned char>(c) < 0x20) {
+      o += ' ';
+    } else {
+      o += c;
+    }
+  }
+  return o + "\"";
+}
+
+template <typename M>
+std::string matrix(const M& m) {
+  std::string o = "[";
+  for (int i = 0; i < m.rows(); ++i) {
+    o += i ? ", [" : "[";
+    for (int j = 0; j < m.cols(); ++j) o += (j ? ", " : "") + num(m(i, j));
+    o += "]";
+  }
+  return o + "]";
+}
+
+std::string vec(const Vec3d& v) { return "[" + num(v[0]) + ", " + num(v[1]) + ", " + num(v[2]) + "]"; }
+
+std::string counts(const StatusCounts& c) {
+  std::string o = "{";
+  bool first = true;
+  for (int k = 0; k < kNumUpdateStatus; ++k) {
+    const auto s = static_cast<UpdateStatus>(k);
+    if (s == UpdateStatus::kAbsent || c[s] == 0) continue;
+    o += (first ? "" : ", ") + str(status_name(s)) + ": " + std::to_string(c[s]);
+    first = false;
+  }
+  return o + "}";
+}
+
+}  // namespace
+
+void write_result_json(std::ostream& out, const CalibrationResult& r, const std::string& log_name) {
+  constexpr double kDeg = 57.29577951308232;
+  out << "{\n";
+  out << "  \"log\": " << str(log_name) << ",\n";
+  out << "  \"method\": " << str(method_name(r.method)) << ",\n";
+  out << "  \"usable\": " << (r.usable ? "true" : "false") << ",\n";
+  out << "  \"message\": " << str(r.message) << ",\n";
+  out << "  \"W\": " << matrix(r.W) << ",\n";
+  out << "  \"V\": " << vec(r.V) << ",\n";
+  out << "  \"field_strength\": " << num(r.field_strength) << ",\n";
+  out << "  \"gauge\": " << str(gauge_name(r.gauge)) << ",\n";
+  out << "  \"sigma_W\": " << (r.sigma_W ? matrix(*r.sigma_W) : "null") << ",\n";
+  out << "  \"sigma_V\": " << (r.sigma_V ? vec(*r.sigma_V) : "null") << ",\n";
+  out << "  \"covariance\": " << (r.covariance ? matrix(*r.covariance) : "null") << ",\n";
+  out << "  \"covariance_order\": [\"Bc_x\", \"Bc_y\", \"Bc_z\", \"W11\", \"W22\", \"W33\", \"W12\", "
+         "\"W13\", \"W23\", \"V_x\", \"V_y\", \"V_z\"],\n";
+  out << "  \"undetermined\": [";
+  for (std::size_t i = 0; i < r.undetermined.size(); ++i) out << (i ? ", " : "") << str(r.undetermined[i]);
+  out << "],\n";
+  out << "  \"samples_used\": " << r.samples_used() << ",\n";
+  out << "  \"samples_skipped\": " << r.samples_skipped() << ",\n";
+  out << "  \"mag_status_counts\": " << counts(r.mag_counts) << ",\n";
+  out << "  \"imu_status_counts\": " << counts(r.imu_counts) << ",\n";
+  out << "  \"rms_before\": " << num(r.rms_before) << ",\n";
+  out << "  \"rms_after\": " << num(r.rms_after) << ",\n";
+  out << "  \"world_rms_angle_deg_raw\": "
+      << (r.world_rms_angle_raw ? num(*r.world_rms_angle_raw * kDeg) : "null") << ",\n";
+  out << "  \"world_rms_angle_deg_after\": "
+      << (r.world_rms_angle_after ? num(*r.world_rms_angle_after * kDeg) : "null") << "\n";
+  out << "}\n";
+}
+
+}  // namespace ironcal

@@ -1,0 +1,254 @@
+// The `ironcal` command. Subcommands:
+//   calibrate LOG.csv [--method ekf|gyro-ekf|ellipsoid] [--field-strength UT]
+//             [--mag-time-offset S] [--t-start S] [--t-end S]
+//             [--json OUT.json] [--output CALIBRATED.csv]
+//   distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]
+//   simulate OUT.csv [--motion NAME] [--duration S] [--seed N] [--imu-rate HZ]
+//             [--mag-rate HZ] [--gyro-bias-dps X]
+// Exit codes: 0 success; 1 usage; 2 bad input; 3 calibration not usable.
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "ironcal/calibrate.h"
+#include "ironcal/json.h"
+#include "ironcal/log_csv.h"
+#include "ironcal/simulator.h"
+
+namespace {
+
+using namespace ironcal;
+
+constexpr double kDeg = 57.29577951308232;
+
+struct UsageError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+const char* kUsage =
+    "usage:\n"
+    "  ironcal calibrate LOG.csv [--method ekf|gyro-ekf|ellipsoid] [--field-strength UT]\n"
+    "                    [--mag-time-offset S] [--t-start S] [--t-end S]\n"
+    "                    [--kp-scale K] [--sigma-m UT]\n"
+    "                    [--json OUT.json] [--output CALIBRATED.csv]\n"
+    "  ironcal distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]\n"
+    "  ironcal simulate OUT.csv [--motion figure8|phone_call|walking|shaking|static]\n"
+    "                    [--duration S] [--seed N] [--imu-rate HZ] [--mag-rate HZ]\n"
+    "                    [--gyro-bias-dps X]\n";
+
+// --key value pairs after the positional arguments.
+struct Args {
+  std::vector<std::string> pos;
+  std::map<std::string, std::string> opt;
+  std::string get(const std::string& k, const std::string& def = "") const {
+    auto it = opt.find(k);
+    return it == opt.end() ? def : it->second;
+  }
+  bool has(const std::string& k) const { return opt.count(k) > 0; }
+};
+
+Args parse_args(int argc, char** argv, int first, const std::vector<std::string>& known) {
+  Args a;
+  for (int i = first; i < argc; ++i) {
+    std::string s = argv[i];
+    if (s.rfind("--", 0) == 0) {
+      const std::string key = s.substr(2);
+      bool ok = false;
+      for (const auto& k : known) ok = ok || k == key;
+      if (!ok) throw UsageError("unknown option --" + key);
+      if (i + 1 >= argc) throw UsageError("option --" + key + " needs a value");
+      a.opt[key] = argv[++i];
+    } else {
+      a.pos.push_back(s);
+    }
+  }
+  return a;
+}
+
+double to_double(const std::string& key, const std::string& v) {
+  char* end = nullptr;
+  const double d = std::strtod(v.c_str(), &end);
+  if (v.empty() || *end != '\0' || !std::isfinite(d)) {
+    throw UsageError("--" + key + " needs a finite number (got '" + v + "')");
+  }
+  return d;
+}
+
+std::vector<double> to_list(const std::string& key, const std::string& v, std::size_t n) {
+  std::vector<double> out;
+  std::stringstream ss(v);
+  std::string item;
+  while (std::getline(ss, item, ',')) out.push_back(to_double(key, item));
+  if (out.size() != n) {
+    throw UsageError("--" + key + " needs " + std::to_string(n) + " comma-separated numbers");
+  }
+  return out;
+}
+
+SensorLog slice(const SensorLog& log, double t0, double t1) {
+  SensorLog out;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (!(log.t[i] >= t0 && log.t[i] <= t1)) continue;
+    out.push_back(log.t[i], log.has_imu[i] ? &log.gyr[i] : nullptr, log.has_imu[i] ? &log.acc[i] : nullptr,
+                  log.has_mag[i] ? &log.mag[i] : nullptr, log.has_ref[i] ? &log.ref_q_es[i] : nullptr);
+  }
+  if (out.size() == 0) throw std::invalid_argument("no rows between --t-start and --t-end");
+  return out;
+}
+
+void print_summary(const CalibrationResult& r, const std::string& name) {
+  std::cout << std::fixed << std::setprecision(4);
+  std::cout << "ironcal calibrate " << name << " --method " << method_name(r.method) << "\n";
+  std::cout << "  W (soft iron) =";
+  for (int i = 0; i < 3; ++i) {
+    std::cout << (i ? "                 " : " ") << "[" << std::setw(8) << r.W(i, 0) << " "
+              << std::setw(8) << r.W(i, 1) << " " << std::setw(8) << r.W(i, 2) << "]\n";
+  }
+  std::cout << std::setprecision(3);
+  std::cout << "  V (hard iron) = [" << r.V[0] << ", " << r.V[1] << ", " << r.V[2] << "] uT";
+  if (r.sigma_V) {
+    std::cout << "  (1-sigma " << (*r.sigma_V)[0] << ", " << (*r.sigma_V)[1] << ", " << (*r.sigma_V)[2] << ")";
+  }
+  std::cout << "\n  field strength " << r.field_strength << " uT, gauge " << gauge_name(r.gauge) << "\n";
+  std::cout << "  magnetometer samples used " << r.samples_used() << ", skipped " << r.samples_skipped();
+  const char* reasons[] = {"skipped_repeated", "skipped_non_finite", "skipped_time_not_increasing",
+                           "skipped_not_initialized", "gated_disturbance", "numerical_failure"};
+  bool any = false;
+  for (int k = 0; k < kNumUpdateStatus; ++k) {
+    const auto s = static_cast<UpdateStatus>(k);
+    for (const char* rn : reasons) {
+      if (std::string(status_name(s)) == rn && r.mag_counts[s] > 0) {
+        std::cout << (any ? ", " : " (") << r.mag_counts[s] << " " << rn;
+        any = true;
+      }
+    }
+  }
+  std::cout << (any ? ")" : "") << "\n";
+  std::cout << "  RMS distance to the sphere: raw " << r.rms_before << " uT -> calibrated " << r.rms_after
+            << " uT\n";
+  if (r.world_rms_angle_after) {
+    std::cout << "  world-frame field direction RMS (reference attitude): raw "
+              << *r.world_rms_angle_raw * kDeg << " deg -> calibrated " << *r.world_rms_angle_after * kDeg
+              << " deg\n";
+  }
+  std::cout << "  verdict: " << (r.usable ? "usable" : "NOT usable");
+  if (!r.message.empty()) std::cout << " - " << r.message;
+  std::cout << "\n";
+}
+
+void write_output_csv(const std::string& path, const SensorLog& log, const CalibrationResult& r) {
+  std::ofstream out(path);
+  if (!out) throw std::invalid_argument(path + ": cannot write");
+  out << "t,cal_mx,cal_my,cal_mz,status,imu_status\n" << std::setprecision(10);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    out << log.t[i];
+    for (int k = 0; k < 3; ++k) {
+      out << ',';
+      if (r.has_cal[i]) out << r.cal[i][k];
+    }
+    out << ',' << (log.has_mag[i] ? status_name(r.mag_status[i]) : "no_mag") << ','
+        << (log.has_imu[i] ? status_name(r.imu_status[i]) : "no_imu") << '\n';
+  }
+}
+
+int cmd_calibrate(int argc, char** argv) {
+  const Args a = parse_args(argc, argv, 2,
+                            {"method", "field-strength", "json", "output", "mag-time-offset", "t-start", "t-end",
+                             "kp-scale", "sigma-m"});
+  if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
+  CalibrationOptions opt;
+  opt.method = method_from_name(a.get("method", "ekf"));
+  if (a.has("field-strength")) opt.config.ekf.field_strength = to_double("field-strength", a.get("field-strength"));
+  if (a.has("mag-time-offset")) opt.config.mag_time_offset = to_double("mag-time-offset", a.get("mag-time-offset"));
+  if (a.has("kp-scale")) opt.config.filter.kp_scale = to_double("kp-scale", a.get("kp-scale"));
+  if (a.has("sigma-m")) opt.config.ekf.sigma_m = to_double("sigma-m", a.get("sigma-m"));
+  CsvReadReport rep;
+  SensorLog log = read_log_csv(a.pos[0], &rep);
+  if (rep.truncated_last_line) std::cerr << "ironcal: warning: " << a.pos[0] << ": truncated last line dropped\n";
+  if (a.has("t-start") || a.has("t-end")) {
+    log = slice(log, a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY,
+                a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY);
+  }
+  const CalibrationResult r = calibrate_log(log, opt);
+  print_summary(r, a.pos[0]);
+  if (a.has("json")) {
+    std::ofstream out(a.get("json"));
+    if (!out) throw std::invalid_argument(a.get("json") + ": cannot write");
+    write_result_json(out, r, a.pos[0]);
+  }
+  if (a.has("output")) write_output_csv(a.get("output"), log, r);
+  return r.usable ? 0 : 3;
+}
+
+int cmd_distort(int argc, char** argv) {
+  const Args a = parse_args(argc, argv, 2, {"W", "V"});
+  if (a.pos.size() != 2) throw UsageError("distort needs IN.csv and OUT.csv");
+  Mat3d W = paper_table2_W();
+  Vec3d V = paper_table2_V();
+  if (a.has("W")) {
+    const auto w = to_list("W", a.get("W"), 6);
+    W = soft_iron_matrix(w.data());
+  }
+  if (a.has("V")) {
+    const auto v = to_list("V", a.get("V"), 3);
+    V = Vec3d(v[0], v[1], v[2]);
+  }
+  SensorLog log = read_log_csv(a.pos[0]);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_mag[i]) log.mag[i] = W * log.mag[i] + V;
+  }
+  std::ofstream out(a.pos[1]);
+  if (!out) throw std::invalid_argument(a.pos[1] + ": cannot write");
+  write_log_csv(out, log);
+  return 0;
+}
+
+int cmd_simulate(int argc, char** argv) {
+  const Args a = parse_args(argc, argv, 2, {"motion", "duration", "seed", "imu-rate", "mag-rate", "gyro-bias-dps"});
+  if (a.pos.size() != 1) throw UsageError("simulate needs OUT.csv");
+  SimConfig c;
+  c.motion = motion_from_name(a.get("motion", "figure8"));
+  if (a.has("duration")) c.duration = to_double("duration", a.get("duration"));
+  if (a.has("seed")) c.seed = static_cast<std::uint32_t>(to_double("seed", a.get("seed")));
+  if (a.has("imu-rate")) c.imu_rate = to_double("imu-rate", a.get("imu-rate"));
+  if (a.has("mag-rate")) c.mag_rate = to_double("mag-rate", a.get("mag-rate"));
+  if (a.has("gyro-bias-dps")) c.gyro_bias = Vec3d::Constant(to_double("gyro-bias-dps", a.get("gyro-bias-dps")) / kDeg);
+  std::ofstream out(a.pos[0]);
+  if (!out) throw std::invalid_argument(a.pos[0] + ": cannot write");
+  write_log_csv(out, to_sensor_log(simulate(c)));
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::cerr << kUsage;
+    return 1;
+  }
+  const std::string cmd = argv[1];
+  try {
+    if (cmd == "calibrate") return cmd_calibrate(argc, argv);
+    if (cmd == "distort") return cmd_distort(argc, argv);
+    if (cmd == "simulate") return cmd_simulate(argc, argv);
+    if (cmd == "--help" || cmd == "-h" || cmd == "help") {
+      std::cout << kUsage;
+      return 0;
+    }
+    throw UsageError("unknown command '" + cmd + "'");
+  } catch (const UsageError& e) {
+    std::cerr << "ironcal: " << e.what() << "\n" << kUsage;
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "ironcal: " << e.what() << "\n";
+    return 2;
+  }
+}

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Installs everything ironcal needs to build and test. Idempotent: a second run
+# only checks. Needs root (or sudo) for the Debian packages.
+set -euo pipefail
+
+debs=(build-essential cmake ninja-build libceres-dev libeigen3-dev libgtest-dev libgmock-dev)
+missing=()
+for p in "${debs[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  sudo_cmd=""
+  [ "$(id -u)" -eq 0 ] || sudo_cmd="sudo"
+  echo "setup: installing Debian packages: ${missing[*]}"
+  $sudo_cmd apt-get update -q
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -q "${missing[@]}"
+fi
+
+# Python side: pybind11 from PyPI (>= 2.12; Debian's 2.10 crashes with NumPy 2).
+py=${PYTHON:-python3}
+need_py=0
+"$py" - 2>/dev/null <<'PY' || need_py=1
+import importlib, sys
+for m in ("numpy", "scipy", "pytest", "pybind11", "scikit_build_core", "matplotlib"):
+    importlib.import_module(m)
+import pybind11
+major, minor = map(int, pybind11.__version__.split(".")[:2])
+sys.exit(0 if (major, minor) >= (2, 12) else 1)
+PY
+if [ "$need_py" -eq 1 ]; then
+  echo "setup: installing Python packages"
+  "$py" -m pip install -q "numpy>=1.24" scipy pytest "pybind11>=2.12" scikit-build-core matplotlib
+fi
+echo "setup: dependencies ready"
