@@ -18,3 +18,20 @@ if(Ceres_FOUND)
   target_include_directories(residuals_test PRIVATE ${CERES_INCLUDE_DIRS})
   target_compile_definitions(residuals_test PRIVATE IRONCAL_HAVE_CERES_JET=1)
 endif()
+
+# Install into a scratch prefix, then configure, build and run a tiny
+# consumer project against it with find_package(ironcal).
+add_test(NAME InstallConsumer
+  COMMAND ${CMAKE_COMMAND}
+    -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DBINARY_DIR=${CMAKE_BINARY_DIR}
+    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer_test
+    -DGENERATOR=${CMAKE_GENERATOR}
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer_test.cmake)
+set_tests_properties(InstallConsumer PROPERTIES TIMEOUT 300)
+
+# The ironcal command end to end on the shipped real log: exit codes,
+# JSON fields and one output row per input row.
+add_test(NAME CliCalibrate
+  COMMAND ${CMAKE_COMMAND} -DIRONCAL=$<TARGET_FILE:ironcal> -DDATA=${CMAKE_CURRENT_SOURCE_DIR}/data
+    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/cli_test
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.cmake)

@@ -36,7 +36,7 @@ struct UsageError : std::runtime_error {
 const char* kUsage =
     "usage:\n"
     "  ironcal calibrate LOG.csv [--method ekf|gyro-ekf|ellipsoid] [--field-strength UT]\n"
-    "                    [--mag-time-offset S] [--t-start S] [--t-end S]\n"
+    "                    [--mag-time-offset S|auto (default)] [--t-start S] [--t-end S]\n"
     "                    [--kp-scale K] [--sigma-m UT]\n"
     "                    [--json OUT.json] [--output CALIBRATED.csv]\n"
     "  ironcal distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]\n"
@@ -117,6 +117,8 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
   if (r.sigma_V) {
     std::cout << "  (1-sigma " << (*r.sigma_V)[0] << ", " << (*r.sigma_V)[1] << ", " << (*r.sigma_V)[2] << ")";
   }
+  std::cout << "\n  magnetometer time offset " << r.mag_time_offset * 1000.0 << " ms"
+            << (r.time_offset_scores.empty() ? " (given)" : " (estimated)");
   std::cout << "\n  field strength " << r.field_strength << " uT, gauge " << gauge_name(r.gauge) << "\n";
   std::cout << "  magnetometer samples used " << r.samples_used() << ", skipped " << r.samples_skipped();
   const char* reasons[] = {"skipped_repeated", "skipped_non_finite", "skipped_time_not_increasing",
@@ -167,7 +169,13 @@ int cmd_calibrate(int argc, char** argv) {
   CalibrationOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
   if (a.has("field-strength")) opt.config.ekf.field_strength = to_double("field-strength", a.get("field-strength"));
-  if (a.has("mag-time-offset")) opt.config.mag_time_offset = to_double("mag-time-offset", a.get("mag-time-offset"));
+  // Real logs have a magnetometer lag (BROAD: 12.5 ms) that costs degrees at
+  // fast rotation, so offline the default is to estimate it.
+  if (a.get("mag-time-offset", "auto") == "auto") {
+    opt.estimate_time_offset = true;
+  } else if (a.has("mag-time-offset")) {
+    opt.config.mag_time_offset = to_double("mag-time-offset", a.get("mag-time-offset"));
+  }
   if (a.has("kp-scale")) opt.config.filter.kp_scale = to_double("kp-scale", a.get("kp-scale"));
   if (a.has("sigma-m")) opt.config.ekf.sigma_m = to_double("sigma-m", a.get("sigma-m"));
   CsvReadReport rep;

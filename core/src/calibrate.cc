@@ -36,6 +36,36 @@ bool plausible_W(const Mat3d& W, std::string* why) {
   return true;
 }
 
+// One pass of the online pipeline over the log: per-row outputs and counts
+// into r, the final EKF (nullopt if no reading entered it) and the score
+// for the time-offset search: mean NIS of the recursive updates, each
+// capped at 25.
+std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& cfg,
+                                  CalibrationResult* r, double* score) {
+  Calibrator cal(cfg);
+  double nis_sum = 0.0;
+  std::size_t nis_n = 0;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i]) r->imu_status[i] = cal.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+    if (!log.has_mag[i]) continue;
+    const UpdateStatus s = cal.update_mag(log.t[i], log.mag[i]);
+    r->mag_status[i] = s;
+    if (s == UpdateStatus::kUsed && !cal.ekf().state().in_init_window) {
+      nis_sum += std::min(25.0, cal.ekf().state().last_nis);
+      ++nis_n;
+    }
+    if (cal.ekf().initialized() && log.mag[i].allFinite()) {
+      r->cal[i] = cal.ekf().calibrate(log.mag[i]);
+      r->has_cal[i] = 1;
+    }
+  }
+  r->mag_counts = cal.mag_stats();
+  r->imu_counts = cal.filter().stats();
+  *score = nis_n ? nis_sum / static_cast<double>(nis_n) : INFINITY;
+  if (!cal.ekf().initialized()) return std::nullopt;
+  return cal.ekf();
+}
+
 }  // namespace
 
 void SensorLog::reserve(std::size_t n) {
@@ -166,49 +196,85 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
   } else {
     CalibratorConfig cfg = options.config;
     if (options.method == Method::kGyroEkf) cfg.filter.use_accelerometer = false;
-    Calibrator cal(cfg);
-    for (std::size_t i = 0; i < n; ++i) {
-      if (log.has_imu[i]) r.imu_status[i] = cal.update_imu(log.t[i], log.gyr[i], log.acc[i]);
-      if (!log.has_mag[i]) continue;
-      const UpdateStatus s = cal.update_mag(log.t[i], log.mag[i]);
-      r.mag_status[i] = s;
-      keep_reading(i, s);
-      if (cal.ekf().initialized() && log.mag[i].allFinite()) {
-        r.cal[i] = cal.ekf().calibrate(log.mag[i]);
-        r.has_cal[i] = 1;
+    std::optional<MagEkf> ekf;
+    if (options.estimate_time_offset && !options.time_offset_candidates.empty()) {
+      double best = INFINITY;
+      for (double offset : options.time_offset_candidates) {
+        cfg.mag_time_offset = offset;
+        CalibrationResult trial = r;
+        double score;
+        std::optional<MagEkf> e = online_pass(log, cfg, &trial, &score);
+        r.time_offset_scores.emplace_back(offset, score);
+        if (e && score < best) {
+          best = score;
+          const auto scores = r.time_offset_scores;
+          r = std::move(trial);
+          r.time_offset_scores = scores;
+          r.mag_time_offset = offset;
+          ekf = std::move(e);
+        }
       }
+      cfg.mag_time_offset = r.mag_time_offset;
+    } else {
+      double score;
+      ekf = online_pass(log, cfg, &r, &score);
+      r.mag_time_offset = cfg.mag_time_offset;
     }
-    r.mag_counts = cal.mag_stats();
-    r.imu_counts = cal.filter().stats();
-    if (!cal.ekf().initialized()) {
+    for (std::size_t i = 0; i < n; ++i) {
+      if (log.has_mag[i]) keep_reading(i, r.mag_status[i]);
+    }
+    if (!ekf) {
       r.usable = false;
       r.message = "no magnetometer sample entered the EKF (" + std::to_string(Bp.size()) +
                   " distinct readings; the attitude filter needs IMU samples first)";
       return r;
     }
-    const MagEkf& ekf = cal.ekf();
-    r.W = ekf.W();
-    r.V = ekf.V();
-    r.sigma_W = ekf.sigma_W();
-    r.sigma_V = ekf.sigma_V();
-    r.covariance = ekf.P();
+    r.W = ekf->W();
+    r.V = ekf->V();
+    r.sigma_W = ekf->sigma_W();
+    r.sigma_V = ekf->sigma_V();
+    r.covariance = ekf->P();
     const EkfConfig& e = cfg.ekf;
     for (int k = kIdxW; k < kStateDim; ++k) {
       const double prior = k >= kIdxV ? e.sigma_V0 : (k < kIdxW + 3 ? e.sigma_w0_diag : e.sigma_w0_offdiag);
-      if (std::sqrt(std::max(0.0, ekf.P()(k, k))) > 0.5 * prior) r.undetermined.push_back(kStateNames[k]);
+      if (std::sqrt(std::max(0.0, (*r.covariance)(k, k))) > 0.5 * prior) {
+        r.undetermined.push_back(kStateNames[k]);
+      }
     }
   }
 
-  const std::vector<Vec3d> Bc = apply_calibration(r.W, r.V, Bp);
-  if (!F_given) {
-    double sum = 0.0;
-    for (const auto& b : Bc) sum += b.norm();
-    r.field_strength = Bc.empty() ? 0.0 : sum / static_cast<double>(Bc.size());
-  } else {
-    r.field_strength = *F_given;
-  }
+  // Field strength of a calibration: given, or the mean |Bc| (det W = 1 gauge).
+  auto sphere_rms = [&](const Mat3d& W, const Vec3d& V, double* F_out) {
+    const std::vector<Vec3d> Bc = apply_calibration(W, V, Bp);
+    double F = F_given ? *F_given : 0.0;
+    if (!F_given && !Bc.empty()) {
+      for (const auto& b : Bc) F += b.norm();
+      F /= static_cast<double>(Bc.size());
+    }
+    if (F_out) *F_out = F;
+    return distance_stats(Bc, F).rms;
+  };
+  r.rms_after = sphere_rms(r.W, r.V, &r.field_strength);
   r.rms_before = distance_stats(Bp, r.field_strength).rms;
-  r.rms_after = distance_stats(Bc, r.field_strength).rms;
+  {
+    const EkfConfig& e = options.config.ekf;
+    const Mat3d W0 = soft_iron_matrix(e.w0.data());
+    const bool online = options.method != Method::kEllipsoid;
+    // The prior in the result's gauge: det W = 1, or scaled to the given field.
+    double F0;
+    const Mat3d W0g = F_given ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
+    r.rms_prior = sphere_rms(W0g, e.V0, &F0);
+    if (online && r.rms_after > 1.1 * r.rms_prior && r.rms_after > r.rms_prior + 0.1) {
+      r.fell_back_to_prior = true;
+      r.rejected_W = r.W;
+      r.rejected_V = r.V;
+      r.W = W0g;
+      r.V = e.V0;
+      r.field_strength = F0;
+      r.rms_after = r.rms_prior;
+    }
+  }
+  const std::vector<Vec3d> Bc = apply_calibration(r.W, r.V, Bp);
 
   std::vector<Vec3d> raw_ref, cal_ref;
   std::vector<Eigen::Quaterniond> q_ref;
@@ -227,6 +293,12 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
   r.usable = plausible_W(r.W, &why) && r.V.allFinite();
   if (!r.usable) {
     r.message = why;
+  } else if (r.fell_back_to_prior) {
+    r.message = "the estimate made |Bc| less constant than the prior (RMS " +
+                std::to_string(distance_stats(apply_calibration(*r.rejected_W, *r.rejected_V, Bp),
+                                              r.field_strength).rms) +
+                " vs " + std::to_string(r.rms_prior) +
+                " uT): the data do not support it; the prior W0, V0 is returned";
   } else if (!r.undetermined.empty()) {
     r.message = "the data did not determine:";
     for (const auto& s : r.undetermined) r.message += " " + s;

@@ -58,16 +58,23 @@ EllipsoidFitResult ellipsoid_fit(const std::vector<Vec3d>& mag, std::optional<do
   C1.bottomRightCorner<3, 3>() = -4.0 * Mat3d::Identity();
   const Eigen::Matrix<double, 6, 6> M = C1.inverse() * (S11 - S12 * lu22.solve(S12.transpose()));
   Eigen::EigenSolver<Eigen::Matrix<double, 6, 6>> es(M);
+  // The ellipsoid is the eigenvector that satisfies the constraint
+  // (v1ᵀ·C1·v1 > 0); Li & Griffiths show it is unique and its eigenvalue is
+  // the positive one — zero to round-off for exact data, so select by the
+  // constraint, not by the sign of the eigenvalue.
   int best = -1;
-  double best_val = 0.0;
+  double best_val = INFINITY;
   for (int i = 0; i < 6; ++i) {
-    const auto ev = es.eigenvalues()[i];
-    if (std::abs(ev.imag()) < 1e-9 * std::abs(ev.real()) + 1e-300 && ev.real() > best_val) {
-      best_val = ev.real();
+    if (std::abs(es.eigenvalues()[i].imag()) > 1e-9 * (1.0 + std::abs(es.eigenvalues()[i].real()))) {
+      continue;
+    }
+    const Eigen::Matrix<double, 6, 1> v = es.eigenvectors().col(i).real();
+    if (v.dot(C1 * v) > 1e-12 * v.squaredNorm() && es.eigenvalues()[i].real() < best_val) {
+      best_val = es.eigenvalues()[i].real();
       best = i;
     }
   }
-  if (best < 0) throw std::domain_error("ellipsoid_fit: no ellipsoid solution (no positive eigenvalue)");
+  if (best < 0) throw std::domain_error("ellipsoid_fit: no ellipsoid solution (no eigenvector meets 4J − I² > 0)");
   const Eigen::Matrix<double, 6, 1> v1 = es.eigenvectors().col(best).real();
   const Eigen::Matrix<double, 4, 1> v2 = -lu22.solve(S12.transpose() * v1);
 
@@ -97,8 +104,8 @@ EllipsoidFitResult ellipsoid_fit(const std::vector<Vec3d>& mag, std::optional<do
   EllipsoidFitResult r;
   r.V = mean + scale * centre;
   r.gauge_field_strength = field_strength.has_value();
-  // det W = F³·det(Q)^(−1/2) = 1 gives F = det(Q)^(1/6).
-  r.field_strength = field_strength ? *field_strength : std::pow(lam.prod(), 1.0 / 6.0);
+  // det W = F⁻³·det(Q)^(−1/2) = 1 gives F = det(Q)^(−1/6).
+  r.field_strength = field_strength ? *field_strength : std::pow(lam.prod(), -1.0 / 6.0);
   const double F = r.field_strength;
   r.W = eig_q.eigenvectors() * (lam.cwiseSqrt().cwiseInverse() / F).asDiagonal() *
         eig_q.eigenvectors().transpose();

@@ -47,6 +47,7 @@ UpdateStatus MahonyFilter::accumulate_init(double t, const Vec3d& acc) {
   if (++state_.init_count < config_.init_samples) return UpdateStatus::kInitialized;
   state_.q_es = attitude_from_gravity(state_.acc_sum);
   state_.acc_lowpass = state_.acc_sum / state_.init_count;
+  state_.gyro_lowpass = state_.gyro_bias;
   state_.omega_corrected.setZero();
   state_.e_integral.setZero();
   state_.initialized = true;
@@ -102,11 +103,15 @@ UpdateStatus MahonyFilter::update(double t, const Vec3d& gyr, const Vec3d& acc) 
 }
 
 void MahonyFilter::track_rest(double dt, const Vec3d& gyr, const Vec3d& acc) {
-  // Low-pass of the accelerometer with the rest time as time constant; rest
-  // when both sensors stay close to their quiet values.
-  const double a = std::min(1.0, dt / config_.rest_time);
-  state_.acc_lowpass += a * (acc - state_.acc_lowpass);
-  const bool quiet = (gyr - state_.gyro_bias).norm() < config_.rest_gyro &&
+  // Rest when the low-passed gyro stays near the bias estimate and the
+  // accelerometer near its low-passed value. The gyro is low-passed (time
+  // constant rest_time/5) because single samples of a noisy gyro cross any
+  // useful threshold every few hundred samples and would reset the timer.
+  const double a_acc = std::min(1.0, dt / config_.rest_time);
+  const double a_gyr = std::min(1.0, 5.0 * dt / config_.rest_time);
+  state_.acc_lowpass += a_acc * (acc - state_.acc_lowpass);
+  state_.gyro_lowpass += a_gyr * (gyr - state_.gyro_lowpass);
+  const bool quiet = (state_.gyro_lowpass - state_.gyro_bias).norm() < config_.rest_gyro &&
                      (acc - state_.acc_lowpass).norm() < config_.rest_acc;
   state_.rest_duration = quiet ? state_.rest_duration + dt : 0.0;
   if (at_rest()) {

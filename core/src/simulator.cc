@@ -76,7 +76,8 @@ Mat3d paper_table2_W() {
 
 Vec3d paper_table2_V() { return Vec3d(-8.3567, -11.7763, -70.5351); }
 
-Eigen::Quaterniond motion_attitude(Motion m, double t) {
+Eigen::Quaterniond motion_attitude(Motion m, double t_in, double t_stop) {
+  const double t = std::min(t_in, t_stop);
   switch (m) {
     case Motion::kFigure8:
       // Incommensurate sweeps: roll through ±140°, pitch ±70°, yaw all round.
@@ -106,9 +107,11 @@ Eigen::Quaterniond motion_attitude(Motion m, double t) {
   return Eigen::Quaterniond::Identity();
 }
 
-Vec3d motion_linear_acceleration(Motion m, double t) {
+Vec3d motion_linear_acceleration(Motion m, double t, double t_stop) {
   // Central second difference of the position; h = 1e-3 s keeps the error
-  // (~h²·p'''' /12) far below the accelerometer noise for these motions.
+  // (~h²·p''''/12) far below the accelerometer noise for these motions.
+  // At rest the position holds, so the acceleration is zero.
+  if (t > t_stop) return Vec3d::Zero();
   const double h = 1e-3;
   return (motion_position(m, t + h) - 2.0 * motion_position(m, t) + motion_position(m, t - h)) /
          (h * h);
@@ -119,9 +122,10 @@ void SimConfig::validate() const {
     if (!ok) throw std::invalid_argument("SimConfig." + what);
   };
   req(std::isfinite(duration) && duration > 0.0, "duration must be > 0");
+  req(std::isfinite(rest_after) && rest_after >= 0.0, "rest_after must be >= 0");
   req(std::isfinite(imu_rate) && imu_rate > 0.0, "imu_rate must be > 0");
   req(std::isfinite(mag_rate) && mag_rate > 0.0, "mag_rate must be > 0");
-  req(duration * (imu_rate + mag_rate) < 5e8, "duration × rates is too large (> 5e8 samples)");
+  req((duration + rest_after) * (imu_rate + mag_rate) < 5e8, "duration × rates is too large (> 5e8 samples)");
   req(std::isfinite(gyro_noise) && gyro_noise >= 0.0, "gyro_noise must be >= 0");
   req(gyro_bias.allFinite(), "gyro_bias must be finite");
   req(std::isfinite(gyro_bias_walk) && gyro_bias_walk >= 0.0, "gyro_bias_walk must be >= 0");
@@ -145,28 +149,29 @@ SimLog simulate(const SimConfig& c) {
   log.m_e = c.field_strength * Vec3d(0.0, std::cos(c.dip), -std::sin(c.dip));
 
   const double dt = 1.0 / c.imu_rate;
-  const auto n_imu = static_cast<std::size_t>(std::floor(c.duration * c.imu_rate)) + 1;
+  const double T = c.duration + c.rest_after;
+  const auto n_imu = static_cast<std::size_t>(std::floor(T * c.imu_rate)) + 1;
   log.t_imu.reserve(n_imu);
   const double gyro_sigma = c.gyro_noise * std::sqrt(c.imu_rate);
   Vec3d bias = c.gyro_bias;
-  Eigen::Quaterniond q_prev = motion_attitude(c.motion, -dt);
+  Eigen::Quaterniond q_prev = motion_attitude(c.motion, -dt, c.duration);
   for (std::size_t k = 0; k < n_imu; ++k) {
     const double t = static_cast<double>(k) * dt;
-    const Eigen::Quaterniond q = motion_attitude(c.motion, t);
+    const Eigen::Quaterniond q = motion_attitude(c.motion, t, c.duration);
     if (k > 0) bias += noise3(c.gyro_bias_walk * std::sqrt(dt));
     const Vec3d rate = quat_log(q_prev.conjugate() * q) / dt;  // mean over (t − dt, t]
     log.t_imu.push_back(t);
     log.q_es_imu.push_back(q);
     log.gyro_bias.push_back(bias);
     log.gyr.push_back(rate + bias + noise3(gyro_sigma));
-    const Vec3d f_e = motion_linear_acceleration(c.motion, t) + kGravity * Vec3d::UnitZ();
+    const Vec3d f_e = motion_linear_acceleration(c.motion, t, c.duration) + kGravity * Vec3d::UnitZ();
     log.acc.push_back(q.conjugate() * f_e + noise3(c.acc_noise));
     q_prev = q;
   }
-  const auto n_mag = static_cast<std::size_t>(std::floor(c.duration * c.mag_rate)) + 1;
+  const auto n_mag = static_cast<std::size_t>(std::floor(T * c.mag_rate)) + 1;
   for (std::size_t j = 0; j < n_mag; ++j) {
     const double t = static_cast<double>(j) / c.mag_rate;
-    const Eigen::Quaterniond q = motion_attitude(c.motion, t);
+    const Eigen::Quaterniond q = motion_attitude(c.motion, t, c.duration);
     const Vec3d Bc = q.conjugate() * log.m_e;
     log.t_mag.push_back(t);
     log.q_es_mag.push_back(q);

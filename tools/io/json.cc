@@ -75,10 +75,16 @@ void write_result_json(std::ostream& out, const CalibrationResult& r, const std:
   out << "  \"undetermined\": [";
   for (std::size_t i = 0; i < r.undetermined.size(); ++i) out << (i ? ", " : "") << str(r.undetermined[i]);
   out << "],\n";
+  out << "  \"fell_back_to_prior\": " << (r.fell_back_to_prior ? "true" : "false") << ",\n";
+  out << "  \"rejected_W\": " << (r.rejected_W ? matrix(*r.rejected_W) : "null") << ",\n";
+  out << "  \"rejected_V\": " << (r.rejected_V ? vec(*r.rejected_V) : "null") << ",\n";
+  out << "  \"rms_prior\": " << num(r.rms_prior) << ",\n";
   out << "  \"samples_used\": " << r.samples_used() << ",\n";
   out << "  \"samples_skipped\": " << r.samples_skipped() << ",\n";
   out << "  \"mag_status_counts\": " << counts(r.mag_counts) << ",\n";
   out << "  \"imu_status_counts\": " << counts(r.imu_counts) << ",\n";
+  out << "  \"mag_time_offset\": " << num(r.mag_time_offset) << ",\n";
+  out << "  \"mag_time_offset_estimated\": " << (r.time_offset_scores.empty() ? "false" : "true") << ",\n";
   out << "  \"rms_before\": " << num(r.rms_before) << ",\n";
   out << "  \"rms_after\": " << num(r.rms_after) << ",\n";
   out << "  \"world_rms_angle_deg_raw\": "

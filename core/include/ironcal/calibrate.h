@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Geometry>
@@ -39,6 +40,13 @@ Method method_from_name(const std::string& name);  // throws std::invalid_argume
 struct CalibrationOptions {
   Method method = Method::kEkf;
   CalibratorConfig config;  // its ekf.field_strength sets the gauge of every method
+  // Online methods: estimate the magnetometer's time offset by running the
+  // pipeline for each candidate (s) and keeping the one with the smallest
+  // mean normalised innovation (each update's NIS capped at 25, so a few
+  // disturbed readings do not decide). Overrides config.mag_time_offset.
+  bool estimate_time_offset = false;
+  std::vector<double> time_offset_candidates = {-0.005, -0.0025, 0.0,  0.0025, 0.005, 0.0075,
+                                                0.01,   0.0125,  0.015, 0.0175, 0.02,  0.025};
 };
 
 struct CalibrationResult {
@@ -55,6 +63,19 @@ struct CalibrationResult {
   std::optional<Vec3d> sigma_V;
   std::optional<StateCov> covariance;
   std::vector<std::string> undetermined;  // parameters whose σ stayed above half the prior's
+  // Do no harm (online methods; the ellipsoid baseline stays plain): when the
+  // estimate makes |Bc| less constant than the prior
+  // (W0, V0) does — RMS distance to the sphere above both 1.1× and 0.1 µT
+  // more than the prior's — the data do not support it (model errors the
+  // covariance does not know, e.g. BROAD trial 11's translation through a
+  // non-uniform field). W, V are then the prior and the estimate is kept here.
+  bool fell_back_to_prior = false;
+  std::optional<Mat3d> rejected_W;
+  std::optional<Vec3d> rejected_V;
+  double rms_prior = 0.0;      // µT, RMS distance to the sphere with the prior W0, V0
+  double mag_time_offset = 0.0;  // s, used (given or estimated)
+  // Estimated offsets: candidate (s) and its score (mean capped NIS).
+  std::vector<std::pair<double, double>> time_offset_scores;
   StatusCounts mag_counts, imu_counts;
   double rms_before = 0.0;     // µT, RMS distance of raw |Bp| to field_strength
   double rms_after = 0.0;      // µT, RMS distance of |W⁻¹(Bp − V)| to field_strength

@@ -55,7 +55,7 @@ const char* gauge_name(Gauge g);  // "field_strength" or "unit_determinant"
 
 struct EkfConfig {
   double sigma_m = 0.83666;           // µT, magnetometer noise std (paper: σm² = 0.7 µT²)
-  double gyro_noise = 0.003;          // rad/s/√Hz, gyro angle random walk (MEMS, typical)
+  double gyro_noise = 0.001;          // rad/s/√Hz, gyro angle random walk (phone-grade MEMS)
   double attitude_noise = 0.01;       // rad/√s, error of the filter's corrections
   double rotation_scale_noise = 0.01; // relative error of the rotation angle |dθ|
   std::optional<double> field_strength;  // µT; set: gauge |Bc| = F, else det W = 1

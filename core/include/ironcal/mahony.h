@@ -13,7 +13,12 @@
 namespace ironcal {
 
 struct MahonyConfig {
-  double kp_scale = 1.0;           // rad/s per unit gravity error; Kp at |a| = g (paper: 1)
+  // rad/s per unit gravity error: Kp at |a| = g. The paper uses 1. The
+  // corrections are rotation the gyro did not measure and they enter dR; on
+  // simulated walking, phone-call and shaking motion Kp = 1 biased the EKF's
+  // V by 1–2 µT (5–10σ), Kp = 0.1 by 0.2–0.8 µT (≤ 2.4σ). Rest detection
+  // (below) removes the gyro bias that a strong Kp would otherwise fight.
+  double kp_scale = 0.1;
   bool adaptive_kp = true;         // false: fixed Kp = kp_scale (for comparison)
   double ki = 0.0;                 // rad/s^2 per unit error, integral gain (paper: 0)
   bool use_accelerometer = true;   // false: gyro-only integration, the paper's baseline
@@ -22,7 +27,7 @@ struct MahonyConfig {
   double acc_max = 3.0 * kGravity; // m/s^2
   double max_gap = 0.5;            // s; a longer IMU gap re-initialises the attitude
   // Rest detection and gyro bias (beyond the paper, after VQF): while the
-  // gyro stays within rest_gyro of the bias estimate and the accelerometer
+  // low-passed gyro stays within rest_gyro of the bias estimate and the accelerometer
   // within rest_acc of its low-pass value for rest_time, the mean gyro is the
   // bias, tracked with time constant bias_tau and subtracted. Off in
   // gyro-only mode (it needs the accelerometer). Without it a resting gyro's
@@ -52,6 +57,7 @@ struct MahonyState {
   double correction_var = 0.0;
   Vec3d gyro_bias = Vec3d::Zero();        // rad/s, estimated at rest
   Vec3d acc_lowpass = Vec3d::Zero();      // m/s², for rest detection
+  Vec3d gyro_lowpass = Vec3d::Zero();     // rad/s, for rest detection
   double rest_duration = 0.0;             // s at rest so far (0: moving)
 };
 

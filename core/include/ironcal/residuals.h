@@ -24,7 +24,8 @@ struct MagResidual {
 
   template <typename T>
   bool operator()(const T* Bc, const T* w, const T* V, T* r) const {
-    const Vec3<T> pred = predict_raw(w, V, Eigen::Map<const Vec3<T>>(Bc));
+    const Vec3<T> bc = Eigen::Map<const Vec3<T>>(Bc);
+    const Vec3<T> pred = predict_raw(w, V, bc);
     Eigen::Map<Vec3<T>> res(r);
     res = (pred - Bp.cast<T>()) * T(inv_sigma_m);
     return true;

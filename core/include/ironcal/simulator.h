@@ -7,6 +7,7 @@
 // Magnetometer at its own rate: Bp = W·R_esᵀ·m_e + V + N(0, σm²·I).
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -34,10 +35,11 @@ Vec3d paper_table2_V();  // µT
 
 struct SimConfig {
   Motion motion = Motion::kFigure8;
-  double duration = 60.0;        // s
+  double duration = 60.0;        // s of motion
+  double rest_after = 0.0;       // s at rest afterwards, at the motion's last attitude
   double imu_rate = 100.0;       // Hz (paper: 100 Hz)
   double mag_rate = 100.0;       // Hz
-  double gyro_noise = 0.003;     // rad/s/√Hz white noise density
+  double gyro_noise = 0.001;     // rad/s/√Hz white noise density (0.06 °/s/√Hz, phone-grade)
   Vec3d gyro_bias = Vec3d::Zero();  // rad/s, constant
   double gyro_bias_walk = 0.0;   // rad/s/√s, bias random walk
   double acc_noise = 0.03;       // m/s² per sample (std)
@@ -66,8 +68,9 @@ struct SimLog {
 
 SimLog simulate(const SimConfig& config);
 
-// True attitude R_es and linear acceleration (ENU, m/s²) of a motion at t.
-Eigen::Quaterniond motion_attitude(Motion m, double t);
-Vec3d motion_linear_acceleration(Motion m, double t);
+// True attitude R_es and linear acceleration (ENU, m/s²) of a motion at t;
+// after t_stop the device rests at its attitude of t_stop.
+Eigen::Quaterniond motion_attitude(Motion m, double t, double t_stop = INFINITY);
+Vec3d motion_linear_acceleration(Motion m, double t, double t_stop = INFINITY);
 
 }  // namespace ironcal

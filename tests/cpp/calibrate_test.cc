@@ -1,0 +1,154 @@
+// End-to-end checks on real BROAD logs (trimmed copies in tests/data, see
+// tests/data/ATTRIBUTION.md) and on bad input rows.
+#include "ironcal/calibrate.h"
+
+#include <cmath>
+#include <limits>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "ironcal/log_csv.h"
+#include "ironcal/simulator.h"
+#include "test_util.h"
+
+namespace ironcal {
+namespace {
+
+using test::RelativelyNear;
+constexpr double kDeg = M_PI / 180.0;
+
+const SensorLog& broad02() {
+  static const SensorLog log = read_log_csv(test::test_data("broad02_slow_rotation_35-85s.csv"));
+  return log;
+}
+
+TEST(Conventions, BroadReferenceOrientationIsSensorToEnu) {
+  // At rest (35-40 s of trial 02) the accelerometer rotated into the earth
+  // frame reads +g up, and the magnetometer rotated into the earth frame is
+  // the lab field [0, 15.7, −41.5] µT (ENU: north and down), whatever the
+  // attitude: so the reference quaternion is R_es and Bc = R_esᵀ·m_e.
+  const SensorLog& log = broad02();
+  Vec3d acc_e = Vec3d::Zero(), mag_e = Vec3d::Zero();
+  int n = 0;
+  std::vector<Vec3d> mags;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (!log.has_ref[i] || !log.has_mag[i]) continue;
+    const Vec3d m = log.ref_q_es[i] * log.mag[i];
+    mags.push_back(m);
+    if (log.t[i] < 40.0) {
+      acc_e += log.ref_q_es[i] * log.acc[i];
+      ++n;
+    }
+    mag_e += m;
+  }
+  ASSERT_GT(n, 100);
+  acc_e /= n;
+  mag_e /= static_cast<double>(mags.size());
+  EXPECT_NEAR(acc_e.z(), 9.81, 0.05);
+  EXPECT_LT(acc_e.head<2>().norm(), 0.2);
+  // Moving part included: the world field stays within a few µT of the lab
+  // field (sensor noise 0.7 µT, reference orientation error ~1-2°).
+  EXPECT_THAT(mag_e, RelativelyNear(Vec3d(0.0, 15.7, -41.5), 0.05));
+  double spread = 0;
+  for (const auto& m : mags) spread += (m - mag_e).squaredNorm();
+  EXPECT_LT(std::sqrt(spread / mags.size()), 2.5);
+}
+
+TEST(CalibrateLog, EkfRecoversPaperDistortionOnRealBroad02) {
+  const Mat3d W = paper_table2_W();
+  const Vec3d V = paper_table2_V();
+  const SensorLog log = test::distort(broad02(), W, V);
+  CalibrationOptions o;
+  o.config.ekf.field_strength = 44.3;  // the lab field, shared/data/README.md
+  const CalibrationResult r = calibrate_log(log, o);
+  ASSERT_TRUE(r.usable) << r.message;
+  // The undistorted log is itself calibrated only to ~0.5 µT (an ellipsoid
+  // fit of it finds an offset of that size), so V is known to ~0.5 µT; the
+  // core issue's target is 1.5 µT. Measured: 0.92 µT.
+  EXPECT_LT((r.V - V).norm(), 1.5);
+  EXPECT_LT((r.W - W).cwiseAbs().maxCoeff(), 0.03);
+  // |Bc| spread: the undistorted floor on this piece is 0.85 µT; target 1.3×.
+  const CalibrationResult raw = [&] {
+    CalibrationOptions e;
+    e.method = Method::kEllipsoid;
+    e.config.ekf.field_strength = 44.3;
+    return calibrate_log(broad02(), e);
+  }();
+  EXPECT_LT(r.rms_after, 1.3 * raw.rms_before);
+  ASSERT_TRUE(r.world_rms_angle_after.has_value());
+  EXPECT_LT(*r.world_rms_angle_after, 2.5 * kDeg);
+  // Every magnetometer row is accounted for.
+  std::size_t mag_rows = 0;
+  for (auto h : log.has_mag) mag_rows += h;
+  EXPECT_EQ(r.mag_counts.total(), mag_rows);
+  EXPECT_EQ(r.samples_used() + r.samples_skipped(), mag_rows);
+  // A third of BROAD's readings repeat the previous value (held, not new).
+  EXPECT_GT(r.mag_counts[UpdateStatus::kSkippedRepeated], mag_rows / 5);
+}
+
+TEST(CalibrateLog, RealMagnetOnTheBoardTrial34) {
+  // Magnet attached from 44.5 s to 46 s (field changing), removed at ~99.5 s.
+  const SensorLog log = test::slice(
+      read_log_csv(test::test_data("broad34_attached_magnet_40-100s.csv")), 46.0, 99.5);
+  CalibrationOptions o;
+  o.config.ekf.field_strength = 44.3;
+  const CalibrationResult r = calibrate_log(log, o);
+  ASSERT_TRUE(r.usable) << r.message;
+  // Core issue target: RMS of |Bc| − 44.3 µT below 1.5 µT (measured 0.84).
+  EXPECT_LT(r.rms_after, 1.5);
+  EXPECT_GT(r.rms_before, 5.0);
+  // Hard iron ≈ 13.7 µT (shared/data/README.md).
+  EXPECT_NEAR(r.V.norm(), 14.0, 1.5);
+}
+
+TEST(CalibrateLog, BadRowsAreCountedAndDoNotPoisonTheEstimate) {
+  SimConfig c;
+  c.duration = 30.0;
+  SensorLog log = to_sensor_log(simulate(c));
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  log.mag[500] = Vec3d(nan, 0, 0);
+  log.mag[501] = Vec3d(0, inf, 0);
+  log.gyr[700] = Vec3d(nan, nan, nan);
+  log.acc[900] = Vec3d(0, 0, 0.01);  // free fall
+  log.t[1200] = log.t[1199];         // duplicate stamp
+  log.t[1500] = 3.0;                 // time going backwards
+  const CalibrationResult r = calibrate_log(log, CalibrationOptions());
+  ASSERT_TRUE(r.usable) << r.message;
+  EXPECT_EQ(r.mag_status[500], UpdateStatus::kSkippedNonFinite);
+  EXPECT_EQ(r.mag_status[501], UpdateStatus::kSkippedNonFinite);
+  EXPECT_EQ(r.imu_status[700], UpdateStatus::kSkippedNonFinite);
+  EXPECT_EQ(r.imu_status[900], UpdateStatus::kUsedGyroOnly);
+  EXPECT_EQ(r.mag_status[1200], UpdateStatus::kSkippedTimeNotIncreasing);
+  EXPECT_EQ(r.imu_status[1500], UpdateStatus::kSkippedTimeNotIncreasing);
+  EXPECT_EQ(r.mag_counts.total(), log.size());
+  EXPECT_TRUE(r.W.allFinite() && r.V.allFinite());
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (r.has_cal[i]) {
+      ASSERT_TRUE(r.cal[i].allFinite()) << "row " << i;
+    }
+  }
+  // Long gap: the filter re-initialises and the EKF re-opens Bc.
+  SensorLog gap = to_sensor_log(simulate(c));
+  for (std::size_t i = 1500; i < gap.size(); ++i) gap.t[i] += 10.0;
+  const CalibrationResult g = calibrate_log(gap, CalibrationOptions());
+  EXPECT_EQ(g.imu_counts[UpdateStatus::kGapReinitialized], 1u);
+  EXPECT_TRUE(g.usable) << g.message;
+}
+
+TEST(CalibrateLog, NoImuMeansNoEkfButAClearMessage) {
+  SensorLog log;
+  const Vec3d m(10, 20, 30);
+  for (int i = 0; i < 100; ++i) log.push_back(0.01 * i, nullptr, nullptr, &m);
+  const CalibrationResult r = calibrate_log(log, CalibrationOptions());
+  EXPECT_FALSE(r.usable);
+  EXPECT_THAT(r.message, ::testing::HasSubstr("no magnetometer sample entered the EKF"));
+  SensorLog broken = log;
+  broken.gyr.pop_back();
+  EXPECT_THROW(calibrate_log(broken, CalibrationOptions()), std::invalid_argument);
+  EXPECT_THROW(method_from_name("kalman"), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace ironcal

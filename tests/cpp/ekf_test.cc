@@ -1,0 +1,289 @@
+#include "ironcal/ekf.h"
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <iostream>
+#include <limits>
+#include <new>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "ironcal/calibrate.h"
+#include "ironcal/rotation.h"
+#include "ironcal/simulator.h"
+#include "test_util.h"
+
+// Counting allocator: proves the per-sample update path allocates nothing.
+// GCC pairs the inlined library new with this free() and warns; the pair is
+// malloc/free throughout, so the warning does not apply.
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+namespace {
+std::atomic<long> g_allocations{0};
+}
+void* operator new(std::size_t n) {
+  ++g_allocations;
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+
+namespace ironcal {
+namespace {
+
+using test::RelativelyNear;
+
+SimLog sim(Motion m, double duration, std::uint32_t seed = 1) {
+  SimConfig c;
+  c.motion = m;
+  c.duration = duration;
+  c.seed = seed;
+  return simulate(c);
+}
+
+CalibrationResult run(const SimLog& s, Method m, std::optional<double> F = std::nullopt) {
+  CalibrationOptions o;
+  o.method = m;
+  o.config.ekf.field_strength = F;
+  return calibrate_log(to_sensor_log(s), o);
+}
+
+// Truth W in the det W = 1 gauge the EKF reports by default.
+Mat3d unit_det(const Mat3d& W) { return W / std::cbrt(W.determinant()); }
+
+TEST(MagEkf, RecoversWAndVFromFigure8) {
+  const SimLog s = sim(Motion::kFigure8, 60.0);
+  const CalibrationResult r = run(s, Method::kEkf);
+  ASSERT_TRUE(r.usable) << r.message;
+  // 6000 readings of σm = 0.84 µT over the whole sphere: the batch bound on V
+  // is ~0.025 µT per axis (Python scipy check); the EKF, whose dR carries
+  // the filter's tilt corrections, is within 0.1 µT (measured 0.03–0.08 over
+  // seeds 1–3). 0.2 µT and 0.01 in W leave room and still fail a wrong gauge,
+  // a missing soft iron or a lagged dR.
+  EXPECT_LT((r.V - s.V).norm(), 0.2);
+  EXPECT_LT((r.W - unit_det(s.W)).cwiseAbs().maxCoeff(), 0.01);
+  EXPECT_TRUE(r.undetermined.empty());
+  // Calibrated |Bc| spread is the sensor noise: σm/√1 per sample ≈ 0.84 µT RMS.
+  EXPECT_LT(r.rms_after, 1.0);
+  EXPECT_GT(r.rms_before, 20.0);
+}
+
+TEST(MagEkf, RecoversWAndVFromPhoneCallWhereEllipsoidFitFails) {
+  const SimLog s = sim(Motion::kPhoneCall, 60.0);
+  const CalibrationResult ekf = run(s, Method::kEkf, 52.6);
+  const CalibrationResult ell = run(s, Method::kEllipsoid, 52.6);
+  ASSERT_TRUE(ekf.usable) << ekf.message;
+  // Limited rotation: the batch σ of V is ~0.2 µT per axis; the filter-fed
+  // EKF measured 0.3–0.95 µT over seeds 1–3, so 1.5 µT (the core issue's
+  // real-data target) with W within 0.03.
+  EXPECT_LT((ekf.V - s.V).norm(), 1.5);
+  EXPECT_LT((ekf.W - s.W).cwiseAbs().maxCoeff(), 0.03);
+  // The ellipsoid fit sees a patch of the sphere and lands far off (measured: 30 µT).
+  const double ell_err = ell.usable ? (ell.V - s.V).norm() : INFINITY;
+  EXPECT_GT(ell_err, 5.0 * (ekf.V - s.V).norm());
+}
+
+TEST(MagEkf, CovarianceIsConsistentWhenDeltaRIsExact) {
+  // With dR from the noise-free truth the EKF's only error source is the
+  // modelled magnetometer noise, so the normalised error of V (3 dof) over
+  // seeds must follow χ²(3): the mean NEES of 8 runs lies in [0.8, 5.2]
+  // (χ²(24)/8, 99.9 % interval, rounded outwards).
+  double nees = 0.0;
+  const int runs = 8;
+  for (int seed = 1; seed <= runs; ++seed) {
+    const SimLog s = sim(Motion::kFigure8, 30.0, static_cast<std::uint32_t>(seed));
+    MagEkf ekf;
+    for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
+      if (j > 0) {
+        ekf.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 1.0 / 100.0);
+      }
+      ekf.update(s.mag[j]);
+    }
+    const Vec3d e = ekf.V() - s.V;
+    const Mat3d P_V = ekf.P().block<3, 3>(kIdxV, kIdxV);
+    nees += e.dot(P_V.ldlt().solve(e));
+  }
+  nees /= runs;
+  EXPECT_GT(nees, 0.8);
+  EXPECT_LT(nees, 5.2);
+}
+
+TEST(MagEkf, GaugesHoldOnOutput) {
+  const SimLog s = sim(Motion::kFigure8, 20.0);
+  const CalibrationResult det = run(s, Method::kEkf);
+  EXPECT_EQ(det.gauge, Gauge::kUnitDeterminant);
+  EXPECT_NEAR(det.W.determinant(), 1.0, 1e-12);
+  const CalibrationResult fs = run(s, Method::kEkf, 52.6);
+  EXPECT_EQ(fs.gauge, Gauge::kFieldStrength);
+  EXPECT_DOUBLE_EQ(fs.field_strength, 52.6);
+  // W differs between gauges by a scale only; V is the same in every gauge.
+  const double scale = fs.W(0, 0) / det.W(0, 0);
+  EXPECT_THAT(fs.W, RelativelyNear(Mat3d(scale * det.W), 1e-9));
+  EXPECT_THAT(fs.V, RelativelyNear(det.V, 1e-9));
+}
+
+TEST(ApplyGauge, CovarianceMapsThroughTheJacobianOfTheRescaling) {
+  StateVec x;
+  x << 10, 20, -40, 1.1, 0.9, 1.05, 0.02, -0.03, 0.01, 5, 6, 7;
+  for (bool fs : {false, true}) {
+    EkfConfig c;
+    if (fs) c.field_strength = 50.0;
+    const StateCov I = StateCov::Identity();
+    StateCov J;
+    for (int k = 0; k < kStateDim; ++k) {
+      StateVec a = x, b = x;
+      a[k] += 1e-6;
+      b[k] -= 1e-6;
+      J.col(k) = (apply_gauge(a, I, c).x - apply_gauge(b, I, c).x) / 2e-6;
+    }
+    // Central difference of a smooth map: truncation ~h², round-off ~ε/h ≈ 1e-10.
+    EXPECT_THAT(apply_gauge(x, I, c).P, RelativelyNear(StateCov(J * J.transpose()), 1e-7));
+    const GaugedEstimate g = apply_gauge(x, I, c);
+    if (fs) {
+      EXPECT_NEAR(g.x.segment<3>(kIdxBc).norm(), 50.0, 1e-12);
+    } else {
+      EXPECT_NEAR(soft_iron_matrix(g.x.data() + kIdxW).determinant(), 1.0, 1e-12);
+    }
+  }
+}
+
+TEST(MagEkf, GyroOnlyEkfDriftsMoreUnderGyroBias) {
+  // The paper's stability experiment: calibrate while moving, then rest for
+  // 10 minutes with an added gyro bias of 0.5 °/s on every axis. Drift is
+  // the largest change, over the rest, of the calibration applied to one
+  // fixed noise-free reading (the sensor noise would otherwise dominate:
+  // ~5.8 µT max over 60 000 noisy samples).
+  SimConfig c;
+  c.motion = Motion::kFigure8;
+  c.duration = 60.0;
+  c.rest_after = 600.0;
+  c.gyro_bias = Vec3d::Constant(0.5 * M_PI / 180.0);
+  const SimLog s = simulate(c);
+  const Vec3d Bp_fixed = s.W * s.Bc.back() + s.V;
+  auto drift = [&](bool use_accelerometer) {
+    CalibratorConfig cfg;
+    cfg.filter.use_accelerometer = use_accelerometer;
+    Calibrator cal(cfg);
+    std::size_t j = 0;
+    Vec3d first = Vec3d::Zero();
+    double d = 0.0;
+    for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
+      cal.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+      for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) {
+        cal.update_mag(s.t_mag[j], s.mag[j]);
+        if (s.t_mag[j] < 62.0) continue;
+        const Vec3d out = cal.ekf().calibrate(Bp_fixed);
+        if (d == 0.0 && first.isZero()) first = out;
+        d = std::max(d, (out - first).norm());
+      }
+    }
+    return d;
+  };
+  const double d_filter = drift(true);
+  const double d_gyro = drift(false);
+  std::cout << "drift over 10 min rest, 0.5 deg/s bias: filter-fed " << d_filter
+            << " uT, gyro-only " << d_gyro << " uT\n";
+  // Paper: 4.12 µT (filter-fed) vs 11.10 µT (gyro only), sensor noise included.
+  EXPECT_LT(d_filter, 1.0) << "gyro-only drift " << d_gyro;
+  EXPECT_GT(d_gyro, 2.0 * d_filter) << "filter-fed drift " << d_filter;
+}
+
+TEST(MagEkf, NonFiniteInputLeavesStateUntouched) {
+  const SimLog s = sim(Motion::kFigure8, 5.0);
+  MagEkf ekf;
+  for (std::size_t j = 0; j < 100; ++j) {
+    if (j > 0) ekf.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
+    ekf.update(s.mag[j]);
+  }
+  const EkfState before = ekf.state();
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(ekf.update(Vec3d(nan, 1, 2)), UpdateStatus::kSkippedNonFinite);
+  EXPECT_FALSE(ekf.predict(Mat3d::Constant(nan), 0.01));
+  EXPECT_FALSE(ekf.predict(Mat3d::Identity(), -1.0));
+  EXPECT_FALSE(ekf.predict(Mat3d::Identity(), 0.01, nan));
+  EXPECT_EQ(ekf.state().x, before.x);
+  EXPECT_EQ(ekf.state().P, before.P);
+  EXPECT_EQ(ekf.stats()[UpdateStatus::kSkippedNonFinite], 1u);
+}
+
+TEST(MagEkf, StateSaveRestoreReproducesTheRun) {
+  const SimLog s = sim(Motion::kPhoneCall, 10.0);
+  MagEkf a;
+  std::size_t j = 0;
+  for (; j < 500; ++j) {
+    if (j > 0) a.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
+    a.update(s.mag[j]);
+  }
+  ASSERT_FALSE(a.state().in_init_window);
+  const EkfState saved = a.state();
+  MagEkf b;
+  b.set_state(saved);
+  for (std::size_t k = j; k < s.t_mag.size(); ++k) {
+    const Mat3d dR = MahonyFilter::delta_R(s.q_es_mag[k - 1], s.q_es_mag[k]);
+    a.predict(dR, 0.01);
+    b.predict(dR, 0.01);
+    a.update(s.mag[k]);
+    b.update(s.mag[k]);
+  }
+  EXPECT_EQ(a.state().x, b.state().x);
+  EXPECT_EQ(a.state().P, b.state().P);
+}
+
+TEST(MagEkf, ChiSquareGateRejectsADisturbance) {
+  const SimLog s = sim(Motion::kFigure8, 30.0);
+  EkfConfig c;
+  c.chi2_gate = 16.27;  // χ²(3) 99.9 %
+  MagEkf ekf(c);
+  int gated = 0;
+  for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
+    if (j > 0) ekf.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
+    Vec3d Bp = s.mag[j];
+    const bool disturbed = s.t_mag[j] > 20.0 && s.t_mag[j] < 22.0;
+    if (disturbed) Bp += Vec3d(30, 0, 0);  // a magnet passing by
+    if (ekf.update(Bp) == UpdateStatus::kGatedDisturbance && disturbed) ++gated;
+  }
+  EXPECT_GT(gated, 190);  // of 200 disturbed readings
+  EXPECT_LT((ekf.V() - s.V).norm(), 0.2);
+}
+
+TEST(MagEkf, UpdateAndPredictDoNotAllocate) {
+  const SimLog s = sim(Motion::kFigure8, 20.0);
+  MagEkf ekf;
+  std::size_t j = 0;
+  for (; j < s.t_mag.size() && (j < 10 || ekf.state().in_init_window); ++j) {
+    if (j > 0) ekf.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
+    ekf.update(s.mag[j]);
+  }
+  ASSERT_LT(j, s.t_mag.size());
+  std::vector<Mat3d> dR;
+  dR.reserve(s.t_mag.size());
+  for (std::size_t k = j; k < s.t_mag.size(); ++k) {
+    dR.push_back(MahonyFilter::delta_R(s.q_es_mag[k - 1], s.q_es_mag[k]));
+  }
+  const long before = g_allocations.load();
+  for (std::size_t k = j; k < s.t_mag.size(); ++k) {
+    ekf.predict(dR[k - j], 0.01);
+    ekf.update(s.mag[k]);
+    (void)ekf.calibrate(s.mag[k]);
+  }
+  EXPECT_EQ(g_allocations.load() - before, 0);
+}
+
+TEST(EkfConfig, ValidateNamesFieldAndValue) {
+  EkfConfig c;
+  c.sigma_m = -1.0;
+  EXPECT_THAT([&] { c.validate(); },
+              ::testing::ThrowsMessage<std::invalid_argument>(
+                  ::testing::HasSubstr("EkfConfig.sigma_m must be > 0 (got -1")));
+  EkfConfig d;
+  d.field_strength = 0.0;
+  EXPECT_THROW(MagEkf{d}, std::invalid_argument);
+  EkfConfig e;
+  e.w0.setZero();
+  EXPECT_THROW(e.validate(), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace ironcal

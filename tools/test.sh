@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The whole test suite: set up, build (warnings as errors), run every test.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+"$root/tools/setup.sh"
+"$root/tools/build.sh"
+cd "$root/build"
+ctest --output-on-failure -j "$(nproc)"
