@@ -125,6 +125,7 @@ void SimConfig::validate() const {
   req(std::isfinite(rest_after) && rest_after >= 0.0, "rest_after must be >= 0");
   req(std::isfinite(imu_rate) && imu_rate > 0.0, "imu_rate must be > 0");
   req(std::isfinite(mag_rate) && mag_rate > 0.0, "mag_rate must be > 0");
+  req(std::isfinite(mag_delay) && std::abs(mag_delay) < 1.0, "mag_delay must be within ±1 s");
   req((duration + rest_after) * (imu_rate + mag_rate) < 5e8, "duration × rates is too large (> 5e8 samples)");
   req(std::isfinite(gyro_noise) && gyro_noise >= 0.0, "gyro_noise must be >= 0");
   req(gyro_bias.allFinite(), "gyro_bias must be finite");
@@ -171,7 +172,7 @@ SimLog simulate(const SimConfig& c) {
   const auto n_mag = static_cast<std::size_t>(std::floor(T * c.mag_rate)) + 1;
   for (std::size_t j = 0; j < n_mag; ++j) {
     const double t = static_cast<double>(j) / c.mag_rate;
-    const Eigen::Quaterniond q = motion_attitude(c.motion, t, c.duration);
+    const Eigen::Quaterniond q = motion_attitude(c.motion, t - c.mag_delay, c.duration);
     const Vec3d Bc = q.conjugate() * log.m_e;
     log.t_mag.push_back(t);
     log.q_es_mag.push_back(q);

@@ -102,6 +102,43 @@ TEST(CalibrateLog, RealMagnetOnTheBoardTrial34) {
   EXPECT_NEAR(r.V.norm(), 14.0, 1.5);
 }
 
+TEST(CalibrateLog, EstimatesTheMagnetometerTimeOffset) {
+  SimConfig c;
+  c.duration = 40.0;
+  c.mag_delay = 0.01;
+  CalibrationOptions o;
+  o.estimate_time_offset = true;
+  const CalibrationResult r = calibrate_log(to_sensor_log(simulate(c)), o);
+  // Candidates are 2.5 ms apart; the true 10 ms is one of them.
+  EXPECT_NEAR(r.mag_time_offset, 0.01, 0.0025 + 1e-12);
+  EXPECT_EQ(r.time_offset_scores.size(), o.time_offset_candidates.size());
+  // Real log: BROAD's magnetometer lags by about 12.5 ms in every trial
+  // (measured on the full trials 02, 07, 11, 30, 34); 10 ms on this piece.
+  const CalibrationResult b = calibrate_log(
+      test::distort(broad02(), paper_table2_W(), paper_table2_V()), o);
+  EXPECT_GE(b.mag_time_offset, 0.0075);
+  EXPECT_LE(b.mag_time_offset, 0.015);
+}
+
+TEST(CalibrateLog, DoesNoHarmOnTrial11WithLittleRotation) {
+  // Trial 11 barely rotates and translates through the lab: the EKF's
+  // estimate on this piece makes |Bc| spread 1.76 µT against the raw 0.86,
+  // so the prior is returned; an ellipsoid fit fails badly.
+  const SensorLog log = read_log_csv(test::test_data("broad11_slow_translation_40-70s.csv"));
+  CalibrationOptions o;
+  o.config.ekf.field_strength = 44.3;
+  const CalibrationResult r = calibrate_log(log, o);
+  EXPECT_TRUE(r.fell_back_to_prior);
+  EXPECT_THAT(r.message, ::testing::HasSubstr("do not support it"));
+  ASSERT_TRUE(r.world_rms_angle_after && r.world_rms_angle_raw);
+  EXPECT_LE(*r.world_rms_angle_after, *r.world_rms_angle_raw + 0.5 * kDeg);
+  EXPECT_LE(r.rms_after, r.rms_before + 0.1);
+  o.method = Method::kEllipsoid;
+  const CalibrationResult e = calibrate_log(log, o);
+  EXPECT_FALSE(e.fell_back_to_prior);
+  EXPECT_GT(e.rms_after, 5.0 * r.rms_after);
+}
+
 TEST(CalibrateLog, BadRowsAreCountedAndDoNotPoisonTheEstimate) {
   SimConfig c;
   c.duration = 30.0;

@@ -39,6 +39,7 @@ struct SimConfig {
   double rest_after = 0.0;       // s at rest afterwards, at the motion's last attitude
   double imu_rate = 100.0;       // Hz (paper: 100 Hz)
   double mag_rate = 100.0;       // Hz
+  double mag_delay = 0.0;        // s; the reading stamped t was taken at t − mag_delay
   double gyro_noise = 0.001;     // rad/s/√Hz white noise density (0.06 °/s/√Hz, phone-grade)
   Vec3d gyro_bias = Vec3d::Zero();  // rad/s, constant
   double gyro_bias_walk = 0.0;   // rad/s/√s, bias random walk
@@ -59,7 +60,7 @@ struct SimLog {
   std::vector<double> t_mag;
   std::vector<Vec3d> mag;                    // raw Bp
   std::vector<Vec3d> Bc;                     // truth R_esᵀ·m_e at magnetometer times
-  std::vector<Eigen::Quaterniond> q_es_mag;  // truth at magnetometer times
+  std::vector<Eigen::Quaterniond> q_es_mag;  // truth when each reading was taken (t − mag_delay)
   std::vector<Vec3d> gyro_bias;              // truth at IMU times
   Mat3d W;
   Vec3d V;
