@@ -117,8 +117,10 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
   if (r.sigma_V) {
     std::cout << "  (1-sigma " << (*r.sigma_V)[0] << ", " << (*r.sigma_V)[1] << ", " << (*r.sigma_V)[2] << ")";
   }
-  std::cout << "\n  magnetometer time offset " << r.mag_time_offset * 1000.0 << " ms"
-            << (r.time_offset_scores.empty() ? " (given)" : " (estimated)");
+  if (r.method != Method::kEllipsoid) {
+    std::cout << "\n  magnetometer time offset " << r.mag_time_offset * 1000.0 << " ms"
+              << (r.time_offset_scores.empty() ? " (given)" : " (estimated)");
+  }
   std::cout << "\n  field strength " << r.field_strength << " uT, gauge " << gauge_name(r.gauge) << "\n";
   std::cout << "  magnetometer samples used " << r.samples_used() << ", skipped " << r.samples_skipped();
   const char* reasons[] = {"skipped_repeated", "skipped_non_finite", "skipped_time_not_increasing",
