@@ -14,6 +14,7 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+include(GNUInstallDirs)  # before the targets: their INSTALL_INTERFACE uses it
 
 set(IRONCAL_WARNINGS -Wall -Wextra -Wpedantic)
 if(IRONCAL_WERROR)
@@ -59,7 +60,6 @@ if(IRONCAL_BUILD_TOOLS)
 endif()
 
 # ---- install and export: find_package(ironcal) -> ironcal::core -------------
-include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 install(TARGETS ironcal_core EXPORT ironcalTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
