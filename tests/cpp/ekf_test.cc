@@ -190,6 +190,46 @@ TEST(MagEkf, GyroOnlyEkfDriftsMoreUnderGyroBias) {
   EXPECT_GT(d_gyro, 2.0 * d_filter) << "filter-fed drift " << d_filter;
 }
 
+TEST(MagEkf, MagnetometerAtAnotherRateThanTheImu) {
+  // 200 Hz IMU, 37 Hz magnetometer: most readings fall between IMU samples,
+  // and the Calibrator extrapolates the attitude to each of them.
+  SimConfig c;
+  c.duration = 60.0;
+  c.imu_rate = 200.0;
+  c.mag_rate = 37.0;
+  const SimLog s = simulate(c);
+  const SensorLog log = to_sensor_log(s);
+  std::size_t mag_only_rows = 0;
+  for (std::size_t i = 0; i < log.size(); ++i) mag_only_rows += log.has_mag[i] && !log.has_imu[i];
+  ASSERT_GT(mag_only_rows, s.t_mag.size() / 2);
+  const CalibrationResult r = calibrate_log(log, CalibrationOptions());
+  EXPECT_EQ(r.mag_counts[UpdateStatus::kUsed] + r.mag_counts[UpdateStatus::kInitialized] +
+                r.mag_counts[UpdateStatus::kSkippedNotInitialized],
+            s.t_mag.size());
+  // 2200 readings over the sphere: like the 100 Hz figure-8 case, within 0.3 µT.
+  EXPECT_LT((r.V - s.V).norm(), 0.3);
+}
+
+TEST(MagEkf, RandomWalkOfWAndVOpensTheirCovariance) {
+  EkfConfig c;
+  c.init_window.reset();
+  c.V_random_walk = 0.5;   // µT/√s
+  c.w_random_walk = 0.01;  // 1/√s
+  MagEkf ekf(c);
+  ekf.update(Vec3d(10, 20, 30));
+  const StateCov P0 = ekf.state().P;
+  ASSERT_TRUE(ekf.predict(Mat3d::Identity(), 4.0));
+  // Δt = 4 s: variance grows by q²·Δt = 1 µT² on each V, 4e-4 on each w.
+  EXPECT_NEAR(ekf.state().P(kIdxV, kIdxV) - P0(kIdxV, kIdxV), 1.0, 1e-9);
+  EXPECT_NEAR(ekf.state().P(kIdxW, kIdxW) - P0(kIdxW, kIdxW), 4e-4, 1e-12);
+  MagEkf off;  // default: no random walk, W and V rows untouched by predict
+  off.update(Vec3d(10, 20, 30));
+  const StateCov Q0 = off.state().P;
+  off.predict(Mat3d::Identity(), 4.0);
+  const bool unchanged = off.state().P.bottomRightCorner<9, 9>() == Q0.bottomRightCorner<9, 9>();
+  EXPECT_TRUE(unchanged);
+}
+
 TEST(MagEkf, NonFiniteInputLeavesStateUntouched) {
   const SimLog s = sim(Motion::kFigure8, 5.0);
   MagEkf ekf;
