@@ -11,15 +11,13 @@
 
 #include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
+#include "require.h"
 
 namespace ironcal {
 namespace {
 
 void require(bool ok, const char* field, double value, const char* rule) {
-  if (!ok) {
-    throw std::invalid_argument(std::string("EkfConfig.") + field + " must be " + rule +
-                                " (got " + std::to_string(value) + ")");
-  }
+  detail::require(ok, "EkfConfig", field, value, rule);
 }
 
 bool positive_finite(double v) { return std::isfinite(v) && v > 0.0; }

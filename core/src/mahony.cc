@@ -6,15 +6,13 @@
 #include <string>
 
 #include "ironcal/rotation.h"
+#include "require.h"
 
 namespace ironcal {
 namespace {
 
 void require(bool ok, const char* field, double value, const char* rule) {
-  if (!ok) {
-    throw std::invalid_argument(std::string("MahonyConfig.") + field + " must be " + rule +
-                                " (got " + std::to_string(value) + ")");
-  }
+  detail::require(ok, "MahonyConfig", field, value, rule);
 }
 
 }  // namespace
