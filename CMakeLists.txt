@@ -42,6 +42,22 @@ target_include_directories(ironcal_core PUBLIC
 target_link_libraries(ironcal_core PUBLIC Eigen3::Eigen)
 target_compile_options(ironcal_core PRIVATE ${IRONCAL_WARNINGS})
 
+# ---- ironcal::smoother: Ceres ------------------------------------------------
+find_package(Ceres 2.0 REQUIRED)
+add_library(ironcal_smoother
+  smoother/src/batch.cc
+  smoother/src/keyframes.cc
+  smoother/src/problem.cc
+  smoother/src/window.cc
+)
+add_library(ironcal::smoother ALIAS ironcal_smoother)
+set_target_properties(ironcal_smoother PROPERTIES EXPORT_NAME smoother OUTPUT_NAME ironcal_smoother)
+target_include_directories(ironcal_smoother PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/smoother/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(ironcal_smoother PUBLIC ironcal_core Ceres::ceres)
+target_compile_options(ironcal_smoother PRIVATE ${IRONCAL_WARNINGS})
+
 # ---- tools: log I/O library and the ironcal command ------------------------
 if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS)
   add_library(ironcal_io tools/io/log_csv.cc tools/io/json.cc)
@@ -55,16 +71,16 @@ if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS)
 endif()
 if(IRONCAL_BUILD_TOOLS)
   add_executable(ironcal tools/ironcal_main.cc)
-  target_link_libraries(ironcal PRIVATE ironcal_io)
+  target_link_libraries(ironcal PRIVATE ironcal_io ironcal_smoother)
   target_compile_options(ironcal PRIVATE ${IRONCAL_WARNINGS})
 endif()
 
 # ---- install and export: find_package(ironcal) -> ironcal::core -------------
 include(CMakePackageConfigHelpers)
-install(TARGETS ironcal_core EXPORT ironcalTargets
+install(TARGETS ironcal_core ironcal_smoother EXPORT ironcalTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
-install(DIRECTORY core/include/ironcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY core/include/ironcal smoother/include/ironcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 if(IRONCAL_BUILD_TOOLS)
   install(TARGETS ironcal_io EXPORT ironcalTargets
     ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}

@@ -19,6 +19,14 @@ if(Ceres_FOUND)
   target_compile_definitions(residuals_test PRIVATE IRONCAL_HAVE_CERES_JET=1)
 endif()
 
+add_executable(smoother_test cpp/smoother_test.cc)
+target_link_libraries(smoother_test PRIVATE ironcal_io ironcal_smoother GTest::gtest GTest::gmock GTest::gtest_main)
+target_include_directories(smoother_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
+target_compile_options(smoother_test PRIVATE ${IRONCAL_WARNINGS})
+target_compile_definitions(smoother_test PRIVATE
+  IRONCAL_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data" IRONCAL_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+gtest_discover_tests(smoother_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
 # Install into a scratch prefix, then configure, build and run a tiny
 # consumer project against it with find_package(ironcal).
 add_test(NAME InstallConsumer

@@ -22,6 +22,7 @@
 #include "ironcal/json.h"
 #include "ironcal/log_csv.h"
 #include "ironcal/simulator.h"
+#include "ironcal/smoother/smoother.h"
 
 namespace {
 
@@ -35,9 +36,10 @@ struct UsageError : std::runtime_error {
 
 const char* kUsage =
     "usage:\n"
-    "  ironcal calibrate LOG.csv [--method ekf|gyro-ekf|ellipsoid] [--field-strength UT]\n"
+    "  ironcal calibrate LOG.csv [--method ekf|gyro-ekf|ellipsoid|smoother|batch] [--field-strength UT]\n"
     "                    [--mag-time-offset S|auto (default)] [--t-start S] [--t-end S]\n"
-    "                    [--kp-scale K] [--sigma-m UT]\n"
+    "                    [--kp-scale K] [--sigma-m UT] [--keyframe-rate HZ] [--window S]\n"
+    "                    [--reference-attitude hold]   (batch: attitudes held at the log's reference)\n"
     "                    [--json OUT.json] [--output CALIBRATED.csv]\n"
     "  ironcal distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]\n"
     "  ironcal simulate OUT.csv [--motion figure8|phone_call|walking|shaking|static]\n"
@@ -118,8 +120,19 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
     std::cout << "  (1-sigma " << (*r.sigma_V)[0] << ", " << (*r.sigma_V)[1] << ", " << (*r.sigma_V)[2] << ")";
   }
   if (r.method != Method::kEllipsoid) {
+    const bool estimated = !r.time_offset_scores.empty() || r.sigma_mag_time_offset.has_value();
     std::cout << "\n  magnetometer time offset " << r.mag_time_offset * 1000.0 << " ms"
-              << (r.time_offset_scores.empty() ? " (given)" : " (estimated)");
+              << (estimated ? " (estimated)" : " (given)");
+  }
+  if (r.gyro_bias) {
+    std::cout << "\n  gyro bias [" << (*r.gyro_bias)[0] * 57.29578 << ", " << (*r.gyro_bias)[1] * 57.29578
+              << ", " << (*r.gyro_bias)[2] * 57.29578 << "] deg/s";
+  }
+  if (r.sigma_mag_time_offset) std::cout << "; time offset 1-sigma " << *r.sigma_mag_time_offset * 1000.0 << " ms";
+  if (r.solver) {
+    std::cout << "\n  solver: " << r.solver->keyframes << " keyframes, " << r.solver->iterations
+              << " iterations, cost " << r.solver->initial_cost << " -> " << r.solver->final_cost << ", "
+              << r.solver->time_s << " s" << (r.solver->converged ? "" : " (not converged)");
   }
   std::cout << "\n  field strength " << r.field_strength << " uT, gauge " << gauge_name(r.gauge) << "\n";
   std::cout << "  magnetometer samples used " << r.samples_used() << ", skipped " << r.samples_skipped();
@@ -166,7 +179,7 @@ void write_output_csv(const std::string& path, const SensorLog& log, const Calib
 int cmd_calibrate(int argc, char** argv) {
   const Args a = parse_args(argc, argv, 2,
                             {"method", "field-strength", "json", "output", "mag-time-offset", "t-start", "t-end",
-                             "kp-scale", "sigma-m"});
+                             "kp-scale", "sigma-m", "keyframe-rate", "window", "reference-attitude"});
   if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
   CalibrationOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
@@ -187,7 +200,26 @@ int cmd_calibrate(int argc, char** argv) {
     log = slice(log, a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY,
                 a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY);
   }
-  const CalibrationResult r = calibrate_log(log, opt);
+  CalibrationResult r;
+  if (opt.method == Method::kBatch || opt.method == Method::kSmoother) {
+    smoother::SmootherConfig sc;
+    // A given offset is held; "auto" (the default) estimates it in the solver.
+    sc.estimate_time_offset = opt.estimate_time_offset;
+    sc.progress = opt.method == Method::kBatch && log.size() > 200000;
+    if (a.has("keyframe-rate")) sc.keyframe_rate = to_double("keyframe-rate", a.get("keyframe-rate"));
+    if (a.has("window")) sc.window_length = to_double("window", a.get("window"));
+    if (a.has("reference-attitude")) {
+      if (opt.method != Method::kBatch || a.get("reference-attitude") != "hold") {
+        throw UsageError("--reference-attitude hold goes with --method batch");
+      }
+      r = smoother::calibrate_log_batch(log, opt, sc, /*fix_attitude_to_reference=*/true).result;
+    } else {
+      r = opt.method == Method::kBatch ? smoother::calibrate_log_batch(log, opt, sc).result
+                                       : smoother::calibrate_log_window(log, opt, sc).result;
+    }
+  } else {
+    r = calibrate_log(log, opt);
+  }
   print_summary(r, a.pos[0]);
   if (a.has("json")) {
     std::ofstream out(a.get("json"));

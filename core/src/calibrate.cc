@@ -130,51 +130,130 @@ const char* method_name(Method m) {
     case Method::kEkf: return "ekf";
     case Method::kGyroEkf: return "gyro-ekf";
     case Method::kEllipsoid: return "ellipsoid";
+    case Method::kSmoother: return "smoother";
+    case Method::kBatch: return "batch";
   }
   return "unknown";
 }
 
 Method method_from_name(const std::string& name) {
-  for (Method m : {Method::kEkf, Method::kGyroEkf, Method::kEllipsoid}) {
+  for (Method m : {Method::kEkf, Method::kGyroEkf, Method::kEllipsoid, Method::kSmoother, Method::kBatch}) {
     if (name == method_name(m)) return m;
   }
-  throw std::invalid_argument("unknown method '" + name + "' (expected ekf, gyro-ekf or ellipsoid)");
+  throw std::invalid_argument("unknown method '" + name +
+                              "' (expected ekf, gyro-ekf, ellipsoid, smoother or batch)");
+}
+
+CalibrationResult new_result(const SensorLog& log, Method method,
+                             const std::optional<double>& field_strength) {
+  const std::size_t n = log.size();
+  CalibrationResult r;
+  r.method = method;
+  r.cal.assign(n, Vec3d::Zero());
+  r.has_cal.assign(n, 0);
+  r.mag_status.assign(n, UpdateStatus::kAbsent);
+  r.imu_status.assign(n, UpdateStatus::kAbsent);
+  r.gauge = field_strength ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
+  return r;
+}
+
+void finish_result(const SensorLog& log, const CalibrationOptions& options, CalibrationResult* rp) {
+  CalibrationResult& r = *rp;
+  const std::optional<double> F_given = options.config.ekf.field_strength;
+  // Distinct readings (screened) used for the metrics, with their row.
+  std::vector<std::size_t> rows;
+  std::vector<Vec3d> Bp;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    const UpdateStatus s = r.mag_status[i];
+    if (log.has_mag[i] && s != UpdateStatus::kAbsent && s != UpdateStatus::kSkippedNonFinite &&
+        s != UpdateStatus::kSkippedTimeNotIncreasing && s != UpdateStatus::kSkippedRepeated) {
+      rows.push_back(i);
+      Bp.push_back(log.mag[i]);
+    }
+  }
+  // Field strength of a calibration: given, or the mean |Bc| (det W = 1 gauge).
+  auto sphere_rms = [&](const Mat3d& W, const Vec3d& V, double* F_out) {
+    const std::vector<Vec3d> Bc = apply_calibration(W, V, Bp);
+    double F = F_given ? *F_given : 0.0;
+    if (!F_given && !Bc.empty()) {
+      for (const auto& b : Bc) F += b.norm();
+      F /= static_cast<double>(Bc.size());
+    }
+    if (F_out) *F_out = F;
+    return distance_stats(Bc, F).rms;
+  };
+  r.rms_after = sphere_rms(r.W, r.V, &r.field_strength);
+  r.rms_before = distance_stats(Bp, r.field_strength).rms;
+  {
+    const EkfConfig& e = options.config.ekf;
+    const Mat3d W0 = soft_iron_matrix(e.w0.data());
+    const bool online = r.method != Method::kEllipsoid;
+    // The prior in the result's gauge: det W = 1, or scaled to the given field.
+    double F0;
+    const Mat3d W0g = F_given ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
+    r.rms_prior = sphere_rms(W0g, e.V0, &F0);
+    if (online && r.rms_after > 1.1 * r.rms_prior && r.rms_after > r.rms_prior + 0.1) {
+      r.fell_back_to_prior = true;
+      r.rejected_W = r.W;
+      r.rejected_V = r.V;
+      r.W = W0g;
+      r.V = e.V0;
+      r.field_strength = F0;
+      r.rms_after = r.rms_prior;
+    }
+  }
+  const std::vector<Vec3d> Bc = apply_calibration(r.W, r.V, Bp);
+
+  std::vector<Vec3d> raw_ref, cal_ref;
+  std::vector<Eigen::Quaterniond> q_ref;
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    if (!log.has_ref[rows[k]]) continue;
+    raw_ref.push_back(Bp[k]);
+    cal_ref.push_back(Bc[k]);
+    q_ref.push_back(log.ref_q_es[rows[k]]);
+  }
+  if (!q_ref.empty()) {
+    r.world_rms_angle_raw = world_field_stats(raw_ref, q_ref).rms_angle;
+    r.world_rms_angle_after = world_field_stats(cal_ref, q_ref).rms_angle;
+  }
+
+  std::string why;
+  r.usable = plausible_W(r.W, &why) && r.V.allFinite();
+  if (!r.usable) {
+    r.message = why;
+  } else if (r.fell_back_to_prior) {
+    r.message = "the estimate made |Bc| less constant than the prior (RMS " +
+                std::to_string(distance_stats(apply_calibration(*r.rejected_W, *r.rejected_V, Bp),
+                                              r.field_strength).rms) +
+                " vs " + std::to_string(r.rms_prior) +
+                " uT): the data do not support it; the prior W0, V0 is returned";
+  } else if (!r.undetermined.empty()) {
+    r.message = "the data did not determine:";
+    for (const auto& s : r.undetermined) r.message += " " + s;
+    r.message += " (their σ stayed above half the prior's; they remain near the prior)";
+  }
 }
 
 CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options) {
   log.validate();
   options.config.validate();
+  if (options.method == Method::kSmoother || options.method == Method::kBatch) {
+    throw std::invalid_argument(std::string("method '") + method_name(options.method) +
+                                "' is in ironcal::smoother (smoother::calibrate_log_batch / _window)");
+  }
   const std::size_t n = log.size();
-  CalibrationResult r;
-  r.method = options.method;
-  r.cal.assign(n, Vec3d::Zero());
-  r.has_cal.assign(n, 0);
-  r.mag_status.assign(n, UpdateStatus::kAbsent);
-  r.imu_status.assign(n, UpdateStatus::kAbsent);
   const std::optional<double> F_given = options.config.ekf.field_strength;
-  r.gauge = F_given ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
-
-  // Distinct readings (screened) used for the metrics, with their row.
-  std::vector<std::size_t> rows;
-  std::vector<Vec3d> Bp;
-  rows.reserve(n);
-  Bp.reserve(n);
-  auto keep_reading = [&](std::size_t i, UpdateStatus s) {
-    if (s != UpdateStatus::kSkippedNonFinite && s != UpdateStatus::kSkippedTimeNotIncreasing &&
-        s != UpdateStatus::kSkippedRepeated) {
-      rows.push_back(i);
-      Bp.push_back(log.mag[i]);
-    }
-  };
+  CalibrationResult r = new_result(log, options.method, F_given);
 
   if (options.method == Method::kEllipsoid) {
     MagScreen screen(options.config.skip_repeated_mag);
+    std::vector<Vec3d> Bp;
     for (std::size_t i = 0; i < n; ++i) {
       if (!log.has_mag[i]) continue;
       const UpdateStatus s = screen.screen(log.t[i], log.mag[i]);
       r.mag_status[i] = s;
       r.mag_counts.add(s);
-      keep_reading(i, s);
+      if (s == UpdateStatus::kUsed) Bp.push_back(log.mag[i]);
     }
     try {
       const EllipsoidFitResult fit = ellipsoid_fit(Bp, F_given);
@@ -220,13 +299,9 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       ekf = online_pass(log, cfg, &r, &score);
       r.mag_time_offset = cfg.mag_time_offset;
     }
-    for (std::size_t i = 0; i < n; ++i) {
-      if (log.has_mag[i]) keep_reading(i, r.mag_status[i]);
-    }
     if (!ekf) {
       r.usable = false;
-      r.message = "no magnetometer sample entered the EKF (" + std::to_string(Bp.size()) +
-                  " distinct readings; the attitude filter needs IMU samples first)";
+      r.message = "no magnetometer sample entered the EKF (the attitude filter needs IMU samples first)";
       return r;
     }
     r.W = ekf->W();
@@ -242,68 +317,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       }
     }
   }
-
-  // Field strength of a calibration: given, or the mean |Bc| (det W = 1 gauge).
-  auto sphere_rms = [&](const Mat3d& W, const Vec3d& V, double* F_out) {
-    const std::vector<Vec3d> Bc = apply_calibration(W, V, Bp);
-    double F = F_given ? *F_given : 0.0;
-    if (!F_given && !Bc.empty()) {
-      for (const auto& b : Bc) F += b.norm();
-      F /= static_cast<double>(Bc.size());
-    }
-    if (F_out) *F_out = F;
-    return distance_stats(Bc, F).rms;
-  };
-  r.rms_after = sphere_rms(r.W, r.V, &r.field_strength);
-  r.rms_before = distance_stats(Bp, r.field_strength).rms;
-  {
-    const EkfConfig& e = options.config.ekf;
-    const Mat3d W0 = soft_iron_matrix(e.w0.data());
-    const bool online = options.method != Method::kEllipsoid;
-    // The prior in the result's gauge: det W = 1, or scaled to the given field.
-    double F0;
-    const Mat3d W0g = F_given ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
-    r.rms_prior = sphere_rms(W0g, e.V0, &F0);
-    if (online && r.rms_after > 1.1 * r.rms_prior && r.rms_after > r.rms_prior + 0.1) {
-      r.fell_back_to_prior = true;
-      r.rejected_W = r.W;
-      r.rejected_V = r.V;
-      r.W = W0g;
-      r.V = e.V0;
-      r.field_strength = F0;
-      r.rms_after = r.rms_prior;
-    }
-  }
-  const std::vector<Vec3d> Bc = apply_calibration(r.W, r.V, Bp);
-
-  std::vector<Vec3d> raw_ref, cal_ref;
-  std::vector<Eigen::Quaterniond> q_ref;
-  for (std::size_t k = 0; k < rows.size(); ++k) {
-    if (!log.has_ref[rows[k]]) continue;
-    raw_ref.push_back(Bp[k]);
-    cal_ref.push_back(Bc[k]);
-    q_ref.push_back(log.ref_q_es[rows[k]]);
-  }
-  if (!q_ref.empty()) {
-    r.world_rms_angle_raw = world_field_stats(raw_ref, q_ref).rms_angle;
-    r.world_rms_angle_after = world_field_stats(cal_ref, q_ref).rms_angle;
-  }
-
-  std::string why;
-  r.usable = plausible_W(r.W, &why) && r.V.allFinite();
-  if (!r.usable) {
-    r.message = why;
-  } else if (r.fell_back_to_prior) {
-    r.message = "the estimate made |Bc| less constant than the prior (RMS " +
-                std::to_string(distance_stats(apply_calibration(*r.rejected_W, *r.rejected_V, Bp),
-                                              r.field_strength).rms) +
-                " vs " + std::to_string(r.rms_prior) +
-                " uT): the data do not support it; the prior W0, V0 is returned";
-  } else if (!r.undetermined.empty()) {
-    r.message = "the data did not determine:";
-    for (const auto& s : r.undetermined) r.message += " " + s;
-    r.message += " (their σ stayed above half the prior's; they remain near the prior)";
-  }
+  finish_result(log, options, &r);
   return r;
 }
 

@@ -389,6 +389,25 @@ double MagEkf::scale() const {
   return std::cbrt(std::max(det_w(state_.x.segment<6>(kIdxW)), 1e-300));
 }
 
+bool MagEkf::set_calibration(const Mat3d& W, const Vec3d& V, const Eigen::Matrix<double, 9, 9>& cov_wV) {
+  if (!state_.initialized || !W.allFinite() || !V.allFinite() || !cov_wV.allFinite()) return false;
+  if (Eigen::LLT<Eigen::Matrix<double, 9, 9>>(cov_wV).info() != Eigen::Success) return false;
+  const Eigen::FullPivLU<Mat3d> lu(W);
+  if (!lu.isInvertible()) return false;
+  StateVec& x = state_.x;
+  const Vec3d Bp_pred =
+      predict_raw(x.data() + kIdxW, x.data() + kIdxV, Vec3d(x.segment<3>(kIdxBc)));
+  x.segment<6>(kIdxW) = soft_iron_params(W);
+  x.segment<3>(kIdxV) = V;
+  x.segment<3>(kIdxBc) = lu.solve(Bp_pred - V);
+  state_.P.block<3, 9>(kIdxBc, kIdxW).setZero();
+  state_.P.block<9, 3>(kIdxW, kIdxBc).setZero();
+  state_.P.bottomRightCorner<9, 9>() = 0.5 * (cov_wV + cov_wV.transpose());
+  state_.in_init_window = false;
+  state_.reopen_Bc = false;
+  return true;
+}
+
 Mat3d MagEkf::W() const { return soft_iron_matrix(state_.x.data() + kIdxW) / scale(); }
 
 Vec3d MagEkf::Bc() const { return scale() * state_.x.segment<3>(kIdxBc); }

@@ -79,8 +79,8 @@ TEST(MagResidual, AttitudeFormMatchesBcForm) {
   const Vec3d Bp(10, -20, 5);
   Vec3d r1, r2;
   MagResidual{Bp, 2.0}(Bc.data(), w.data(), V.data(), r1.data());
-  const Eigen::Vector4d q_xyzw(q_es.x(), q_es.y(), q_es.z(), q_es.w());
-  MagAttitudeResidual{Bp, 2.0}(q_xyzw.data(), m_e.data(), w.data(), V.data(), r2.data());
+  const Eigen::Vector4d q_wxyz(q_es.w(), q_es.x(), q_es.y(), q_es.z());
+  MagAttitudeResidual{Bp, 2.0}(q_wxyz.data(), m_e.data(), w.data(), V.data(), r2.data());
   EXPECT_THAT(r2, RelativelyNear(r1, 1e-14));
 }
 

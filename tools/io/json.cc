@@ -85,6 +85,19 @@ void write_result_json(std::ostream& out, const CalibrationResult& r, const std:
   out << "  \"imu_status_counts\": " << counts(r.imu_counts) << ",\n";
   out << "  \"mag_time_offset\": " << num(r.mag_time_offset) << ",\n";
   out << "  \"mag_time_offset_estimated\": " << (r.time_offset_scores.empty() ? "false" : "true") << ",\n";
+  out << "  \"sigma_mag_time_offset\": "
+      << (r.sigma_mag_time_offset ? num(*r.sigma_mag_time_offset) : "null") << ",\n";
+  out << "  \"gyro_bias\": " << (r.gyro_bias ? vec(*r.gyro_bias) : "null") << ",\n";
+  out << "  \"sigma_gyro_bias\": " << (r.sigma_gyro_bias ? vec(*r.sigma_gyro_bias) : "null") << ",\n";
+  if (r.solver) {
+    const auto& s = *r.solver;
+    out << "  \"solver\": {\"iterations\": " << s.iterations << ", \"initial_cost\": " << num(s.initial_cost)
+        << ", \"final_cost\": " << num(s.final_cost) << ", \"time_s\": " << num(s.time_s)
+        << ", \"converged\": " << (s.converged ? "true" : "false") << ", \"keyframes\": " << s.keyframes
+        << ", \"message\": " << str(s.message) << "},\n";
+  } else {
+    out << "  \"solver\": null,\n";
+  }
   out << "  \"rms_before\": " << num(r.rms_before) << ",\n";
   out << "  \"rms_after\": " << num(r.rms_after) << ",\n";
   out << "  \"world_rms_angle_deg_raw\": "

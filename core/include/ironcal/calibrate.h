@@ -33,8 +33,9 @@ struct SensorLog {
 // stamps share a row); the truth attitude becomes the reference.
 SensorLog to_sensor_log(const SimLog& sim);
 
-enum class Method { kEkf, kGyroEkf, kEllipsoid };
-const char* method_name(Method m);               // "ekf", "gyro-ekf", "ellipsoid"
+// kSmoother (sliding window) and kBatch live in ironcal::smoother.
+enum class Method { kEkf, kGyroEkf, kEllipsoid, kSmoother, kBatch };
+const char* method_name(Method m);  // "ekf", "gyro-ekf", "ellipsoid", "smoother", "batch"
 Method method_from_name(const std::string& name);  // throws std::invalid_argument
 
 struct CalibrationOptions {
@@ -74,6 +75,17 @@ struct CalibrationResult {
   std::optional<Vec3d> rejected_V;
   double rms_prior = 0.0;      // µT, RMS distance to the sphere with the prior W0, V0
   double mag_time_offset = 0.0;  // s, used (given or estimated)
+  std::optional<double> sigma_mag_time_offset;  // s (smoother methods)
+  // Smoother methods: the estimated gyro bias and the solver's report.
+  std::optional<Vec3d> gyro_bias, sigma_gyro_bias;  // rad/s
+  struct SolverInfo {
+    int iterations = 0;
+    double initial_cost = 0.0, final_cost = 0.0, time_s = 0.0;
+    bool converged = false;
+    std::string message;
+    std::size_t keyframes = 0;
+  };
+  std::optional<SolverInfo> solver;
   // Estimated offsets: candidate (s) and its score (mean capped NIS).
   std::vector<std::pair<double, double>> time_offset_scores;
   StatusCounts mag_counts, imu_counts;
@@ -89,8 +101,18 @@ struct CalibrationResult {
   std::uint64_t samples_skipped() const { return mag_counts.skipped(); }
 };
 
-// Throws std::invalid_argument for malformed logs (lengths) or configs.
+// Throws std::invalid_argument for malformed logs (lengths) or configs, and
+// for the smoother methods (see ironcal/smoother/smoother.h).
 // Problems of the data itself end in usable = false with a message.
 CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options);
+
+// For other estimators reporting through CalibrationResult (the smoother):
+// an empty result with per-row arrays sized to the log, and the common
+// finish — metrics over the readings whose mag_status says they were
+// distinct and valid, the do-no-harm check, the verdict — once W, V, per-row
+// outputs and statuses are filled.
+CalibrationResult new_result(const SensorLog& log, Method method,
+                             const std::optional<double>& field_strength);
+void finish_result(const SensorLog& log, const CalibrationOptions& options, CalibrationResult* r);
 
 }  // namespace ironcal

@@ -114,6 +114,14 @@ class MagEkf {
   // Never throws, never allocates.
   UpdateStatus update(const Vec3d& Bp);
 
+  // Replaces W and V — given in this EKF's output gauge, e.g. refined by
+  // the smoother — and their covariance (9×9, order [w (6), V (3)]). Bc is
+  // re-derived so that the predicted reading W·Bc + V is unchanged; its
+  // cross-covariance with W and V is reset. Ends the start-up window.
+  // Returns false (state unchanged) before the first update or on
+  // non-finite or non-positive-definite input.
+  bool set_calibration(const Mat3d& W, const Vec3d& V, const Eigen::Matrix<double, 9, 9>& cov_wV);
+
   // Forget Bc (after an attitude gap): the next update re-derives it from W, V.
   void reopen_Bc() { state_.reopen_Bc = true; }
 

@@ -32,16 +32,16 @@ struct MagResidual {
   }
 };
 
-// The same residual with Bc = R_es^T · m_e from an attitude and the earth
-// field: parameter blocks q_es (4, Eigen order x y z w as ceres::EigenQuaternionManifold),
-// m_e (3, µT), w (6), V (3).
+// The same residual with Bc = R_esᵀ·m_e from an attitude and the earth
+// field: parameter blocks q_es (4, Hamilton, scalar first [w x y z], as
+// ceres::QuaternionManifold), m_e (3, µT, ENU), w (6), V (3).
 struct MagAttitudeResidual {
   Vec3d Bp;
   double inv_sigma_m;
 
   template <typename T>
   bool operator()(const T* q_es, const T* m_e, const T* w, const T* V, T* r) const {
-    const Eigen::Quaternion<T> q(q_es[3], q_es[0], q_es[1], q_es[2]);
+    const Eigen::Quaternion<T> q(q_es[0], q_es[1], q_es[2], q_es[3]);
     const Vec3<T> Bc = q.conjugate() * Eigen::Map<const Vec3<T>>(m_e);
     return MagResidual{Bp, inv_sigma_m}(Bc.data(), w, V, r);
   }

@@ -1,0 +1,221 @@
+// The joint problem the EKF approximates, solved with Ceres: over keyframes
+// (decimated magnetometer epochs) estimate the attitude q_es,k at each, W,
+// V, a constant gyro bias b, the earth field m_e and the magnetometer time
+// offset δ, from
+//   - the magnetometer: core's MagAttitudeResidual at the reading's time
+//     (MagReadingResidual), for every used reading — readings between
+//     keyframes are tied to the earlier keyframe by the preintegrated gyro —
+//     under a robust loss;
+//   - the gyro: preintegrated rotation between keyframes (GyroResidual);
+//   - the accelerometer: gravity direction, down-weighted under linear
+//     acceleration like the improved filter's Kp (GravityResidual);
+//   - priors on w, V (as the EKF's), b and δ; the gauges.
+// Gauges: heading — m_e has no east component (the world y axis is
+// magnetic north); scale — |m_e| = field_strength if given, else det W = 1.
+//
+// solve_batch() solves it over a whole log; SlidingWindowSmoother keeps the
+// last keyframes and marginalises the oldest into a prior (Schur complement).
+// Both take initial values and screened readings from the core Calibrator
+// (filter + EKF) run on the same stream.
+#pragma once
+
+#include <array>
+#include <deque>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "ironcal/calibrate.h"
+#include "ironcal/calibrator.h"
+
+namespace ceres {
+class Problem;
+class ResidualBlock;
+}  // namespace ceres
+
+namespace ironcal::smoother {
+
+enum class Loss { kNone, kHuber, kCauchy };
+
+struct SmootherConfig {
+  CalibratorConfig frontend;        // filter + EKF: screening and initial values
+  // χ² gate (3 dof) for the frontend EKF when its config sets none: the
+  // robust loss is non-convex, and initial values from an EKF dragged by a
+  // disturbance (30 µT for 3 s on BROAD 02: V off by 4 µT) lead it into the
+  // wrong minimum. 50 rejects such readings and hardly any clean one
+  // (measured: 0–0.5 % of readings at 16.3 on the BROAD trials).
+  std::optional<double> frontend_chi2_gate = 50.0;
+  double keyframe_rate = 20.0;      // Hz; attitude states
+  // Readings between keyframes: attached to the earlier keyframe through the
+  // preintegrated gyro (true), or counted as decimated and left out (false:
+  // √(rate ratio) larger σ, but a window solve several times faster).
+  bool attach_readings = true;
+  double sigma_m = 0.83666;         // µT (paper: σm² = 0.7 µT²)
+  double gyro_noise = 0.001;        // rad/s/√Hz; gyro residual σθ² = n²·Δt + floor²
+  double rotation_floor = 0.002;    // rad per keyframe interval: model error of the rotation
+  double sigma_gravity = 0.05;      // rad, gravity direction at |a| = g
+  double sigma_bias = 0.02;         // rad/s, prior σ of each gyro bias component (mean 0)
+  bool estimate_time_offset = true; // estimate δ (else held at frontend.mag_time_offset)
+  double sigma_time_offset = 0.05;  // s, prior σ of δ around frontend.mag_time_offset
+  Loss loss = Loss::kCauchy;        // on the magnetometer residual (units of σm)
+  double loss_scale = 3.0;
+  int max_iterations = 100;         // batch; the window uses window_iterations
+  bool progress = false;            // batch: one line per iteration on stderr
+  // Sliding window.
+  double window_length = 10.0;      // s
+  int window_iterations = 5;
+  bool hand_back = false;           // after each window solve, give W, V to the EKF
+  void validate() const;            // throws std::invalid_argument
+};
+
+// A reading between two keyframes, tied to the earlier one by the gyro.
+struct AttachedReading {
+  double t = 0.0;
+  Vec3d Bp = Vec3d::Zero();
+  Vec3d gyr = Vec3d::Zero();
+  Eigen::Quaterniond dq = Eigen::Quaterniond::Identity();  // preintegrated from the keyframe
+  Mat3d J_b = Mat3d::Zero();
+};
+
+// One keyframe: a magnetometer epoch and what the IMU says up to it.
+struct Keyframe {
+  double t = 0.0;                   // s, stamp of the reading
+  Vec3d Bp = Vec3d::Zero();         // µT
+  Vec3d gyr = Vec3d::Zero();        // rad/s, last gyro sample at or before t
+  Vec3d acc = Vec3d::Zero();        // m/s², last accelerometer sample at or before t
+  Eigen::Quaterniond q_init = Eigen::Quaterniond::Identity();  // filter attitude at t
+  std::optional<Eigen::Quaterniond> q_ref;  // reference attitude, if the log has one
+  // Gyro preintegrated from the previous keyframe (identity for the first).
+  Eigen::Quaterniond dq_bar = Eigen::Quaterniond::Identity();
+  Mat3d J_b = Mat3d::Zero();
+  double dt = 0.0;                  // s since the previous keyframe
+  bool linked = false;              // false for the first keyframe and after an IMU gap
+  std::vector<AttachedReading> readings;  // the readings up to the next keyframe
+};
+
+// Turns a sample stream into keyframes, feeding a Calibrator on the way.
+class KeyframeBuilder {
+ public:
+  explicit KeyframeBuilder(const SmootherConfig& config);
+  UpdateStatus add_imu(double t, const Vec3d& gyr, const Vec3d& acc);
+  // Returns the magnetometer status. A used reading either starts a new
+  // keyframe — then *kf receives the previous one, complete with its
+  // attached readings — or is attached to the current keyframe.
+  UpdateStatus add_mag(double t, const Vec3d& Bp, std::optional<Keyframe>* kf,
+                       const Eigen::Quaterniond* q_ref = nullptr);
+  // The keyframe still being filled (at the end of a stream).
+  std::optional<Keyframe> flush();
+  const Calibrator& frontend() const { return cal_; }
+  Calibrator& frontend() { return cal_; }
+  std::uint64_t attached() const { return attached_; }    // used readings attached to a keyframe
+  std::uint64_t decimated() const { return decimated_; }  // used readings left out (attach_readings off)
+
+ private:
+  void integrate_to(double t, const Vec3d& gyr);
+  SmootherConfig config_;
+  Calibrator cal_;
+  bool have_kf_ = false;
+  double t_kf_ = 0.0;
+  double t_pre_ = 0.0;  // preintegration covers up to here
+  bool have_imu_ = false;
+  Vec3d last_gyr_ = Vec3d::Zero(), last_acc_ = Vec3d::Zero();
+  Eigen::Quaterniond dq_ = Eigen::Quaterniond::Identity();
+  Mat3d J_b_ = Mat3d::Zero();
+  std::optional<Keyframe> pending_;
+  std::uint64_t attached_ = 0, decimated_ = 0;
+};
+
+struct SolverReport {
+  int iterations = 0;
+  double initial_cost = 0.0, final_cost = 0.0;
+  double time_s = 0.0;
+  bool converged = false;
+  std::string message;  // Ceres's termination message
+};
+
+struct SmootherEstimate {
+  bool usable = false;
+  std::string message;
+  Mat3d W = Mat3d::Identity();
+  Vec3d V = Vec3d::Zero();
+  Vec3d gyro_bias = Vec3d::Zero();  // rad/s
+  double time_offset = 0.0;         // s
+  Vec3d m_e = Vec3d::Zero();        // µT, ENU with east = 0
+  double field_strength = 0.0;      // µT
+  Gauge gauge = Gauge::kUnitDeterminant;
+  // 1-σ from the covariance (batch: ceres::Covariance; window: the
+  // normal equations of the window and its prior).
+  std::optional<Mat3d> sigma_W;
+  std::optional<Vec3d> sigma_V, sigma_bias;
+  std::optional<double> sigma_time_offset;
+  std::optional<Eigen::Matrix<double, 9, 9>> cov_wV;  // [w (6), V (3)]
+  SolverReport solver;
+  std::vector<double> t;                   // keyframe times
+  std::vector<Eigen::Quaterniond> q_es;    // attitude at each keyframe
+  std::size_t keyframes = 0;
+};
+
+// Whole log. Sparse Cholesky; covariance by ceres::Covariance. With
+// fix_attitude_to_reference, attitudes are held at the log's reference
+// (keyframes without one are dropped): the "oracle" fit of W, V, m_e.
+SmootherEstimate solve_batch(const SensorLog& log, const SmootherConfig& config,
+                             bool fix_attitude_to_reference = false);
+
+class SlidingWindowSmoother {
+ public:
+  explicit SlidingWindowSmoother(const SmootherConfig& config = SmootherConfig());
+  ~SlidingWindowSmoother();
+  SlidingWindowSmoother(const SlidingWindowSmoother&) = delete;
+  SlidingWindowSmoother& operator=(const SlidingWindowSmoother&) = delete;
+
+  UpdateStatus update_imu(double t, const Vec3d& gyr, const Vec3d& acc);
+  // A completed keyframe (one keyframe interval after it started, when its
+  // attached readings are in) re-solves the window, warm-started, and
+  // marginalises what leaves.
+  UpdateStatus update_mag(double t, const Vec3d& Bp);
+  // End of stream: the last keyframe enters and the window is solved.
+  void finish();
+
+  bool has_estimate() const { return solves_ > 0; }
+  SmootherEstimate estimate() const;  // current W, V, b, δ, σ; trajectory of the window
+  // W⁻¹(Bp − V) with the window's estimate (the EKF's before the first solve).
+  Vec3d calibrate(const Vec3d& Bp) const;
+  // Hands W, V and their covariance to the EKF (MagEkf::set_calibration).
+  void hand_back();
+  const Calibrator& frontend() const { return builder_.frontend(); }
+  const StatusCounts& mag_stats() const { return builder_.frontend().mag_stats(); }
+  double last_solve_seconds() const { return last_solve_s_; }
+  const SolverReport& last_solve() const { return last_report_; }
+  std::size_t window_size() const { return kf_.size(); }
+
+ private:
+  struct Impl;
+  void add_keyframe(const Keyframe& kf);
+  void marginalize_oldest();
+  void solve();
+  SmootherConfig config_;
+  KeyframeBuilder builder_;
+  std::unique_ptr<Impl> impl_;
+  std::deque<Keyframe> kf_;
+  long solves_ = 0;
+  double last_solve_s_ = 0.0;
+  SolverReport last_report_;
+};
+
+// The CLI's and Python's entry: a whole log through the batch
+// ("batch") or the sliding window ("smoother"), reported as a
+// CalibrationResult (metrics, per-row output, do-no-harm check as for the
+// core methods) plus the smoother's estimate.
+struct SmootherRun {
+  CalibrationResult result;
+  SmootherEstimate estimate;
+};
+SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& options,
+                                const SmootherConfig& config, bool fix_attitude_to_reference = false);
+SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions& options,
+                                 const SmootherConfig& config);
+
+}  // namespace ironcal::smoother

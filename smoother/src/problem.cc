@@ -1,0 +1,158 @@
+#include "problem.h"
+
+#include <cmath>
+
+#include "ironcal/rotation.h"
+#include "ironcal/smoother/factors.h"
+
+namespace ironcal::smoother::detail {
+
+Shared::Shared(const SmootherConfig& c) {
+  switch (c.loss) {
+    case Loss::kNone: break;
+    case Loss::kHuber: loss.reset(new ceres::HuberLoss(c.loss_scale)); break;
+    case Loss::kCauchy: loss.reset(new ceres::CauchyLoss(c.loss_scale)); break;
+  }
+}
+
+ceres::Problem::Options problem_options() {
+  ceres::Problem::Options o;
+  o.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  o.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  o.enable_fast_removal = true;  // the window removes blocks every keyframe
+  return o;
+}
+
+Eigen::Quaterniond to_quat(const std::array<double, 4>& q) {
+  return Eigen::Quaterniond(q[0], q[1], q[2], q[3]).normalized();
+}
+std::array<double, 4> from_quat(const Eigen::Quaterniond& q) { return {q.w(), q.x(), q.y(), q.z()}; }
+
+double init_globals(const SmootherConfig& c, const Calibrator& frontend, const Keyframe& kf,
+                    const Eigen::Quaterniond& q, Globals* g) {
+  const MagEkf& ekf = frontend.ekf();
+  const Vec6d w = soft_iron_params(ekf.W());
+  const Vec3d V = ekf.V();
+  for (int i = 0; i < 6; ++i) g->w[i] = w[i];
+  for (int i = 0; i < 3; ++i) g->V[i] = V[i];
+  const Vec3d b = frontend.filter().state().gyro_bias;
+  for (int i = 0; i < 3; ++i) g->b[i] = b[i];
+  g->dt = c.frontend.mag_time_offset;
+  const Vec3d m = q * ekf.calibrate(kf.Bp);
+  const double yaw = std::atan2(m.x(), m.y());
+  const Vec3d m_aligned = Eigen::AngleAxisd(yaw, Vec3d::UnitZ()) * m;
+  for (int i = 0; i < 3; ++i) g->m_e[i] = m_aligned[i];
+  return yaw;
+}
+
+void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge,
+                          bool estimate_offset) {
+  const EkfConfig& e = c.frontend.ekf;
+  auto* pw = new DiagonalPrior<6>;
+  pw->mean = e.w0;
+  pw->inv_sigma << Vec3d::Constant(1.0 / e.sigma_w0_diag), Vec3d::Constant(1.0 / e.sigma_w0_offdiag);
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<6>, 6, 6>(pw), nullptr, g.w.data());
+  auto* pV = new DiagonalPrior<3>;
+  pV->mean = e.V0;
+  pV->inv_sigma = Vec3d::Constant(1.0 / e.sigma_V0);
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<3>, 3, 3>(pV), nullptr, g.V.data());
+  auto* pb = new DiagonalPrior<3>;
+  pb->mean.setZero();
+  pb->inv_sigma = Vec3d::Constant(1.0 / c.sigma_bias);
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<3>, 3, 3>(pb), nullptr, g.b.data());
+  auto* pd = new DiagonalPrior<1>;
+  pd->mean[0] = c.frontend.mag_time_offset;
+  pd->inv_sigma[0] = 1.0 / c.sigma_time_offset;
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<1>, 1, 1>(pd), nullptr, &g.dt);
+  if (!estimate_offset) P.SetParameterBlockConstant(&g.dt);
+  if (heading_gauge) {
+    P.AddResidualBlock(new ceres::AutoDiffCostFunction<HeadingGauge, 1, 3>(new HeadingGauge), nullptr,
+                       g.m_e.data());
+  }
+  if (e.field_strength) {
+    P.AddResidualBlock(new ceres::AutoDiffCostFunction<FieldStrengthGauge, 1, 3>(
+                           new FieldStrengthGauge{*e.field_strength}),
+                       nullptr, g.m_e.data());
+  } else {
+    P.AddResidualBlock(new ceres::AutoDiffCostFunction<UnitDeterminantGauge, 1, 6>(new UnitDeterminantGauge),
+                       nullptr, g.w.data());
+  }
+}
+
+void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Keyframe& kf,
+                            KeyframeBlocks& blocks, KeyframeBlocks* prev, Globals& g, Shared& sh) {
+  P.AddParameterBlock(blocks.q.data(), 4, sh.quat.get());
+  auto add_mag = [&](const Vec3d& Bp, const Vec3d& gyr, const Eigen::Quaterniond& dq, const Mat3d& J) {
+    auto* f = new MagReadingResidual{MagAttitudeResidual{Bp, 1.0 / c.sigma_m}, gyr,
+                                     Eigen::Vector4d(dq.w(), dq.x(), dq.y(), dq.z()), J};
+    return P.AddResidualBlock(new ceres::AutoDiffCostFunction<MagReadingResidual, 3, 4, 3, 6, 3, 3, 1>(f),
+                              sh.loss.get(), blocks.q.data(), g.m_e.data(), g.w.data(), g.V.data(),
+                              g.b.data(), &g.dt);
+  };
+  blocks.mag = add_mag(kf.Bp, kf.gyr, Eigen::Quaterniond::Identity(), Mat3d::Zero());
+  for (const AttachedReading& a : kf.readings) blocks.attached.push_back(add_mag(a.Bp, a.gyr, a.dq, a.J_b));
+  const double an = kf.acc.norm();
+  if (std::isfinite(an) && an > 0.5 * kGravity && an < 3.0 * kGravity) {
+    const double weight = std::exp(-2.0 * std::abs(1.0 - an / kGravity));
+    auto* grav = new GravityResidual{kf.acc / an, weight / c.sigma_gravity};
+    blocks.gravity = P.AddResidualBlock(new ceres::AutoDiffCostFunction<GravityResidual, 3, 4>(grav),
+                                        nullptr, blocks.q.data());
+  }
+  if (prev && kf.linked) {
+    const double sigma = std::sqrt(c.gyro_noise * c.gyro_noise * kf.dt + c.rotation_floor * c.rotation_floor);
+    auto* gyro = new GyroResidual{Eigen::Vector4d(kf.dq_bar.w(), kf.dq_bar.x(), kf.dq_bar.y(), kf.dq_bar.z()),
+                                  kf.J_b, Vec3d::Zero(), 1.0 / sigma};
+    blocks.gyro = P.AddResidualBlock(new ceres::AutoDiffCostFunction<GyroResidual, 3, 4, 4, 3>(gyro),
+                                     nullptr, prev->q.data(), blocks.q.data(), g.b.data());
+  }
+}
+
+Eigen::Quaterniond propagate(const Eigen::Quaterniond& q_prev, const Keyframe& kf, const Vec3d& b) {
+  return (q_prev * kf.dq_bar * quat_exp(kf.J_b * b)).normalized();
+}
+
+bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est) {
+  ceres::Covariance::Options co;
+  co.algorithm_type = ceres::SPARSE_QR;
+  ceres::Covariance cov(co);
+  std::vector<std::pair<const double*, const double*>> pairs = {
+      {g.w.data(), g.w.data()}, {g.V.data(), g.V.data()}, {g.w.data(), g.V.data()}, {g.b.data(), g.b.data()}};
+  if (estimate_offset) pairs.emplace_back(&g.dt, &g.dt);
+  if (!cov.Compute(pairs, &P)) return false;
+  Eigen::Matrix<double, 6, 6, Eigen::RowMajor> Cww;
+  Eigen::Matrix<double, 3, 3, Eigen::RowMajor> CVV, Cbb;
+  Eigen::Matrix<double, 6, 3, Eigen::RowMajor> CwV;
+  cov.GetCovarianceBlock(g.w.data(), g.w.data(), Cww.data());
+  cov.GetCovarianceBlock(g.V.data(), g.V.data(), CVV.data());
+  cov.GetCovarianceBlock(g.w.data(), g.V.data(), CwV.data());
+  cov.GetCovarianceBlock(g.b.data(), g.b.data(), Cbb.data());
+  Eigen::Matrix<double, 9, 9> C;
+  C.topLeftCorner<6, 6>() = Cww;
+  C.topRightCorner<6, 3>() = CwV;
+  C.bottomLeftCorner<3, 6>() = CwV.transpose();
+  C.bottomRightCorner<3, 3>() = CVV;
+  est->cov_wV = C;
+  const Vec6d sw = Cww.diagonal().cwiseMax(0.0).cwiseSqrt();
+  est->sigma_W = soft_iron_matrix(sw.data());
+  est->sigma_V = Vec3d(CVV.diagonal().cwiseMax(0.0).cwiseSqrt());
+  est->sigma_bias = Vec3d(Cbb.diagonal().cwiseMax(0.0).cwiseSqrt());
+  if (estimate_offset) {
+    double v;
+    cov.GetCovarianceBlock(&g.dt, &g.dt, &v);
+    est->sigma_time_offset = std::sqrt(std::max(0.0, v));
+  }
+  return true;
+}
+
+void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* est) {
+  est->W = soft_iron_matrix(g.w.data());
+  est->V = Vec3d(g.V[0], g.V[1], g.V[2]);
+  est->gyro_bias = Vec3d(g.b[0], g.b[1], g.b[2]);
+  est->time_offset = g.dt;
+  est->m_e = Vec3d(g.m_e[0], g.m_e[1], g.m_e[2]);
+  est->gauge = c.frontend.ekf.gauge();
+  // Field strength: |m_e| in either gauge (det W = 1 makes it the estimate).
+  est->field_strength = est->m_e.norm();
+}
+
+}  // namespace ironcal::smoother::detail

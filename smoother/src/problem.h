@@ -1,0 +1,66 @@
+// Internal: the parameter blocks and residuals shared by the batch and the
+// sliding window.
+#pragma once
+
+#include <array>
+#include <memory>
+#include <vector>
+
+#include <ceres/ceres.h>
+
+#include "ironcal/smoother/smoother.h"
+
+namespace ironcal::smoother::detail {
+
+// The blocks every keyframe shares.
+struct Globals {
+  std::array<double, 3> m_e{};  // µT, ENU
+  std::array<double, 6> w{};
+  std::array<double, 3> V{};
+  std::array<double, 3> b{};    // rad/s
+  double dt = 0.0;              // s, magnetometer time offset
+};
+
+struct KeyframeBlocks {
+  std::array<double, 4> q{};    // q_es, [w x y z]
+  ceres::ResidualBlockId mag = nullptr, gravity = nullptr, gyro = nullptr;  // gyro: to the previous
+  std::vector<ceres::ResidualBlockId> attached;  // readings tied to this keyframe
+};
+
+// Owns what Ceres does not: the manifold and the loss, shared by all blocks.
+struct Shared {
+  std::unique_ptr<ceres::Manifold> quat{new ceres::QuaternionManifold};
+  std::unique_ptr<ceres::LossFunction> loss;
+  explicit Shared(const SmootherConfig& c);
+};
+
+ceres::Problem::Options problem_options();
+
+// Initial globals from the frontend EKF and a first attitude; returns the
+// yaw (rad, about up) that puts the initial field's east component to zero.
+double init_globals(const SmootherConfig& c, const Calibrator& frontend, const Keyframe& kf,
+                    const Eigen::Quaterniond& q, Globals* g);
+
+// Priors on w, V, b, δ and the gauges, added once.
+void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge,
+                          bool estimate_offset);
+
+// Residuals of one keyframe: magnetometer, gravity, and the gyro link to
+// `prev` (when kf.linked and prev is not null).
+void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Keyframe& kf,
+                            KeyframeBlocks& blocks, KeyframeBlocks* prev, Globals& g, Shared& sh);
+
+// Attitude of a new keyframe carried from the previous one by the
+// preintegrated gyro (bias-corrected to first order).
+Eigen::Quaterniond propagate(const Eigen::Quaterniond& q_prev, const Keyframe& kf, const Vec3d& b);
+
+Eigen::Quaterniond to_quat(const std::array<double, 4>& q);
+std::array<double, 4> from_quat(const Eigen::Quaterniond& q);
+
+// Covariances of w, V, b, δ from the problem; false if Ceres could not
+// compute them (rank deficiency).
+bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est);
+
+void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* est);
+
+}  // namespace ironcal::smoother::detail

@@ -1,0 +1,282 @@
+#include <chrono>
+#include <cmath>
+
+#include <ceres/rotation.h>
+
+#include <Eigen/Eigenvalues>
+
+#include "ironcal/rotation.h"
+#include "problem.h"
+
+namespace ironcal::smoother {
+
+using namespace detail;
+
+namespace {
+
+// What the marginalised keyframes left behind: a Gaussian on the remaining
+// blocks, linearised at x̄ and expressed in their tangent spaces,
+//   cost = ½·|S·δ + e|²,  δ = x ⊟ x̄ (Euclidean: x − x̄; attitude:
+//   ceres::QuaternionManifold's Minus, half the rotation vector of x·x̄⁻¹),
+// with SᵀS = H* and Sᵀe = g*, the Schur complement of the marginalised
+// block in the Gauss-Newton system of the residuals that touched it.
+struct MarginalPrior {
+  std::vector<int> sizes;            // ambient size per block (4: attitude)
+  std::vector<std::vector<double>> lin;
+  Eigen::MatrixXd S;                 // rank × tangent size
+  Eigen::VectorXd e;
+
+  template <typename T>
+  bool operator()(T const* const* p, T* r) const {
+    std::vector<T> d;
+    for (std::size_t b = 0; b < sizes.size(); ++b) {
+      if (sizes[b] == 4) {
+        T lin_c[4] = {T(lin[b][0]), T(-lin[b][1]), T(-lin[b][2]), T(-lin[b][3])};
+        T dq[4], aa[3];
+        ceres::QuaternionProduct(p[b], lin_c, dq);
+        ceres::QuaternionToAngleAxis(dq, aa);
+        for (int i = 0; i < 3; ++i) d.push_back(T(0.5) * aa[i]);
+      } else {
+        for (int i = 0; i < sizes[b]; ++i) d.push_back(p[b][i] - T(lin[b][i]));
+      }
+    }
+    for (int i = 0; i < S.rows(); ++i) {
+      T acc = T(e[i]);
+      for (int j = 0; j < S.cols(); ++j) acc += T(S(i, j)) * d[static_cast<std::size_t>(j)];
+      r[i] = acc;
+    }
+    return true;
+  }
+};
+
+}  // namespace
+
+struct SlidingWindowSmoother::Impl {
+  explicit Impl(const SmootherConfig& c) : shared(c), problem(problem_options()) {}
+  Shared shared;
+  ceres::Problem problem;
+  Globals g;
+  std::deque<KeyframeBlocks> blocks;
+  ceres::ResidualBlockId prior = nullptr;
+  std::vector<double*> prior_blocks;
+  bool started = false;
+  double yaw = 0.0;  // frontend heading → magnetic-north heading
+};
+
+SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config)
+    : config_(config), builder_(config), impl_(new Impl(config)) {}
+
+SlidingWindowSmoother::~SlidingWindowSmoother() = default;
+
+UpdateStatus SlidingWindowSmoother::update_imu(double t, const Vec3d& gyr, const Vec3d& acc) {
+  return builder_.add_imu(t, gyr, acc);
+}
+
+UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
+  std::optional<Keyframe> kf;
+  const UpdateStatus s = builder_.add_mag(t, Bp, &kf);
+  if (kf) {
+    add_keyframe(*kf);
+    while (kf_.size() > 2 && kf_.back().t - kf_.front().t > config_.window_length) marginalize_oldest();
+    solve();
+    if (config_.hand_back) hand_back();
+  }
+  return s;
+}
+
+void SlidingWindowSmoother::finish() {
+  if (auto kf = builder_.flush()) {
+    add_keyframe(*kf);
+    while (kf_.size() > 2 && kf_.back().t - kf_.front().t > config_.window_length) marginalize_oldest();
+    solve();
+    if (config_.hand_back) hand_back();
+  }
+}
+
+void SlidingWindowSmoother::add_keyframe(const Keyframe& kf) {
+  Impl& m = *impl_;
+  Eigen::Quaterniond q;
+  if (!m.started) {
+    m.yaw = init_globals(config_, builder_.frontend(), kf, kf.q_init, &m.g);
+    add_global_residuals(m.problem, config_, m.g, /*heading_gauge=*/true, config_.estimate_time_offset);
+    m.started = true;
+  }
+  const Vec3d b(m.g.b[0], m.g.b[1], m.g.b[2]);
+  if (kf.linked && !m.blocks.empty()) {
+    q = propagate(to_quat(m.blocks.back().q), kf, b);
+  } else {
+    q = Eigen::AngleAxisd(m.yaw, Vec3d::UnitZ()) * kf.q_init;
+  }
+  m.blocks.emplace_back();
+  m.blocks.back().q = from_quat(q);
+  KeyframeBlocks* prev = m.blocks.size() > 1 ? &m.blocks[m.blocks.size() - 2] : nullptr;
+  add_keyframe_residuals(m.problem, config_, kf, m.blocks.back(), prev, m.g, m.shared);
+  kf_.push_back(kf);
+}
+
+void SlidingWindowSmoother::marginalize_oldest() {
+  Impl& m = *impl_;
+  KeyframeBlocks& old = m.blocks[0];
+  KeyframeBlocks& next = m.blocks[1];
+  std::vector<ceres::ResidualBlockId> res;
+  for (auto id : {old.mag, old.gravity, next.gyro, m.prior}) {
+    if (id) res.push_back(id);
+  }
+  res.insert(res.end(), old.attached.begin(), old.attached.end());
+  const bool offset = config_.estimate_time_offset;
+  std::vector<double*> params = {old.q.data(), next.q.data(), m.g.m_e.data(), m.g.w.data(),
+                                 m.g.V.data(), m.g.b.data()};
+  std::vector<int> ambient = {4, 4, 3, 6, 3, 3};
+  if (offset) {
+    params.push_back(&m.g.dt);
+    ambient.push_back(1);
+  }
+  ceres::Problem::EvaluateOptions eo;
+  eo.parameter_blocks = params;
+  eo.residual_blocks = res;
+  eo.apply_loss_function = true;
+  std::vector<double> r;
+  ceres::CRSMatrix crs;
+  double cost = 0.0;
+  m.problem.Evaluate(eo, &cost, &r, nullptr, &crs);
+  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(crs.num_rows, crs.num_cols);
+  for (int i = 0; i < crs.num_rows; ++i) {
+    for (int k = crs.rows[i]; k < crs.rows[i + 1]; ++k) J(i, crs.cols[k]) = crs.values[k];
+  }
+  const Eigen::VectorXd rv = Eigen::Map<const Eigen::VectorXd>(r.data(), static_cast<Eigen::Index>(r.size()));
+  const Eigen::MatrixXd H = J.transpose() * J;
+  const Eigen::VectorXd gr = J.transpose() * rv;
+  // Schur complement of the oldest attitude (tangent columns 0..2).
+  const int n = static_cast<int>(H.rows()) - 3;
+  const Eigen::Matrix3d Hmm = H.topLeftCorner<3, 3>();
+  const Eigen::Matrix3d Hmm_inv = Hmm.ldlt().solve(Eigen::Matrix3d::Identity());
+  const Eigen::MatrixXd Hrm = H.bottomLeftCorner(n, 3);
+  const Eigen::MatrixXd Hs = H.bottomRightCorner(n, n) - Hrm * Hmm_inv * Hrm.transpose();
+  const Eigen::VectorXd gs = gr.tail(n) - Hrm * Hmm_inv * gr.head<3>();
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(0.5 * (Hs + Hs.transpose()));
+  const double lmax = eig.eigenvalues().maxCoeff();
+  std::vector<int> keep;
+  for (int i = 0; i < n; ++i) {
+    if (eig.eigenvalues()[i] > 1e-10 * lmax) keep.push_back(i);
+  }
+  auto* prior = new MarginalPrior;
+  prior->S.resize(static_cast<Eigen::Index>(keep.size()), n);
+  prior->e.resize(static_cast<Eigen::Index>(keep.size()));
+  for (std::size_t k = 0; k < keep.size(); ++k) {
+    const double l = eig.eigenvalues()[keep[k]];
+    const Eigen::VectorXd u = eig.eigenvectors().col(keep[k]);
+    prior->S.row(static_cast<Eigen::Index>(k)) = std::sqrt(l) * u.transpose();
+    prior->e[static_cast<Eigen::Index>(k)] = u.dot(gs) / std::sqrt(l);
+  }
+  auto* cost_fn = new ceres::DynamicAutoDiffCostFunction<MarginalPrior, 8>(prior);
+  std::vector<double*> kept(params.begin() + 1, params.end());
+  for (std::size_t b = 0; b < kept.size(); ++b) {
+    const int size = ambient[b + 1];
+    prior->sizes.push_back(size);
+    prior->lin.emplace_back(kept[b], kept[b] + size);
+    cost_fn->AddParameterBlock(size);
+  }
+  cost_fn->SetNumResiduals(static_cast<int>(keep.size()));
+
+  for (auto id : res) m.problem.RemoveResidualBlock(id);
+  next.gyro = nullptr;
+  m.problem.RemoveParameterBlock(old.q.data());
+  m.blocks.pop_front();
+  kf_.pop_front();
+  m.prior = keep.empty() ? nullptr : m.problem.AddResidualBlock(cost_fn, nullptr, kept);
+  if (keep.empty()) delete cost_fn;
+}
+
+void SlidingWindowSmoother::solve() {
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+  so.max_num_iterations = config_.window_iterations;
+  so.sparse_linear_algebra_library_type = ceres::EIGEN_SPARSE;
+  so.num_threads = 1;
+  ceres::Solver::Summary summary;
+  const auto t0 = std::chrono::steady_clock::now();
+  ceres::Solve(so, &impl_->problem, &summary);
+  last_solve_s_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  last_report_.time_s = last_solve_s_;
+  last_report_.iterations = static_cast<int>(summary.iterations.size()) - 1;
+  last_report_.initial_cost = summary.initial_cost;
+  last_report_.final_cost = summary.final_cost;
+  last_report_.converged = summary.termination_type == ceres::CONVERGENCE;
+  last_report_.message = summary.message;
+  ++solves_;
+}
+
+SmootherEstimate SlidingWindowSmoother::estimate() const {
+  SmootherEstimate est;
+  if (!impl_->started) {
+    est.message = "no keyframe yet";
+    return est;
+  }
+  fill_globals(config_, impl_->g, &est);
+  est.solver = last_report_;
+  est.keyframes = kf_.size();
+  for (std::size_t k = 0; k < kf_.size(); ++k) {
+    est.t.push_back(kf_[k].t);
+    est.q_es.push_back(to_quat(impl_->blocks[k].q));
+  }
+  est.usable = solves_ > 0 && global_covariance(impl_->problem, impl_->g, config_.estimate_time_offset, &est);
+  if (!est.usable) est.message = "window covariance not computable yet";
+  return est;
+}
+
+Vec3d SlidingWindowSmoother::calibrate(const Vec3d& Bp) const {
+  if (solves_ == 0) return builder_.frontend().ekf().calibrate(Bp);
+  const Mat3d W = soft_iron_matrix(impl_->g.w.data());
+  const Vec3d V(impl_->g.V[0], impl_->g.V[1], impl_->g.V[2]);
+  return W.inverse() * (Bp - V);
+}
+
+void SlidingWindowSmoother::hand_back() {
+  const SmootherEstimate e = estimate();
+  if (e.usable && e.cov_wV) builder_.frontend().ekf().set_calibration(e.W, e.V, *e.cov_wV);
+}
+
+SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions& options,
+                                 const SmootherConfig& config_in) {
+  log.validate();
+  SmootherConfig config = config_in;
+  config.frontend = options.config;
+  SmootherRun run;
+  CalibrationResult& r = run.result;
+  r = new_result(log, Method::kSmoother, options.config.ekf.field_strength);
+  SlidingWindowSmoother sw(config);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i]) r.imu_status[i] = sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+    if (!log.has_mag[i]) continue;
+    r.mag_status[i] = sw.update_mag(log.t[i], log.mag[i]);
+    if (sw.frontend().ekf().initialized() && log.mag[i].allFinite()) {
+      r.cal[i] = sw.calibrate(log.mag[i]);
+      r.has_cal[i] = 1;
+    }
+  }
+  sw.finish();
+  r.mag_counts = sw.mag_stats();
+  r.imu_counts = sw.frontend().filter().stats();
+  run.estimate = sw.estimate();
+  const SmootherEstimate& e = run.estimate;
+  if (!sw.has_estimate()) {
+    r.usable = false;
+    r.message = "the window never solved (" + e.message + ")";
+    return run;
+  }
+  r.W = e.W;
+  r.V = e.V;
+  r.sigma_W = e.sigma_W;
+  r.sigma_V = e.sigma_V;
+  r.mag_time_offset = e.time_offset;
+  r.sigma_mag_time_offset = e.sigma_time_offset;
+  r.gyro_bias = e.gyro_bias;
+  r.sigma_gyro_bias = e.sigma_bias;
+  r.solver = CalibrationResult::SolverInfo{e.solver.iterations, e.solver.initial_cost, e.solver.final_cost,
+                                           e.solver.time_s, e.solver.converged, e.solver.message, e.keyframes};
+  finish_result(log, options, &r);
+  if (!e.message.empty()) r.message += (r.message.empty() ? "" : "; ") + e.message;
+  return run;
+}
+
+}  // namespace ironcal::smoother

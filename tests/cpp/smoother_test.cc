@@ -1,0 +1,193 @@
+#include "ironcal/smoother/smoother.h"
+
+#include <cmath>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "ironcal/log_csv.h"
+#include "ironcal/simulator.h"
+#include "test_util.h"
+
+namespace ironcal::smoother {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+SensorLog sim_log(Motion m, double duration, std::uint32_t seed, double bias_dps, SimLog* truth = nullptr,
+                  double mag_delay = 0.0) {
+  SimConfig c;
+  c.motion = m;
+  c.duration = duration;
+  c.seed = seed;
+  c.gyro_bias = Vec3d::Constant(bias_dps * kDeg);
+  c.mag_delay = mag_delay;
+  const SimLog s = simulate(c);
+  if (truth) *truth = s;
+  return to_sensor_log(s);
+}
+
+CalibrationOptions options(double F) {
+  CalibrationOptions o;
+  o.config.ekf.field_strength = F;
+  return o;
+}
+
+TEST(SmootherBatch, RecoversWVAndGyroBiasOnSimulatedMotions) {
+  for (Motion m : {Motion::kFigure8, Motion::kPhoneCall, Motion::kWalking}) {
+    SimLog s;
+    const SensorLog log = sim_log(m, 60.0, 1, 0.5, &s);
+    const SmootherRun run = calibrate_log_batch(log, options(52.6), SmootherConfig());
+    ASSERT_TRUE(run.result.usable) << motion_name(m) << ": " << run.result.message;
+    const SmootherEstimate& e = run.estimate;
+    ASSERT_TRUE(e.sigma_V && e.sigma_W && e.sigma_bias);
+    // Bounds from the solver's own covariance (4σ: three parameters per
+    // motion, three motions) and absolute sanity bounds.
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_LT(std::abs(e.V[i] - s.V[i]), 4.0 * (*e.sigma_V)[i] + 0.02) << motion_name(m) << " V" << i;
+      EXPECT_LT(std::abs(e.gyro_bias[i] - 0.5 * kDeg), 4.0 * (*e.sigma_bias)[i]) << motion_name(m) << " b" << i;
+    }
+    EXPECT_LT((e.V - s.V).norm(), 1.5) << motion_name(m);
+    EXPECT_LT((e.W - s.W).cwiseAbs().maxCoeff(), 0.03) << motion_name(m);
+    EXPECT_LT((e.W - s.W).cwiseQuotient(*e.sigma_W).cwiseAbs().maxCoeff(), 4.0) << motion_name(m);
+    EXPECT_NEAR(e.field_strength, 52.6, 0.1);
+    EXPECT_TRUE(e.solver.converged) << e.solver.message;
+  }
+}
+
+TEST(SmootherBatch, EstimatesTheMagnetometerTimeOffset) {
+  SimLog s;
+  const SensorLog log = sim_log(Motion::kFigure8, 40.0, 2, 0.0, &s, 0.012);
+  const SmootherRun run = calibrate_log_batch(log, options(52.6), SmootherConfig());
+  ASSERT_TRUE(run.estimate.sigma_time_offset.has_value());
+  EXPECT_NEAR(run.estimate.time_offset, 0.012, 3.0 * *run.estimate.sigma_time_offset + 2e-4);
+  EXPECT_LT(*run.estimate.sigma_time_offset, 0.002);
+}
+
+TEST(SmootherBatch, OracleWithTrueAttitudesRecoversTheDistortion) {
+  SimLog s;
+  const SensorLog log = sim_log(Motion::kPhoneCall, 30.0, 3, 0.0, &s);
+  SmootherConfig c;
+  c.estimate_time_offset = false;
+  const SmootherRun run = calibrate_log_batch(log, options(52.6), c, /*fix_attitude_to_reference=*/true);
+  ASSERT_TRUE(run.result.usable) << run.result.message;
+  // Attitudes known exactly: only the magnetometer noise is left (σ ~0.3 µT per axis).
+  EXPECT_LT((run.estimate.V - s.V).norm(), 1.0);
+  EXPECT_THAT(run.estimate.m_e, test::RelativelyNear(s.m_e, 0.01));
+}
+
+// The window marginalises what leaves it; at the end of the same stream it
+// must agree with the batch over the same residuals far inside their σ.
+TEST(SlidingWindow, AgreesWithTheBatchOnTheSameData) {
+  SimLog s;
+  const SensorLog log = sim_log(Motion::kPhoneCall, 30.0, 4, 0.5, &s);
+  SmootherConfig c;
+  c.attach_readings = false;  // keeps the test fast; the same for both
+  c.window_length = 10.0;
+  const SmootherRun b = calibrate_log_batch(log, options(52.6), c);
+  const SmootherRun w = calibrate_log_window(log, options(52.6), c);
+  ASSERT_TRUE(b.result.usable && w.result.usable) << b.result.message << w.result.message;
+  const Vec3d sV = *b.estimate.sigma_V;
+  for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(w.estimate.V[i] - b.estimate.V[i]), 0.25 * sV[i]) << i;
+  EXPECT_LT((w.estimate.W - b.estimate.W).cwiseQuotient(*b.estimate.sigma_W).cwiseAbs().maxCoeff(), 0.25);
+  EXPECT_LT((w.estimate.gyro_bias - b.estimate.gyro_bias).norm(), 0.25 * b.estimate.sigma_bias->norm());
+  // The window's covariance includes the marginalised past: σ close to the batch's.
+  EXPECT_THAT(*w.estimate.sigma_V, test::RelativelyNear(sV, 0.3));
+  EXPECT_LE(w.estimate.keyframes, 10.0 * c.keyframe_rate + 2);
+}
+
+TEST(SlidingWindow, BatchAndWindowBeatTheEkfOnShortLimitedMotionWithGyroBias) {
+  // 20 s of phone-call motion with 0.5 °/s gyro bias, 4 seeds: the EKF has
+  // no bias state and the biased rotation leaks into W and V.
+  double e_ekf = 0, e_batch = 0, e_window = 0;
+  for (std::uint32_t seed = 1; seed <= 4; ++seed) {
+    SimLog s;
+    const SensorLog log = sim_log(Motion::kPhoneCall, 20.0, seed, 0.5, &s);
+    SmootherConfig c;
+    c.attach_readings = false;
+    e_ekf += (calibrate_log(log, options(52.6)).V - s.V).squaredNorm();
+    e_batch += (calibrate_log_batch(log, options(52.6), SmootherConfig()).estimate.V - s.V).squaredNorm();
+    e_window += (calibrate_log_window(log, options(52.6), c).estimate.V - s.V).squaredNorm();
+  }
+  // Measured RMS |V − V_true|: EKF 1.9 µT, batch 0.4, window (decimated) 0.8.
+  EXPECT_LT(e_batch, 0.36 * e_ekf);   // RMS ratio below 0.6
+  EXPECT_LT(e_window, 0.36 * e_ekf);
+}
+
+TEST(SlidingWindow, HandBackGivesTheEkfTheWindowsCalibration) {
+  SimLog s;
+  const SensorLog log = sim_log(Motion::kFigure8, 8.0, 5, 0.0, &s);
+  SmootherConfig c;
+  c.attach_readings = false;
+  c.frontend.ekf.field_strength = 52.6;
+  SlidingWindowSmoother sw(c);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i]) sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+    if (log.has_mag[i]) sw.update_mag(log.t[i], log.mag[i]);
+  }
+  ASSERT_TRUE(sw.has_estimate());
+  const SmootherEstimate e = sw.estimate();
+  sw.hand_back();
+  EXPECT_THAT(sw.frontend().ekf().V(), test::RelativelyNear(e.V, 1e-9));
+  // W in the EKF's field-strength gauge is rescaled by |Bc|/F of its own
+  // Bc state, which is W⁻¹(Bp − V) of a noisy reading: equal to ~σm/F ≈ 2 %.
+  EXPECT_THAT(sw.frontend().ekf().W(), test::RelativelyNear(e.W, 0.02));
+  EXPECT_THAT(Mat3d(sw.frontend().ekf().P().block<3, 3>(kIdxV, kIdxV)),
+              test::RelativelyNear(Mat3d(e.cov_wV->bottomRightCorner<3, 3>()), 1e-6));
+}
+
+const SensorLog& broad02() {
+  static const SensorLog log = read_log_csv(test::test_data("broad02_slow_rotation_35-85s.csv"));
+  return log;
+}
+
+TEST(SmootherBatch, RecoversPaperDistortionOnRealBroad02) {
+  const Mat3d W = paper_table2_W();
+  const Vec3d V = paper_table2_V();
+  const SmootherRun clean = calibrate_log_batch(broad02(), options(44.3), SmootherConfig());
+  const SmootherRun dist = calibrate_log_batch(test::distort(broad02(), W, V), options(44.3), SmootherConfig());
+  ASSERT_TRUE(clean.result.usable && dist.result.usable);
+  // The undistorted log keeps its own small offset V0 (the batch finds ~0.4
+  // µT); distorting maps it to W·V0 + V. Against that the batch is exact to
+  // a few hundredths of a µT (measured 0.016 µT on the whole trial 02).
+  EXPECT_LT((dist.estimate.V - (W * clean.estimate.V + V)).norm(), 0.1);
+  EXPECT_LT((dist.estimate.V - V).norm(), 1.0);
+  // |Bc| RMS within 10 % of the undistorted data's own floor (issue 3).
+  EXPECT_LT(dist.result.rms_after, 1.1 * clean.result.rms_before);
+  EXPECT_NEAR(dist.estimate.time_offset, 0.012, 0.002);  // BROAD's lag, ~12 ms in every trial
+}
+
+TEST(SmootherBatch, RobustLossIgnoresATransientDisturbance) {
+  // A magnet passing by: +30 µT on x for 3 s in the middle of the motion.
+  const SensorLog clean = test::distort(broad02(), paper_table2_W(), paper_table2_V());
+  SensorLog disturbed = clean;
+  for (std::size_t i = 0; i < disturbed.size(); ++i) {
+    if (disturbed.has_mag[i] && disturbed.t[i] > 60.0 && disturbed.t[i] < 63.0) {
+      disturbed.mag[i] += Vec3d(30.0, 0.0, 0.0);
+    }
+  }
+  const SmootherRun a = calibrate_log_batch(clean, options(44.3), SmootherConfig());
+  const SmootherRun b = calibrate_log_batch(disturbed, options(44.3), SmootherConfig());
+  ASSERT_TRUE(a.result.usable && b.result.usable);
+  const Vec3d sV = *a.estimate.sigma_V;
+  for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(b.estimate.V[i] - a.estimate.V[i]), 3.0 * sV[i]) << i;
+  EXPECT_LT((b.estimate.W - a.estimate.W).cwiseQuotient(*a.estimate.sigma_W).cwiseAbs().maxCoeff(), 3.0);
+  // (Without the robust loss V moved by 0.7σ here: the free attitudes of
+  // those 3 s turn to explain much of the extra field. The loss matters most
+  // when the frontend's initial values are disturbed; see frontend_chi2_gate.)
+}
+
+TEST(SmootherConfig, ValidateAndTooLittleData) {
+  SmootherConfig c;
+  c.keyframe_rate = 0.0;
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+  SensorLog tiny;
+  const Vec3d g(0, 0, 0), a(0, 0, 9.81), m(10, 20, 30);
+  tiny.push_back(0.0, &g, &a, &m);
+  const SmootherRun r = calibrate_log_batch(tiny, CalibrationOptions(), SmootherConfig());
+  EXPECT_FALSE(r.result.usable);
+  EXPECT_THAT(r.result.message, ::testing::HasSubstr("too few keyframes"));
+}
+
+}  // namespace
+}  // namespace ironcal::smoother
