@@ -191,7 +191,6 @@ void SlidingWindowSmoother::solve() {
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
   so.max_num_iterations = config_.window_iterations;
-  so.sparse_linear_algebra_library_type = ceres::EIGEN_SPARSE;
   so.num_threads = 1;
   ceres::Solver::Summary summary;
   const auto t0 = std::chrono::steady_clock::now();

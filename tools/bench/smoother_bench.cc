@@ -1,0 +1,78 @@
+// Prints the smoother's speed on a real log (default: the shared BROAD trial
+// 02, 3 min at 286 Hz, distorted with the paper's Table 2): the batch solve,
+// and the sliding-window update (10 s window, 20 Hz keyframes) with and
+// without readings attached between keyframes. Medians over repetitions;
+// run on an otherwise idle machine and compare ratios, not absolute times.
+//   ironcal_bench_smoother [LOG.csv] [REPEATS]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <vector>
+
+#include "ironcal/log_csv.h"
+#include "ironcal/smoother/smoother.h"
+
+using namespace ironcal;
+
+namespace {
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+double pct(std::vector<double> v, double p) {
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(p * static_cast<double>(v.size() - 1))];
+}
+double now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  const std::string path = argc > 1 ? argv[1] : "../shared/data/broad/02_undisturbed_slow_rotation_B.csv";
+  const int repeats = argc > 2 ? std::atoi(argv[2]) : 3;
+  SensorLog log = read_log_csv(path);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_mag[i]) log.mag[i] = paper_table2_W() * log.mag[i] + paper_table2_V();
+  }
+  std::printf("log %s: %zu rows, %.1f s\n", path.c_str(), log.size(), log.t.back() - log.t.front());
+  CalibrationOptions o;
+  o.config.ekf.field_strength = 44.3;
+
+  std::vector<double> total, solve;
+  for (int r = 0; r < repeats; ++r) {
+    const double t0 = now();
+    const smoother::SmootherRun run = smoother::calibrate_log_batch(log, o, smoother::SmootherConfig());
+    total.push_back(now() - t0);
+    solve.push_back(run.estimate.solver.time_s);
+  }
+  std::printf("batch (all readings, 20 Hz keyframes): median %.3f s total (frontend + solve + covariance), "
+              "%.3f s Ceres solve, %d repeats\n", median(total), median(solve), repeats);
+
+  for (bool attach : {false, true}) {
+    smoother::SmootherConfig c;
+    c.attach_readings = attach;
+    c.frontend = o.config;
+    smoother::SlidingWindowSmoother sw(c);
+    std::vector<double> per_update, per_solve;
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (log.has_imu[i]) sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+      if (!log.has_mag[i]) continue;
+      const std::size_t before = sw.window_size();
+      const double solves_before = sw.last_solve_seconds();
+      const double t0 = now();
+      sw.update_mag(log.t[i], log.mag[i]);
+      const double dt = now() - t0;
+      if (sw.window_size() != before || sw.last_solve_seconds() != solves_before) {
+        per_update.push_back(dt);
+        per_solve.push_back(sw.last_solve_seconds());
+      }
+    }
+    std::printf("window update (10 s, 20 Hz keyframes, %s): median %.2f ms, p90 %.2f ms "
+                "(of which Ceres solve median %.2f ms), %zu updates\n",
+                attach ? "all readings attached" : "keyframe readings only", 1e3 * median(per_update),
+                1e3 * pct(per_update, 0.9), 1e3 * median(per_solve), per_update.size());
+  }
+  return 0;
+}
