@@ -3,6 +3,7 @@ project(ironcal VERSION 0.1.0 LANGUAGES CXX)
 
 option(IRONCAL_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(IRONCAL_BUILD_TOOLS "Build the ironcal command" ON)
+option(IRONCAL_BUILD_PYTHON "Build the Python module (pybind11 >= 2.12)" OFF)
 option(IRONCAL_WERROR "Treat warnings in ironcal's own code as errors" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -59,7 +60,7 @@ target_link_libraries(ironcal_smoother PUBLIC ironcal_core Ceres::ceres)
 target_compile_options(ironcal_smoother PRIVATE ${IRONCAL_WARNINGS})
 
 # ---- tools: log I/O library and the ironcal command ------------------------
-if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS)
+if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS OR IRONCAL_BUILD_PYTHON)
   add_library(ironcal_io tools/io/log_csv.cc tools/io/json.cc)
   add_library(ironcal::io ALIAS ironcal_io)
   set_target_properties(ironcal_io PROPERTIES EXPORT_NAME io OUTPUT_NAME ironcal_io)
@@ -75,7 +76,21 @@ if(IRONCAL_BUILD_TOOLS)
   target_compile_options(ironcal PRIVATE ${IRONCAL_WARNINGS})
 endif()
 
+# ---- Python module (scikit-build-core drives this for `pip install .`) ------
+if(IRONCAL_BUILD_PYTHON)
+  find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
+  find_package(pybind11 2.12 CONFIG REQUIRED)
+  pybind11_add_module(_ironcal bindings/ironcal_py.cc)
+  target_link_libraries(_ironcal PRIVATE ironcal_io ironcal_smoother)
+  target_compile_options(_ironcal PRIVATE ${IRONCAL_WARNINGS})
+  if(SKBUILD)
+    install(TARGETS _ironcal LIBRARY DESTINATION ironcal)
+    install(DIRECTORY bindings/python/ironcal/ DESTINATION ironcal FILES_MATCHING PATTERN "*.py" PATTERN "*.pyi" PATTERN "py.typed")
+  endif()
+endif()
+
 # ---- install and export: find_package(ironcal) -> ironcal::core -------------
+if(NOT SKBUILD)
 include(CMakePackageConfigHelpers)
 install(TARGETS ironcal_core ironcal_smoother EXPORT ironcalTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
@@ -97,6 +112,7 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/ironcalConfigVersio
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/ironcalConfig.cmake
   ${CMAKE_CURRENT_BINARY_DIR}/ironcalConfigVersion.cmake
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
+endif()
 
 # ---- tests -----------------------------------------------------------------
 if(IRONCAL_BUILD_TESTS)

@@ -289,8 +289,9 @@ bool MagEkf::solve_init_window() {
       }
       if (!(new_cost <= *cost)) break;  // no descent left: at the minimum to round-off
       theta += delta;
-      const bool converged = delta.norm() < 1e-9 * (1.0 + theta.norm()) ||
-                             *cost - new_cost < 1e-12 * (1.0 + *cost);
+      // Converged on the step alone: a cost-decrease test stops early along
+      // the flat directions of a window taken at rest.
+      const bool converged = delta.norm() < 1e-10 * (1.0 + theta.norm());
       *cost = linearize(theta, Lambda, &b);
       if (converged) break;
     }

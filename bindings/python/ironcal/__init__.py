@@ -1,0 +1,149 @@
+"""ironcal: real-time magnetometer calibration from the IMU beside it.
+
+The algorithms are the C++ library's (``ironcal._ironcal``); this module
+converts NumPy arrays and gathers results. Conventions (see the README):
+sensor-to-ENU attitude, quaternions scalar first ``[w, x, y, z]``,
+``Bp = W·Bc + V``, units s, rad/s, m/s², µT.
+
+Arrays are rows of a time-ordered log: ``t`` (N,), ``gyr``/``acc``/``mag``
+(N, 3) float64. A row that is entirely NaN means "no reading of that sensor
+in this row" (like an empty CSV cell); any other non-finite value, a wrong
+shape or dtype, disagreeing lengths or non-increasing ``t`` raise
+``ValueError`` naming the argument.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional, Union
+
+import numpy as np
+
+from . import _ironcal
+from ._ironcal import (  # noqa: F401  (re-exported)
+    Calibrator,
+    CalibratorConfig,
+    EkfConfig,
+    Loss,
+    MagEkf,
+    MahonyConfig,
+    MahonyFilter,
+    SlidingWindowSmoother,
+    SmootherConfig,
+    UpdateStatus,
+    apply,
+    ellipsoid_fit,
+)
+
+__all__ = [
+    "Calibrator", "CalibratorConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
+    "SlidingWindowSmoother", "SmootherConfig", "UpdateStatus", "CalibrationResult", "Log",
+    "apply", "calibrate", "ellipsoid_fit", "load_csv", "run_calibrator", "simulate",
+]
+
+METHODS = ("ekf", "gyro-ekf", "ellipsoid", "smoother", "batch")
+
+
+@dataclass
+class CalibrationResult:
+    """What `calibrate` found: the fields of the command's JSON, as arrays."""
+
+    method: str
+    usable: bool
+    message: str
+    W: np.ndarray
+    V: np.ndarray
+    field_strength: float
+    gauge: str
+    sigma_W: Optional[np.ndarray]
+    sigma_V: Optional[np.ndarray]
+    covariance: Optional[np.ndarray]
+    cal: np.ndarray                 # (N, 3) calibrated readings, NaN where a row has none
+    mag_status: list                # per row: "used", "skipped_repeated", ..., "absent"
+    imu_status: list
+    samples_used: int
+    samples_skipped: int
+    rms_before: float
+    rms_after: float
+    extra: dict = field(default_factory=dict)  # counts, time offset, gyro bias, world angles, ...
+
+
+@dataclass
+class Log:
+    """A log as arrays (see the module docstring); ``ref_q`` (N, 4) or None."""
+
+    t: np.ndarray
+    gyr: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray
+    ref_q: Optional[np.ndarray] = None
+    truth: dict = field(default_factory=dict)  # simulated logs: W, V, m_e
+
+
+def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[CalibratorConfig] = None,
+              field_strength: Optional[float] = None,
+              mag_time_offset: Union[float, str, None] = None,
+              smoother_config: Optional[SmootherConfig] = None, ref_q=None,
+              hold_reference_attitude: bool = False) -> CalibrationResult:
+    """Calibrate a whole log; the per-sample loop runs in C++ with the GIL released.
+
+    method: "ekf", "gyro-ekf", "ellipsoid", "smoother" (sliding window) or "batch".
+    field_strength (µT): gauge |Bc| = F; otherwise det W = 1.
+    mag_time_offset: seconds, or "auto" to estimate it (EKF: search over
+    candidates; smoother/batch: a solver unknown). Default: 0 for the EKF
+    methods (as the C++ API), "auto" for smoother/batch.
+    ref_q: optional (N, 4) reference attitude [w x y z], for the world-frame metric.
+    hold_reference_attitude: batch only — hold the attitudes at ref_q (the
+    "oracle" fit of W, V and the earth field).
+    """
+    if hold_reference_attitude and (method != "batch" or ref_q is None):
+        raise ValueError("hold_reference_attitude needs method='batch' and ref_q")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS} (got {method!r})")
+    cfg = config if config is not None else CalibratorConfig()
+    if field_strength is not None:
+        cfg.ekf.field_strength = float(field_strength)
+    if mag_time_offset is None:
+        mag_time_offset = "auto" if method in ("smoother", "batch") else 0.0
+    if isinstance(mag_time_offset, str):
+        if mag_time_offset != "auto":
+            raise ValueError(f"mag_time_offset must be a number or 'auto' (got {mag_time_offset!r})")
+        estimate = True
+    else:
+        estimate = False
+        cfg.mag_time_offset = float(mag_time_offset)
+    sc = smoother_config if smoother_config is not None else SmootherConfig()
+    d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, estimate, sc, ref_q, bool(hold_reference_attitude))
+    keys = {f for f in CalibrationResult.__dataclass_fields__ if f != "extra"}
+    main = {k: d.pop(k) for k in list(d) if k in keys}
+    return CalibrationResult(**main, extra=d)
+
+
+def run_calibrator(t, gyr, acc, mag, config: Optional[CalibratorConfig] = None) -> dict:
+    """Stream a log through the C++ Calibrator and return its history per row:
+    ``x`` (N, 12) and ``P`` (N, 12, 12) — the EKF state in its internal scale,
+    NaN before it starts — ``q_es`` (N, 4), and the statuses. For
+    cross-checking against `ironcal.reference`."""
+    return _ironcal._run_calibrator(t, gyr, acc, mag, config if config is not None else CalibratorConfig())
+
+
+def simulate(scenario: str = "figure8", duration: float = 60.0, seed: int = 1, imu_rate: float = 100.0,
+             mag_rate: float = 100.0, gyro_bias=(0.0, 0.0, 0.0), mag_delay: float = 0.0,
+             rest_after: float = 0.0, W=None, V=None, field_strength: float = 52.6,
+             sigma_m: float = 0.83666) -> Log:
+    """Seeded simulated log (rows merged by time); truth in ``Log.truth`` and
+    ``Log.ref_q``. scenario: figure8, phone_call, walking, shaking, static.
+    gyro_bias in rad/s; W, V default to the paper's Table 2."""
+    d = _ironcal._simulate(scenario, float(duration), float(rest_after), int(seed), float(imu_rate),
+                           float(mag_rate), np.asarray(gyro_bias, dtype=float), float(mag_delay),
+                           None if W is None else np.asarray(W, dtype=float),
+                           None if V is None else np.asarray(V, dtype=float), float(field_strength),
+                           float(sigma_m))
+    return Log(d["t"], d["gyr"], d["acc"], d["mag"], d["ref_q"], {"W": d["W"], "V": d["V"], "m_e": d["m_e"]})
+
+
+def load_csv(path: str) -> Log:
+    """Read a log in the layout the ``ironcal`` command reads (header
+    t,gx,gy,gz,ax,ay,az,mx,my,mz[,ref_qw..ref_qz]); empty cells become NaN rows."""
+    d = _ironcal._load_csv(str(path))
+    ref = d["ref_q"]
+    return Log(d["t"], d["gyr"], d["acc"], d["mag"], None if np.isnan(ref).all() else ref)

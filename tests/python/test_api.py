@@ -1,0 +1,182 @@
+"""The Python API: batch vs streaming, the Ceres batch vs scipy, and bad input."""
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+import ironcal
+from conftest import DATA, TABLE2_V, TABLE2_W, distort, rows
+
+
+def stream(log, config):
+    cal = ironcal.Calibrator(config)
+    out = np.full((len(log.t), 3), np.nan)
+    for i in range(len(log.t)):
+        if not np.isnan(log.gyr[i]).all():
+            cal.update_imu(log.t[i], log.gyr[i], log.acc[i])
+        if not np.isnan(log.mag[i]).all():
+            cal.update_mag(log.t[i], log.mag[i])
+            if cal.ekf.initialized:
+                out[i] = cal.calibrate(log.mag[i])
+    return cal, out
+
+
+def test_streaming_and_batch_give_identical_results(broad02):
+    log = distort(rows(broad02, 35.0, 60.0), TABLE2_W, TABLE2_V)
+    cfg = ironcal.CalibratorConfig()
+    cfg.ekf.field_strength = 44.3
+    r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, config=cfg, mag_time_offset=0.0)
+    cal, out = stream(log, cfg)
+    # The same C++ loop, called row by row from Python: bit-identical.
+    np.testing.assert_array_equal(r.V, cal.V)
+    np.testing.assert_array_equal(r.W, cal.W)
+    np.testing.assert_array_equal(r.cal, out)
+    assert r.usable
+
+
+def test_result_fields_and_methods(broad02):
+    log = distort(rows(broad02, 35.0, 85.0), TABLE2_W, TABLE2_V)
+    for method in ["ekf", "gyro-ekf", "ellipsoid", "batch"]:
+        r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method=method, field_strength=44.3, ref_q=log.ref_q)
+        assert r.usable, (method, r.message)
+        assert r.cal.shape == (len(log.t), 3)
+        assert len(r.mag_status) == len(log.t)
+        assert r.samples_used + r.samples_skipped == int((~np.isnan(log.mag).all(axis=1)).sum())
+        assert r.rms_after < 1.3 * 0.85, method
+        assert r.extra["world_rms_angle_after"] < np.deg2rad(3.0)
+    rb = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method="batch", field_strength=44.3)
+    assert rb.extra["gyro_bias"].shape == (3,)
+    assert 0.008 < rb.extra["mag_time_offset"] < 0.016
+
+
+def test_configs_mirror_cpp_defaults():
+    e = ironcal.EkfConfig()
+    assert e.sigma_m == pytest.approx(np.sqrt(0.7), rel=1e-5)
+    assert e.field_strength is None and e.init_window == 60.0
+    assert ironcal.MahonyConfig().kp_scale == 0.1 and ironcal.MahonyConfig().ki == 0.0
+    c = ironcal.EkfConfig(sigma_m=1.5, field_strength=44.3)
+    assert c.sigma_m == 1.5 and c.field_strength == 44.3
+    assert "sigma_m=1.5" in repr(c)
+    with pytest.raises(TypeError, match="unknown field 'sigma'"):
+        ironcal.EkfConfig(sigma=1.0)
+    with pytest.raises(ValueError, match=r"EkfConfig.sigma_m must be > 0 \(got -1"):
+        ironcal.EkfConfig(sigma_m=-1.0).validate()
+
+
+def test_ceres_oracle_batch_agrees_with_scipy():
+    # A small problem both can state exactly: attitudes held at the truth,
+    # keyframe readings only, no robust loss, time offset and bias held. The
+    # unknowns are m_e, w, V; residuals: magnetometer, the w and V priors,
+    # the field-strength and heading-free gauge (|m_e| = F).
+    log = ironcal.simulate("phone_call", duration=10.0, seed=2, mag_rate=20.0, imu_rate=100.0)
+    sc = ironcal.SmootherConfig(attach_readings=False, estimate_time_offset=False, loss=ironcal.Loss.NONE,
+                                keyframe_rate=20.0)
+    F = 52.6
+    r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method="batch", field_strength=F,
+                          smoother_config=sc, ref_q=log.ref_q, hold_reference_attitude=True,
+                          mag_time_offset=0.0)
+    assert r.usable, r.message
+    # The readings the batch used (the first 0.2 s wait for the filter's initial tilt).
+    m = np.isin(r.mag_status, ["used", "initialized"])
+    assert m.sum() > 190
+    Bp, q = log.mag[m], log.ref_q[m]
+    R = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()  # SciPy is scalar-last
+    e = ironcal.EkfConfig()
+    sm = sc.sigma_m
+
+    def W_of(w):
+        return np.array([[w[0], w[3], w[4]], [w[3], w[1], w[5]], [w[4], w[5], w[2]]])
+
+    def residuals(p):
+        m_e, w, V = p[:3], p[3:9], p[9:]
+        Bc = np.einsum("nji,j->ni", R, m_e)  # R_esᵀ·m_e
+        res = ((Bc @ W_of(w).T + V - Bp) / sm).ravel()
+        prior = np.r_[(w[:3] - 1) / e.sigma_w0_diag, w[3:] / e.sigma_w0_offdiag, V / e.sigma_V0]
+        gauge = (np.linalg.norm(m_e) - F) * 1e3 / F
+        return np.r_[res, prior, gauge]
+
+    x0 = np.r_[0.0, 30.0, -43.0, 1, 1, 1, 0, 0, 0, 0, 0, 0]
+    s = least_squares(residuals, x0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    # Both minimise the same cost to convergence: agreement to the solvers'
+    # tolerances (Ceres stops at relative function change 1e-10).
+    np.testing.assert_allclose(r.V, s.x[9:], atol=1e-5)
+    np.testing.assert_allclose(r.W, W_of(s.x[3:9]), atol=1e-7)
+
+
+def test_ellipsoid_fit_apply_and_loader(broad02):
+    log = ironcal.simulate("figure8", duration=30.0, sigma_m=0.0)
+    m = log.mag[~np.isnan(log.mag).all(axis=1)]
+    f = ironcal.ellipsoid_fit(m, 52.6)
+    np.testing.assert_allclose(f["W"], log.truth["W"], atol=1e-9)
+    np.testing.assert_allclose(f["V"], log.truth["V"], atol=1e-7)
+    cal = ironcal.apply(f["W"], f["V"], m)
+    np.testing.assert_allclose(np.linalg.norm(cal, axis=1), 52.6, atol=1e-7)
+    assert broad02.t.shape == (14286,) and broad02.ref_q.shape == (14286, 4)
+    with pytest.raises(ValueError, match="at least 10 points"):
+        ironcal.ellipsoid_fit(m[:5])
+    with pytest.raises(ValueError, match="cannot open"):
+        ironcal.load_csv(DATA / "missing.csv")
+
+
+@pytest.fixture
+def small():
+    log = ironcal.simulate("figure8", duration=2.0)
+    return log.t, log.gyr, log.acc, log.mag
+
+
+def test_bad_input_raises_value_error_naming_the_argument(small):
+    t, gyr, acc, mag = small
+    cases = [
+        ((t, gyr[:, :2], acc, mag), r"gyr must have shape \(N, 3\) \(got \(\d+, 2\)\)"),
+        ((t, gyr, acc[:-1], mag), r"acc has \d+ rows but t has \d+"),
+        ((t, gyr, acc, mag.astype(str)), r"mag must hold numbers"),
+        ((t.reshape(-1, 1), gyr, acc, mag), r"t must have shape \(N,\)"),
+        ((np.r_[t[:5], t[3], t[6:]], gyr, acc, mag), r"t\[5\] = .* is not after t\[4\]"),
+        ((np.where(np.arange(len(t)) == 7, np.nan, t), gyr, acc, mag), r"t\[7\] is not finite"),
+    ]
+    bad_mag = mag.copy()
+    bad_mag[10, 1] = np.inf
+    cases.append(((t, gyr, acc, bad_mag), r"mag\[10\] is not finite"))
+    half = mag.copy()
+    half[12, 0] = np.nan
+    cases.append(((t, gyr, acc, half), r"mag\[12\] is not finite"))
+    for args, msg in cases:
+        with pytest.raises(ValueError, match=msg):
+            ironcal.calibrate(*args)
+    with pytest.raises(ValueError, match="method must be one of"):
+        ironcal.calibrate(t, gyr, acc, mag, method="kalman")
+    with pytest.raises(ValueError, match="mag_time_offset"):
+        ironcal.calibrate(t, gyr, acc, mag, mag_time_offset="later")
+    with pytest.raises(ValueError, match="W is singular"):
+        ironcal.apply(np.zeros((3, 3)), np.zeros(3), mag[~np.isnan(mag).all(axis=1)])
+    with pytest.raises(ValueError, match="duration must be > 0"):
+        ironcal.simulate("figure8", duration=-1.0)
+
+
+def test_absent_rows_are_nan_rows(small):
+    t, gyr, acc, mag = small
+    r = ironcal.calibrate(t, gyr, acc, mag)
+    assert r.usable
+    gone = mag.copy()
+    gone[::2] = np.nan  # every other row has no magnetometer reading
+    r2 = ironcal.calibrate(t, gyr, acc, gone)
+    assert r2.mag_status[0] == "absent" and np.isnan(r2.cal[0]).all()
+    assert r2.samples_used + r2.samples_skipped == int((~np.isnan(gone).all(axis=1)).sum())
+
+
+def test_streaming_smoother_and_filter():
+    log = ironcal.simulate("figure8", duration=12.0)
+    sw = ironcal.SlidingWindowSmoother(ironcal.SmootherConfig(attach_readings=False))
+    f = ironcal.MahonyFilter()
+    for i in range(len(log.t)):
+        if not np.isnan(log.gyr[i]).all():
+            sw.update_imu(log.t[i], log.gyr[i], log.acc[i])
+            f.update(log.t[i], log.gyr[i], log.acc[i])
+        if not np.isnan(log.mag[i]).all():
+            sw.update_mag(log.t[i], log.mag[i])
+    sw.finish()
+    assert sw.has_estimate
+    assert np.linalg.norm(sw.V - log.truth["V"]) < 0.5
+    assert sw.covariance.shape == (9, 9)
+    q = f.q_es
+    assert q.shape == (4,) and abs(np.linalg.norm(q) - 1) < 1e-12
