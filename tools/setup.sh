@@ -29,6 +29,11 @@ sys.exit(0 if (major, minor) >= (2, 12) else 1)
 PY
 if [ "$need_py" -eq 1 ]; then
   echo "setup: installing Python packages"
-  "$py" -m pip install -q "numpy>=1.24" scipy pytest "pybind11>=2.12" scikit-build-core matplotlib
+  PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q "numpy>=1.24" scipy pytest "pybind11>=2.12" scikit-build-core matplotlib
 fi
-echo "setup: dependencies ready"
+# The ironcal Python package itself, built by scikit-build-core from the same
+# CMake project (incremental: the build tree is kept in build/python).
+root=$(cd "$(dirname "$0")/.." && pwd)
+PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q --no-build-isolation "$root"
+"$py" -c "import ironcal" || { echo "setup: the ironcal package did not install" >&2; exit 1; }
+echo "setup: dependencies and the ironcal Python package ready"
