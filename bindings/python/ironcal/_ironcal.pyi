@@ -1,0 +1,555 @@
+"""
+ironcal: real-time magnetometer calibration (C++ core)
+"""
+from __future__ import annotations
+import numpy
+import numpy.typing
+import typing
+__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'status_name']
+class UpdateStatus:
+    """
+    Members:
+    
+      USED
+    
+      USED_GYRO_ONLY
+    
+      INITIALIZED
+    
+      SKIPPED_NON_FINITE
+    
+      SKIPPED_TIME_NOT_INCREASING
+    
+      SKIPPED_REPEATED
+    
+      SKIPPED_NOT_INITIALIZED
+    
+      GAP_REINITIALIZED
+    
+      GATED_DISTURBANCE
+    
+      NUMERICAL_FAILURE
+    
+      ABSENT
+    """
+    ABSENT: typing.ClassVar[UpdateStatus]
+    GAP_REINITIALIZED: typing.ClassVar[UpdateStatus]
+    GATED_DISTURBANCE: typing.ClassVar[UpdateStatus]
+    INITIALIZED: typing.ClassVar[UpdateStatus]
+    NUMERICAL_FAILURE: typing.ClassVar[UpdateStatus]
+    SKIPPED_NON_FINITE: typing.ClassVar[UpdateStatus]
+    SKIPPED_NOT_INITIALIZED: typing.ClassVar[UpdateStatus]
+    SKIPPED_REPEATED: typing.ClassVar[UpdateStatus]
+    SKIPPED_TIME_NOT_INCREASING: typing.ClassVar[UpdateStatus]
+    USED: typing.ClassVar[UpdateStatus]
+    USED_GYRO_ONLY: typing.ClassVar[UpdateStatus]
+    __members__: typing.ClassVar[dict[str, UpdateStatus]]
+    @typing.overload
+    def __eq__(self, other: UpdateStatus) -> bool:
+        ...
+    @typing.overload
+    def __eq__(self, other: typing.Any) -> bool:
+        ...
+    def __getstate__(self) -> int:
+        ...
+    def __hash__(self) -> int:
+        ...
+    def __index__(self) -> int:
+        ...
+    def __init__(self, value: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __int__(self) -> int:
+        ...
+    @typing.overload
+    def __ne__(self, other: UpdateStatus) -> bool:
+        ...
+    @typing.overload
+    def __ne__(self, other: typing.Any) -> bool:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, state: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __str__(self) -> str:
+        ...
+    @property
+    def name(self) -> str:
+        ...
+    @property
+    def value(self) -> int:
+        ...
+class MahonyConfig:
+    """
+    Improved Mahony filter settings (see mahony.h).
+    """
+    adaptive_kp: bool
+    rest_bias_estimation: bool
+    use_accelerometer: bool
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def acc_max(self) -> float:
+        ...
+    @acc_max.setter
+    def acc_max(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def acc_min(self) -> float:
+        ...
+    @acc_min.setter
+    def acc_min(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def bias_tau(self) -> float:
+        ...
+    @bias_tau.setter
+    def bias_tau(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def init_samples(self) -> int:
+        ...
+    @init_samples.setter
+    def init_samples(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def ki(self) -> float:
+        ...
+    @ki.setter
+    def ki(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def kp_scale(self) -> float:
+        ...
+    @kp_scale.setter
+    def kp_scale(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_gap(self) -> float:
+        ...
+    @max_gap.setter
+    def max_gap(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def rest_acc(self) -> float:
+        ...
+    @rest_acc.setter
+    def rest_acc(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def rest_gyro(self) -> float:
+        ...
+    @rest_gyro.setter
+    def rest_gyro(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def rest_time(self) -> float:
+        ...
+    @rest_time.setter
+    def rest_time(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class EkfConfig:
+    """
+    12-state EKF settings (see ekf.h).
+    """
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def V0(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @V0.setter
+    def V0(self, arg0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> None:
+        ...
+    @property
+    def V_random_walk(self) -> float | None:
+        ...
+    @V_random_walk.setter
+    def V_random_walk(self, arg0: typing.SupportsFloat | typing.SupportsIndex | None) -> None:
+        ...
+    @property
+    def attitude_noise(self) -> float:
+        ...
+    @attitude_noise.setter
+    def attitude_noise(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def chi2_gate(self) -> float | None:
+        ...
+    @chi2_gate.setter
+    def chi2_gate(self, arg0: typing.SupportsFloat | typing.SupportsIndex | None) -> None:
+        ...
+    @property
+    def field_strength(self) -> float | None:
+        ...
+    @field_strength.setter
+    def field_strength(self, arg0: typing.SupportsFloat | typing.SupportsIndex | None) -> None:
+        ...
+    @property
+    def gyro_noise(self) -> float:
+        ...
+    @gyro_noise.setter
+    def gyro_noise(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def init_sigma_V(self) -> float:
+        ...
+    @init_sigma_V.setter
+    def init_sigma_V(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def init_solve_every(self) -> int:
+        ...
+    @init_solve_every.setter
+    def init_solve_every(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def init_window(self) -> float | None:
+        ...
+    @init_window.setter
+    def init_window(self, arg0: typing.SupportsFloat | typing.SupportsIndex | None) -> None:
+        ...
+    @property
+    def rotation_scale_noise(self) -> float:
+        ...
+    @rotation_scale_noise.setter
+    def rotation_scale_noise(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_V0(self) -> float:
+        ...
+    @sigma_V0.setter
+    def sigma_V0(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_m(self) -> float:
+        ...
+    @sigma_m.setter
+    def sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_w0_diag(self) -> float:
+        ...
+    @sigma_w0_diag.setter
+    def sigma_w0_diag(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_w0_offdiag(self) -> float:
+        ...
+    @sigma_w0_offdiag.setter
+    def sigma_w0_offdiag(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def w0(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[6, 1]"]:
+        ...
+    @w0.setter
+    def w0(self, arg0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[6, 1]"]) -> None:
+        ...
+    @property
+    def w_random_walk(self) -> float | None:
+        ...
+    @w_random_walk.setter
+    def w_random_walk(self, arg0: typing.SupportsFloat | typing.SupportsIndex | None) -> None:
+        ...
+class CalibratorConfig:
+    """
+    Filter + EKF pipeline settings (see calibrator.h).
+    """
+    ekf: EkfConfig
+    filter: MahonyConfig
+    skip_repeated_mag: bool
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def mag_time_offset(self) -> float:
+        ...
+    @mag_time_offset.setter
+    def mag_time_offset(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_mag_gap(self) -> float:
+        ...
+    @max_mag_gap.setter
+    def max_mag_gap(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class Loss:
+    """
+    Members:
+    
+      NONE
+    
+      HUBER
+    
+      CAUCHY
+    """
+    CAUCHY: typing.ClassVar[Loss]
+    HUBER: typing.ClassVar[Loss]
+    NONE: typing.ClassVar[Loss]
+    __members__: typing.ClassVar[dict[str, Loss]]
+    @typing.overload
+    def __eq__(self, other: Loss) -> bool:
+        ...
+    @typing.overload
+    def __eq__(self, other: typing.Any) -> bool:
+        ...
+    def __getstate__(self) -> int:
+        ...
+    def __hash__(self) -> int:
+        ...
+    def __index__(self) -> int:
+        ...
+    def __init__(self, value: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __int__(self) -> int:
+        ...
+    @typing.overload
+    def __ne__(self, other: Loss) -> bool:
+        ...
+    @typing.overload
+    def __ne__(self, other: typing.Any) -> bool:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, state: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __str__(self) -> str:
+        ...
+    @property
+    def name(self) -> str:
+        ...
+    @property
+    def value(self) -> int:
+        ...
+class SmootherConfig:
+    """
+    Ceres smoother settings (see smoother.h).
+    """
+    attach_readings: bool
+    estimate_time_offset: bool
+    frontend: CalibratorConfig
+    hand_back: bool
+    loss: Loss
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def frontend_chi2_gate(self) -> float | None:
+        ...
+    @frontend_chi2_gate.setter
+    def frontend_chi2_gate(self, arg0: typing.SupportsFloat | typing.SupportsIndex | None) -> None:
+        ...
+    @property
+    def gyro_noise(self) -> float:
+        ...
+    @gyro_noise.setter
+    def gyro_noise(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def keyframe_rate(self) -> float:
+        ...
+    @keyframe_rate.setter
+    def keyframe_rate(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def loss_scale(self) -> float:
+        ...
+    @loss_scale.setter
+    def loss_scale(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_iterations(self) -> int:
+        ...
+    @max_iterations.setter
+    def max_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def rotation_floor(self) -> float:
+        ...
+    @rotation_floor.setter
+    def rotation_floor(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_bias(self) -> float:
+        ...
+    @sigma_bias.setter
+    def sigma_bias(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_gravity(self) -> float:
+        ...
+    @sigma_gravity.setter
+    def sigma_gravity(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_m(self) -> float:
+        ...
+    @sigma_m.setter
+    def sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_time_offset(self) -> float:
+        ...
+    @sigma_time_offset.setter
+    def sigma_time_offset(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def window_iterations(self) -> int:
+        ...
+    @window_iterations.setter
+    def window_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def window_length(self) -> float:
+        ...
+    @window_length.setter
+    def window_length(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class MahonyFilter:
+    """
+    Improved Mahony filter, one IMU sample at a time.
+    """
+    def __init__(self, config: MahonyConfig = ...) -> None:
+        ...
+    def attitude_at(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[4, 1]"]:
+        ...
+    def kp_for(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> float:
+        ...
+    def update(self, t: typing.SupportsFloat | typing.SupportsIndex, gyr: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], acc: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
+        ...
+    @property
+    def gyro_bias(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def initialized(self) -> bool:
+        ...
+    @property
+    def q_es(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[4, 1]"]:
+        ...
+class MagEkf:
+    """
+    The 12-state EKF; outputs in the configured gauge.
+    """
+    def __init__(self, config: EkfConfig = ...) -> None:
+        ...
+    def calibrate(self, Bp: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    def predict(self, dR: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], dt: typing.SupportsFloat | typing.SupportsIndex, extra_var_theta: typing.SupportsFloat | typing.SupportsIndex = 0.0) -> bool:
+        ...
+    def update(self, Bp: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
+        ...
+    @property
+    def Bc(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def P(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[12, 12]"]:
+        ...
+    @property
+    def P_internal(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[12, 12]"]:
+        ...
+    @property
+    def V(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def W(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def initialized(self) -> bool:
+        ...
+    @property
+    def sigma_V(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def sigma_W(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def x_internal(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[12, 1]"]:
+        ...
+class Calibrator:
+    """
+    Streaming filter + EKF (asynchronous IMU and magnetometer).
+    """
+    def __init__(self, config: CalibratorConfig = ...) -> None:
+        ...
+    def calibrate(self, arg0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    def update_imu(self, t: typing.SupportsFloat | typing.SupportsIndex, gyr: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], acc: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
+        ...
+    def update_mag(self, t: typing.SupportsFloat | typing.SupportsIndex, mag: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
+        ...
+    @property
+    def V(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def W(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def covariance(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[12, 12]"]:
+        ...
+    @property
+    def ekf(self) -> MagEkf:
+        ...
+    @property
+    def filter(self) -> MahonyFilter:
+        ...
+class SlidingWindowSmoother:
+    """
+    Streaming Ceres sliding window.
+    """
+    def __init__(self, config: SmootherConfig = ...) -> None:
+        ...
+    def calibrate(self, arg0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    def finish(self) -> None:
+        ...
+    def hand_back(self) -> None:
+        ...
+    def update_imu(self, t: typing.SupportsFloat | typing.SupportsIndex, gyr: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], acc: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
+        ...
+    def update_mag(self, t: typing.SupportsFloat | typing.SupportsIndex, mag: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
+        ...
+    @property
+    def V(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def W(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def covariance(self) -> typing.Any:
+        ...
+    @property
+    def gyro_bias(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def has_estimate(self) -> bool:
+        ...
+def _calibrate(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: str, arg5: CalibratorConfig, arg6: bool, arg7: SmootherConfig, arg8: typing.Any, arg9: bool) -> dict:
+    ...
+def _load_csv(arg0: str) -> dict:
+    ...
+def _run_calibrator(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: CalibratorConfig) -> dict:
+    ...
+def _simulate(arg0: str, arg1: typing.SupportsFloat | typing.SupportsIndex, arg2: typing.SupportsFloat | typing.SupportsIndex, arg3: typing.SupportsInt | typing.SupportsIndex, arg4: typing.SupportsFloat | typing.SupportsIndex, arg5: typing.SupportsFloat | typing.SupportsIndex, arg6: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], arg7: typing.SupportsFloat | typing.SupportsIndex, arg8: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"] | None, arg9: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] | None, arg10: typing.SupportsFloat | typing.SupportsIndex, arg11: typing.SupportsFloat | typing.SupportsIndex) -> dict:
+    ...
+def apply(W: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], V: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], mag: typing.Any) -> numpy.typing.NDArray[numpy.float64]:
+    """
+    W⁻¹(mag − V) row by row (NaN rows stay NaN).
+    """
+def ellipsoid_fit(mag: typing.Any, field_strength: typing.SupportsFloat | typing.SupportsIndex | None = None) -> dict:
+    """
+    Li & Griffiths ellipsoid fit → W, V, field strength.
+    """
+def status_name(arg0: UpdateStatus) -> str:
+    ...
