@@ -21,15 +21,15 @@ py=${PYTHON:-python3}
 need_py=0
 "$py" - 2>/dev/null <<'PY' || need_py=1
 import importlib, sys
-for m in ("numpy", "scipy", "pytest", "pybind11", "scikit_build_core", "matplotlib"):
+for m in ("numpy", "scipy", "pytest", "pybind11", "scikit_build_core", "matplotlib", "pybind11_stubgen"):
     importlib.import_module(m)
 import pybind11
 major, minor = map(int, pybind11.__version__.split(".")[:2])
-sys.exit(0 if (major, minor) >= (2, 12) else 1)
+sys.exit(0 if (major, minor) >= (2, 12) else 1)  # pinned to 3.1.0 on install: the committed stubs are its output
 PY
 if [ "$need_py" -eq 1 ]; then
   echo "setup: installing Python packages"
-  PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q "numpy>=1.24" scipy pytest "pybind11>=2.12" scikit-build-core matplotlib
+  PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q "numpy>=1.24" scipy pytest "pybind11==3.1.0" scikit-build-core matplotlib "pybind11-stubgen==3.0.0"
 fi
 # The ironcal Python package itself, built by scikit-build-core from the same
 # CMake project (incremental: the build tree is kept in build/python).
