@@ -24,8 +24,8 @@ import importlib, sys
 for m in ("numpy", "scipy", "pytest", "pybind11", "scikit_build_core", "matplotlib", "pybind11_stubgen"):
     importlib.import_module(m)
 import pybind11
-major, minor = map(int, pybind11.__version__.split(".")[:2])
-sys.exit(0 if (major, minor) >= (2, 12) else 1)  # pinned to 3.1.0 on install: the committed stubs are its output
+# Pinned: the committed type stubs are this version's output.
+sys.exit(0 if pybind11.__version__ == "3.1.0" else 1)
 PY
 if [ "$need_py" -eq 1 ]; then
   echo "setup: installing Python packages"
