@@ -202,6 +202,22 @@ py::dict result_dict(const CalibrationResult& r, const SensorLog& log) {
   d["cal"] = to_array(r.cal, &r.has_cal);
   d["mag_status"] = status_list(r.mag_status);
   d["imu_status"] = status_list(r.imu_status);
+  if (r.history) {
+    auto mat = [](const auto& rows, int cols) {
+      py::array_t<double> a({static_cast<py::ssize_t>(rows.size()), static_cast<py::ssize_t>(cols)});
+      auto u = a.template mutable_unchecked<2>();
+      for (std::size_t i = 0; i < rows.size(); ++i) {
+        for (int k = 0; k < cols; ++k) u(static_cast<py::ssize_t>(i), k) = rows[i][k];
+      }
+      return a;
+    };
+    py::dict h;
+    h["w"] = mat(r.history->w, 6);
+    h["sigma_w"] = mat(r.history->sigma_w, 6);
+    h["V"] = mat(r.history->V, 3);
+    h["sigma_V"] = mat(r.history->sigma_V, 3);
+    d["history"] = h;
+  }
   (void)log;
   return d;
 }
@@ -384,12 +400,14 @@ PYBIND11_MODULE(_ironcal, m) {
   m.def("_calibrate",
         [](const py::object& t, const py::object& gyr, const py::object& acc, const py::object& mag,
            const std::string& method, const CalibratorConfig& config, bool estimate_time_offset,
-           const smoother::SmootherConfig& smoother_config, const py::object& ref_q, bool hold_reference) {
+           const smoother::SmootherConfig& smoother_config, const py::object& ref_q, bool hold_reference,
+           bool history) {
           const SensorLog log = make_log(t, gyr, acc, mag, ref_q);
           CalibrationOptions o;
           o.method = method_from_name(method);
           o.config = config;
           o.estimate_time_offset = estimate_time_offset;
+          o.record_history = history;
           CalibrationResult r;
           {
             py::gil_scoped_release release;

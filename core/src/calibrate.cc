@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 #include <Eigen/Eigenvalues>
@@ -40,9 +41,19 @@ bool plausible_W(const Mat3d& W, std::string* why) {
 // into r, the final EKF (nullopt if no reading entered it) and the score
 // for the time-offset search: mean NIS of the recursive updates, each
 // capped at 25.
-std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& cfg,
+std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& cfg, bool record,
                                   CalibrationResult* r, double* score) {
   Calibrator cal(cfg);
+  if (record) {
+    CalibrationResult::History h;
+    const Vec6d nan6 = Vec6d::Constant(std::numeric_limits<double>::quiet_NaN());
+    const Vec3d nan3 = Vec3d::Constant(std::numeric_limits<double>::quiet_NaN());
+    h.w.assign(log.size(), nan6);
+    h.sigma_w.assign(log.size(), nan6);
+    h.V.assign(log.size(), nan3);
+    h.sigma_V.assign(log.size(), nan3);
+    r->history = std::move(h);
+  }
   double nis_sum = 0.0;
   std::size_t nis_n = 0;
   for (std::size_t i = 0; i < log.size(); ++i) {
@@ -57,6 +68,13 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
     if (cal.ekf().initialized() && log.mag[i].allFinite()) {
       r->cal[i] = cal.ekf().calibrate(log.mag[i]);
       r->has_cal[i] = 1;
+      if (record) {
+        const GaugedEstimate g = cal.ekf().estimate();
+        r->history->w[i] = g.x.segment<6>(kIdxW);
+        r->history->V[i] = g.x.segment<3>(kIdxV);
+        r->history->sigma_w[i] = g.P.diagonal().segment<6>(kIdxW).cwiseMax(0.0).cwiseSqrt();
+        r->history->sigma_V[i] = g.P.diagonal().segment<3>(kIdxV).cwiseMax(0.0).cwiseSqrt();
+      }
     }
   }
   r->mag_counts = cal.mag_stats();
@@ -282,7 +300,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
         cfg.mag_time_offset = offset;
         CalibrationResult trial = r;
         double score;
-        std::optional<MagEkf> e = online_pass(log, cfg, &trial, &score);
+        std::optional<MagEkf> e = online_pass(log, cfg, options.record_history, &trial, &score);
         r.time_offset_scores.emplace_back(offset, score);
         if (e && score < best) {
           best = score;
@@ -296,7 +314,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       cfg.mag_time_offset = r.mag_time_offset;
     } else {
       double score;
-      ekf = online_pass(log, cfg, &r, &score);
+      ekf = online_pass(log, cfg, options.record_history, &r, &score);
       r.mag_time_offset = cfg.mag_time_offset;
     }
     if (!ekf) {

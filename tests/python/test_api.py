@@ -34,6 +34,19 @@ def test_streaming_and_batch_give_identical_results(broad02):
     assert r.usable
 
 
+def test_history_ends_at_the_result(broad02):
+    log = distort(rows(broad02, 35.0, 60.0), TABLE2_W, TABLE2_V)
+    r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, field_strength=44.3, history=True, mag_time_offset=0.0)
+    h = r.extra["history"]
+    assert h["w"].shape == (len(log.t), 6) and h["V"].shape == (len(log.t), 3)
+    last = np.where(~np.isnan(h["V"][:, 0]))[0][-1]
+    np.testing.assert_allclose(h["V"][last], r.V, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(h["sigma_V"][last], r.sigma_V, rtol=1e-12)
+    # The σ of V shrinks as the motion reveals it.
+    first = np.where(~np.isnan(h["V"][:, 0]))[0][0]
+    assert (h["sigma_V"][last] < 0.1 * h["sigma_V"][first]).all()
+
+
 def test_result_fields_and_methods(broad02):
     log = distort(rows(broad02, 35.0, 85.0), TABLE2_W, TABLE2_V)
     for method in ["ekf", "gyro-ekf", "ellipsoid", "batch"]:

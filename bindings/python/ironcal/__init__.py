@@ -83,7 +83,7 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
               field_strength: Optional[float] = None,
               mag_time_offset: Union[float, str, None] = None,
               smoother_config: Optional[SmootherConfig] = None, ref_q=None,
-              hold_reference_attitude: bool = False) -> CalibrationResult:
+              hold_reference_attitude: bool = False, history: bool = False) -> CalibrationResult:
     """Calibrate a whole log; the per-sample loop runs in C++ with the GIL released.
 
     method: "ekf", "gyro-ekf", "ellipsoid", "smoother" (sliding window) or "batch".
@@ -94,6 +94,9 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
     ref_q: optional (N, 4) reference attitude [w x y z], for the world-frame metric.
     hold_reference_attitude: batch only — hold the attitudes at ref_q (the
     "oracle" fit of W, V and the earth field).
+    history: online methods — also return the estimate after every row in
+    ``extra["history"]``: ``w`` (N, 6) [W11 W22 W33 W12 W13 W23], ``V`` (N, 3)
+    and their 1-σ, in the result's gauge, NaN before the EKF starts.
     """
     if hold_reference_attitude and (method != "batch" or ref_q is None):
         raise ValueError("hold_reference_attitude needs method='batch' and ref_q")
@@ -112,7 +115,8 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
         estimate = False
         cfg.mag_time_offset = float(mag_time_offset)
     sc = smoother_config if smoother_config is not None else SmootherConfig()
-    d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, estimate, sc, ref_q, bool(hold_reference_attitude))
+    d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, estimate, sc, ref_q, bool(hold_reference_attitude),
+                            bool(history))
     keys = {f for f in CalibrationResult.__dataclass_fields__ if f != "extra"}
     main = {k: d.pop(k) for k in list(d) if k in keys}
     return CalibrationResult(**main, extra=d)

@@ -46,6 +46,9 @@ struct CalibrationOptions {
   // mean normalised innovation (each update's NIS capped at 25, so a few
   // disturbed readings do not decide). Overrides config.mag_time_offset.
   bool estimate_time_offset = false;
+  // Online methods: record W, V and their σ after every magnetometer row
+  // (CalibrationResult::history).
+  bool record_history = false;
   std::vector<double> time_offset_candidates = {-0.005, -0.0025, 0.0,  0.0025, 0.005, 0.0075,
                                                 0.01,   0.0125,  0.015, 0.0175, 0.02,  0.025};
 };
@@ -97,6 +100,13 @@ struct CalibrationResult {
   std::vector<Vec3d> cal;
   std::vector<std::uint8_t> has_cal;
   std::vector<UpdateStatus> mag_status, imu_status;  // kAbsent where the row had none
+  // With CalibrationOptions::record_history (online methods): the estimate
+  // after each row, in the result's gauge; valid where has_cal.
+  struct History {
+    std::vector<Vec6d> w, sigma_w;   // [W11 W22 W33 W12 W13 W23]
+    std::vector<Vec3d> V, sigma_V;   // µT
+  };
+  std::optional<History> history;
   std::uint64_t samples_used() const { return mag_counts.used(); }
   std::uint64_t samples_skipped() const { return mag_counts.skipped(); }
 };
