@@ -67,7 +67,8 @@ if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS OR IRONCAL_BUILD_PYTHON)
   target_include_directories(ironcal_io PUBLIC
     $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/tools/io/include>
     $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-  target_link_libraries(ironcal_io PUBLIC ironcal_core)
+  find_package(ZLIB REQUIRED)
+  target_link_libraries(ironcal_io PUBLIC ironcal_core PRIVATE ZLIB::ZLIB)
   target_compile_options(ironcal_io PRIVATE ${IRONCAL_WARNINGS})
 endif()
 if(IRONCAL_BUILD_TOOLS)

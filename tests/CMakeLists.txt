@@ -6,7 +6,7 @@ set(IRONCAL_CPP_TESTS
   simulator_test metrics_test calibrate_test log_csv_test)
 foreach(t ${IRONCAL_CPP_TESTS})
   add_executable(${t} cpp/${t}.cc)
-  target_link_libraries(${t} PRIVATE ironcal_io GTest::gtest GTest::gmock GTest::gtest_main)
+  target_link_libraries(${t} PRIVATE ironcal_io ZLIB::ZLIB GTest::gtest GTest::gmock GTest::gtest_main)
   target_include_directories(${t} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
   target_compile_options(${t} PRIVATE ${IRONCAL_WARNINGS})
   target_compile_definitions(${t} PRIVATE

@@ -40,6 +40,9 @@ const char* kUsage =
     "                    [--mag-time-offset S|auto (default)] [--t-start S] [--t-end S]\n"
     "                    [--kp-scale K] [--sigma-m UT] [--keyframe-rate HZ] [--window S]\n"
     "                    [--reference-attitude hold]   (batch: attitudes held at the log's reference)\n"
+    "                    [--columns t=NAME,gx=NAME,...] [--time-unit s|ms|us|ns] [--gyro-unit rad/s|deg/s]\n"
+    "                    [--acc-unit m/s^2|g] [--mag-unit uT|nT|mG|G|T] [--unit-check on|off]\n"
+    "                    (LOG may be gzip-compressed; headers like 'Gyroscope X (deg/s)' are read as such)\n"
     "                    [--json OUT.json] [--output CALIBRATED.csv]\n"
     "  ironcal distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]\n"
     "  ironcal simulate OUT.csv [--motion figure8|phone_call|walking|shaking|static]\n"
@@ -179,7 +182,8 @@ void write_output_csv(const std::string& path, const SensorLog& log, const Calib
 int cmd_calibrate(int argc, char** argv) {
   const Args a = parse_args(argc, argv, 2,
                             {"method", "field-strength", "json", "output", "mag-time-offset", "t-start", "t-end",
-                             "kp-scale", "sigma-m", "keyframe-rate", "window", "reference-attitude"});
+                             "kp-scale", "sigma-m", "keyframe-rate", "window", "reference-attitude", "columns",
+                             "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check"});
   if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
   CalibrationOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
@@ -193,9 +197,37 @@ int cmd_calibrate(int argc, char** argv) {
   }
   if (a.has("kp-scale")) opt.config.filter.kp_scale = to_double("kp-scale", a.get("kp-scale"));
   if (a.has("sigma-m")) opt.config.ekf.sigma_m = to_double("sigma-m", a.get("sigma-m"));
+  CsvLayout layout;
+  if (a.has("columns")) {
+    std::stringstream ss(a.get("columns"));
+    std::string item;
+    while (std::getline(ss, item, ',')) {
+      const auto eq = item.find('=');
+      if (eq == std::string::npos) throw UsageError("--columns takes field=header pairs (got '" + item + "')");
+      layout.columns[item.substr(0, eq)] = item.substr(eq + 1);
+    }
+  }
+  if (a.has("time-unit")) layout.time_unit = a.get("time-unit");
+  if (a.has("gyro-unit")) layout.gyro_unit = a.get("gyro-unit");
+  if (a.has("acc-unit")) layout.acc_unit = a.get("acc-unit");
+  if (a.has("mag-unit")) layout.mag_unit = a.get("mag-unit");
   CsvReadReport rep;
-  SensorLog log = read_log_csv(a.pos[0], &rep);
+  SensorLog log = read_log_csv(a.pos[0], &rep, layout);
   if (rep.truncated_last_line) std::cerr << "ironcal: warning: " << a.pos[0] << ": truncated last line dropped\n";
+  if (rep.time_unit != "s" || rep.gyro_unit != "rad/s" || rep.acc_unit != "m/s^2" || rep.mag_unit != "uT") {
+    std::cerr << "ironcal: units read as time " << rep.time_unit << ", gyro " << rep.gyro_unit << ", accelerometer "
+              << rep.acc_unit << ", magnetometer " << rep.mag_unit << " (converted to s, rad/s, m/s^2, uT)\n";
+  }
+  const std::string check = a.get("unit-check", "on");
+  if (check != "on" && check != "off") throw UsageError("--unit-check takes on or off");
+  if (check == "on") {
+    const std::vector<std::string> problems = unit_problems(log);
+    if (!problems.empty()) {
+      std::string msg = a.pos[0] + ": likely unit mistake:";
+      for (const auto& p : problems) msg += " " + p + ";";
+      throw std::invalid_argument(msg + " set the unit (--gyro-unit, --acc-unit, --mag-unit) or --unit-check off");
+    }
+  }
   if (a.has("t-start") || a.has("t-end")) {
     log = slice(log, a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY,
                 a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY);

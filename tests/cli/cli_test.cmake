@@ -74,7 +74,16 @@ run(2 calibrate ${WORK_DIR}/cols.csv)
 expect_match("${ERR}" "missing column\\(s\\) mx, my, mz")
 run(2 calibrate ${LOG} --method kalman)
 expect_match("${ERR}" "unknown method 'kalman'")
+# A log in other units: x-io style headers are read and converted.
+file(WRITE ${WORK_DIR}/xio.csv "Time (s),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),Accelerometer X (g),Accelerometer Y (g),Accelerometer Z (g),Magnetometer X (uT),Magnetometer Y (uT),Magnetometer Z (uT)\n0,1,2,3,0,0,1,15,0.4,-41\n0.01,1,2,3,0,0,1,15.1,0.4,-41\n")
+run(3 calibrate ${WORK_DIR}/xio.csv --method ellipsoid)
+expect_match("${ERR}" "units read as time s, gyro deg/s, accelerometer g")
+# Likely unit mistakes are named: g given as m/s^2.
+run(2 calibrate ${WORK_DIR}/xio.csv --acc-unit m/s^2)
+expect_match("${ERR}" "looks like g")
+run(2 calibrate ${WORK_DIR}/xio.csv --mag-unit furlong)
+expect_match("${ERR}" "unknown mag unit 'furlong'")
 # Too few readings for an ellipsoid: exit 3 (not usable) with the reason.
-file(WRITE ${WORK_DIR}/few.csv "t,gx,gy,gz,ax,ay,az,mx,my,mz\n0,0,0,0,0,0,9.8,1,2,3\n0.01,0,0,0,0,0,9.8,1,2,4\n")
+file(WRITE ${WORK_DIR}/few.csv "t,gx,gy,gz,ax,ay,az,mx,my,mz\n0,0,0,0,0,0,9.8,10,20,30\n0.01,0,0,0,0,0,9.8,10,20,40\n")
 run(3 calibrate ${WORK_DIR}/few.csv --method ellipsoid)
 expect_match("${OUT}" "at least 10 points")

@@ -1,6 +1,10 @@
 #include "ironcal/log_csv.h"
 
+#include <fstream>
+#include <iterator>
 #include <sstream>
+
+#include <zlib.h>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -83,6 +87,84 @@ TEST(LogCsv, NanAndPartlyEmptyTriplesAreReadAsNonFinite) {
   EXPECT_TRUE(log.has_mag[0]);
   EXPECT_FALSE(log.gyr[0].allFinite());
   EXPECT_FALSE(log.mag[0].allFinite());
+}
+
+TEST(LogCsv, HeadersWithUnitsAreRecognisedAndConverted) {
+  // The x-io Fusion example's layout (shared/data/xio): deg/s, g, uT.
+  CsvReadReport rep;
+  const SensorLog log = read(
+      "Time (s),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),Accelerometer X (g),"
+      "Accelerometer Y (g),Accelerometer Z (g),Magnetometer X (uT),Magnetometer Y (uT),Magnetometer Z (uT)\n"
+      "0,180,0,-90,0,0,1,15.3,0.43,-41.1\n", &rep);
+  EXPECT_EQ(rep.gyro_unit, "deg/s");
+  EXPECT_EQ(rep.acc_unit, "g");
+  EXPECT_EQ(rep.columns.at("gx"), "Gyroscope X (deg/s)");
+  EXPECT_NEAR(log.gyr[0].x(), M_PI, 1e-12);
+  EXPECT_NEAR(log.gyr[0].z(), -M_PI / 2, 1e-12);
+  EXPECT_NEAR(log.acc[0].z(), 9.80665, 1e-12);
+  EXPECT_NEAR(log.mag[0].x(), 15.3, 1e-12);
+}
+
+TEST(LogCsv, ExplicitColumnsAndUnits) {
+  CsvLayout layout;
+  layout.columns = {{"t", "stamp"}, {"gx", "wx"}, {"gy", "wy"}, {"gz", "wz"}, {"ax", "fx"}, {"ay", "fy"},
+                    {"az", "fz"}, {"mx", "bx"}, {"my", "by"}, {"mz", "bz"}};
+  layout.time_unit = "ms";
+  layout.mag_unit = "nT";
+  layout.gyro_unit = "deg/s";
+  std::istringstream in("stamp,wx,wy,wz,fx,fy,fz,bx,by,bz\n1500,90,0,0,0,0,9.8,20000,0,-40000\n");
+  const SensorLog log = read_log_csv(in, "custom.csv", nullptr, layout);
+  EXPECT_DOUBLE_EQ(log.t[0], 1.5);
+  EXPECT_NEAR(log.gyr[0].x(), M_PI / 2, 1e-12);
+  EXPECT_NEAR(log.mag[0].x(), 20.0, 1e-12);
+  EXPECT_NEAR(log.mag[0].z(), -40.0, 1e-12);
+  for (const auto& [u, f] : std::vector<std::pair<std::string, double>>{{"mG", 0.1}, {"G", 100.0}, {"T", 1e6}, {"uT", 1.0}}) {
+    EXPECT_DOUBLE_EQ(unit_factor("mag", u), f) << u;
+  }
+  EXPECT_DOUBLE_EQ(unit_factor("time", "us"), 1e-6);
+  EXPECT_DOUBLE_EQ(unit_factor("time", "ns"), 1e-9);
+  EXPECT_THAT([] { unit_factor("mag", "furlong"); },
+              ThrowsMessage<std::invalid_argument>(HasSubstr("unknown mag unit 'furlong' (accepted: ut")));
+  CsvLayout bad;
+  bad.columns = {{"t", "nope"}};
+  std::istringstream in2(kHeader);
+  EXPECT_THAT([&] { read_log_csv(in2, "x.csv", nullptr, bad); },
+              ThrowsMessage<std::invalid_argument>(HasSubstr("no column named 'nope' (for t)")));
+}
+
+TEST(LogCsv, PlausibilityCatchesLikelyUnitMistakes) {
+  // g read as m/s², gauss read as µT, deg/s read as rad/s.
+  const SensorLog g = read(std::string(kHeader) + "0,0,0,0,0,0,1.0,20,0,-40\n0.01,0,0,0,0,0,1.0,20,0,-40\n");
+  EXPECT_THAT(unit_problems(g), ::testing::ElementsAre(HasSubstr("looks like g")));
+  const SensorLog G = read(std::string(kHeader) + "0,0,0,0,0,0,9.8,0.2,0,-0.4\n");
+  EXPECT_THAT(unit_problems(G), ::testing::ElementsAre(HasSubstr("gauss")));
+  const SensorLog d = read(std::string(kHeader) + "0,90,0,0,0,0,9.8,20,0,-40\n");
+  EXPECT_THAT(unit_problems(d), ::testing::ElementsAre(HasSubstr("deg/s")));
+  EXPECT_TRUE(unit_problems(read_log_csv(test::test_data("broad02_slow_rotation_35-85s.csv"))).empty());
+}
+
+TEST(LogCsv, GzipCompressedFilesAreRead) {
+  const std::string path = ::testing::TempDir() + "/ironcal_log.csv.gz";
+  std::ifstream src(test::test_data("broad02_slow_rotation_35-85s.csv"));
+  std::stringstream text;
+  text << src.rdbuf();
+  gzFile f = gzopen(path.c_str(), "wb");
+  ASSERT_NE(f, nullptr);
+  gzwrite(f, text.str().data(), static_cast<unsigned>(text.str().size()));
+  gzclose(f);
+  CsvReadReport rep;
+  const SensorLog log = read_log_csv(path, &rep);
+  EXPECT_TRUE(rep.gzip);
+  EXPECT_EQ(log.size(), 14286u);
+  // Truncated gzip: the complete rows are kept, the partial last line dropped.
+  std::ifstream whole(path, std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(whole)), std::istreambuf_iterator<char>());
+  const std::string cut = ::testing::TempDir() + "/ironcal_cut.csv.gz";
+  std::ofstream(cut, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  CsvReadReport rep2;
+  const SensorLog part = read_log_csv(cut, &rep2);
+  EXPECT_GT(part.size(), 1000u);
+  EXPECT_LT(part.size(), 14286u);
 }
 
 TEST(LogCsv, WriteThenReadRoundTrips) {

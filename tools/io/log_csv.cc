@@ -1,6 +1,12 @@
 #include "ironcal/log_csv.h"
 
+#include <algorithm>
 #include <array>
+#include <cctype>
+#include <cstdio>
+#include <sstream>
+
+#include <zlib.h>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
@@ -44,9 +50,139 @@ bool parse_cell(const std::string& cell, double* v, const std::string& where) {
   return true;
 }
 
+std::string lower(std::string s) {
+  for (auto& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+const char* quantity_of(const std::string& field) {
+  if (field == "t") return "time";
+  switch (field[0]) {
+    case 'g': return "gyro";
+    case 'a': return "acc";
+    case 'm': return "mag";
+    default: return "other";
+  }
+}
+
+// "Gyroscope X (deg/s)" → field "gx", unit "deg/s"; "Time (s)" → "t", "s".
+bool recognise(const std::string& header, std::string* field, std::string* unit) {
+  std::string name = header;
+  unit->clear();
+  const auto open = header.find('(');
+  const auto close = header.rfind(')');
+  if (open != std::string::npos && close != std::string::npos && close > open) {
+    *unit = header.substr(open + 1, close - open - 1);
+    name = header.substr(0, open);
+  }
+  name = lower(name);
+  while (!name.empty() && name.back() == ' ') name.pop_back();
+  if (name == "time" || name == "timestamp" || name == "t") {
+    *field = "t";
+    return true;
+  }
+  const char* prefix = nullptr;
+  if (name.rfind("gyro", 0) == 0) prefix = "g";
+  else if (name.rfind("acc", 0) == 0) prefix = "a";
+  else if (name.rfind("mag", 0) == 0) prefix = "m";
+  if (!prefix || name.size() < 2) return false;
+  const char axis = name.back();
+  if ((axis != 'x' && axis != 'y' && axis != 'z') || name[name.size() - 2] != ' ') return false;
+  *field = std::string(prefix) + axis;
+  return true;
+}
+
+// Whole file into memory, gunzipped when it starts with the gzip magic.
+std::string read_file(const std::string& path, bool* gz) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::invalid_argument(path + ": cannot open file");
+  std::string head(2, '\0');
+  in.read(&head[0], 2);
+  *gz = in.gcount() == 2 && static_cast<unsigned char>(head[0]) == 0x1f &&
+        static_cast<unsigned char>(head[1]) == 0x8b;
+  if (!*gz) return std::string();
+  gzFile f = gzopen(path.c_str(), "rb");
+  if (!f) throw std::invalid_argument(path + ": cannot open gzip file");
+  std::string out;
+  char buf[1 << 16];
+  int n;
+  while ((n = gzread(f, buf, sizeof buf)) > 0) out.append(buf, static_cast<std::size_t>(n));
+  int err = 0;
+  const char* msg = gzerror(f, &err);
+  const bool bad = n < 0 || (err != Z_OK && err != Z_STREAM_END);
+  const std::string why = bad && msg ? msg : "";
+  gzclose(f);
+  // A truncated gzip stream still yields its complete rows; the CSV reader
+  // then drops and reports a partial last line.
+  if (bad && out.empty()) throw std::invalid_argument(path + ": corrupt gzip data (" + why + ")");
+  return out;
+}
+
 }  // namespace
 
-SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport* report) {
+double unit_factor(const std::string& quantity, const std::string& unit_in) {
+  const std::string u = lower(unit_in);
+  struct U { const char* q; const char* name; double f; };
+  static const U units[] = {
+      {"time", "s", 1.0}, {"time", "ms", 1e-3}, {"time", "us", 1e-6}, {"time", "µs", 1e-6}, {"time", "ns", 1e-9},
+      {"gyro", "rad/s", 1.0}, {"gyro", "deg/s", M_PI / 180.0}, {"gyro", "dps", M_PI / 180.0},
+      {"gyro", "°/s", M_PI / 180.0},
+      {"acc", "m/s^2", 1.0}, {"acc", "m/s2", 1.0}, {"acc", "m/s²", 1.0}, {"acc", "g", kGravity},
+      {"mag", "ut", 1.0}, {"mag", "µt", 1.0}, {"mag", "nt", 1e-3}, {"mag", "mg", 0.1}, {"mag", "g", 100.0},
+      {"mag", "gauss", 100.0}, {"mag", "t", 1e6}};
+  std::string accepted;
+  for (const U& x : units) {
+    if (quantity != x.q) continue;
+    if (u == x.name) return x.f;
+    accepted += std::string(accepted.empty() ? "" : ", ") + x.name;
+  }
+  throw std::invalid_argument("unknown " + quantity + " unit '" + unit_in + "' (accepted: " + accepted + ")");
+}
+
+std::vector<std::string> unit_problems(const SensorLog& log) {
+  std::vector<double> a, m, g;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i] && log.acc[i].allFinite()) a.push_back(log.acc[i].norm());
+    if (log.has_imu[i] && log.gyr[i].allFinite()) g.push_back(log.gyr[i].norm());
+    if (log.has_mag[i] && log.mag[i].allFinite()) m.push_back(log.mag[i].norm());
+  }
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  std::vector<std::string> out;
+  char buf[256];
+  if (!a.empty()) {
+    const double ma = median(a);
+    if (ma > 0.5 && ma < 2.0) {
+      std::snprintf(buf, sizeof buf, "accelerometer median |a| = %.3g m/s^2: looks like g (give the unit g)", ma);
+      out.push_back(buf);
+    } else if (ma < 2.0 || ma > 50.0) {
+      std::snprintf(buf, sizeof buf, "accelerometer median |a| = %.3g m/s^2: implausible (expected ~9.8)", ma);
+      out.push_back(buf);
+    }
+  }
+  if (!m.empty()) {
+    const double mm = median(m);
+    if (mm < 5.0 || mm > 500.0) {
+      std::snprintf(buf, sizeof buf,
+                    "magnetometer median |m| = %.3g uT: outside 5-500 uT (earth field 25-65 uT); "
+                    "%s", mm, mm < 5.0 ? "given in gauss (G)?" : "given in nT or mG?");
+      out.push_back(buf);
+    }
+  }
+  if (!g.empty()) {
+    const double mx = *std::max_element(g.begin(), g.end());
+    if (mx > 50.0) {
+      std::snprintf(buf, sizeof buf, "gyro peaks at %.3g rad/s: given in deg/s?", mx);
+      out.push_back(buf);
+    }
+  }
+  return out;
+}
+
+SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport* report,
+                       const CsvLayout& layout) {
   CsvReadReport rep;
   std::string line;
   std::size_t line_no = 0;
@@ -63,25 +199,55 @@ SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport*
     throw std::invalid_argument(name + ": binary data, not a CSV log");
   }
   const std::vector<std::string> header = split(line);
-  auto col = [&](const char* c) -> int {
-    for (std::size_t i = 0; i < header.size(); ++i) {
-      if (header[i] == c) return static_cast<int>(i);
-    }
-    return -1;
-  };
   const char* required[] = {"t", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz"};
+  const char* ref_names[] = {"ref_qw", "ref_qx", "ref_qy", "ref_qz"};
+  // Column of each field: the layout's explicit name, else the native name,
+  // else a recognised "Quantity X (unit)" header.
+  std::map<std::string, int> where_col;
+  std::map<std::string, std::string> header_unit;  // quantity → unit read from the header
+  for (std::size_t i = 0; i < header.size(); ++i) {
+    const std::string& h = header[i];
+    where_col.emplace(h, static_cast<int>(i));
+    std::string field, unit;
+    if (recognise(h, &field, &unit)) {
+      where_col.emplace(field, static_cast<int>(i));
+      if (!unit.empty()) header_unit.emplace(quantity_of(field), unit);
+    }
+  }
+  auto col = [&](const std::string& field) -> int {
+    auto it = layout.columns.find(field);
+    const std::string& key = it != layout.columns.end() ? it->second : field;
+    auto c = where_col.find(key);
+    if (it != layout.columns.end() && c == where_col.end()) {
+      throw std::invalid_argument(name + ": no column named '" + key + "' (for " + field + ")");
+    }
+    return c == where_col.end() ? -1 : c->second;
+  };
   std::array<int, 10> idx{};
   std::string missing;
   for (int k = 0; k < 10; ++k) {
     idx[k] = col(required[k]);
     if (idx[k] < 0) missing += std::string(missing.empty() ? "" : ", ") + required[k];
+    else rep.columns[required[k]] = header[static_cast<std::size_t>(idx[k])];
   }
   if (!missing.empty()) {
     throw std::invalid_argument(name + ": missing column(s) " + missing +
-                                " (expected header t,gx,gy,gz,ax,ay,az,mx,my,mz)");
+                                " (expected header t,gx,gy,gz,ax,ay,az,mx,my,mz, headers like "
+                                "'Gyroscope X (deg/s)', or a column mapping)");
   }
-  std::array<int, 4> ref_idx{col("ref_qw"), col("ref_qx"), col("ref_qy"), col("ref_qz")};
+  std::array<int, 4> ref_idx{col(ref_names[0]), col(ref_names[1]), col(ref_names[2]), col(ref_names[3])};
   const bool has_ref_cols = ref_idx[0] >= 0 && ref_idx[1] >= 0 && ref_idx[2] >= 0 && ref_idx[3] >= 0;
+  auto unit_for = [&](const char* quantity, const std::optional<std::string>& given, const char* def) {
+    if (given) return *given;
+    auto it = header_unit.find(quantity);
+    return it == header_unit.end() ? std::string(def) : it->second;
+  };
+  rep.time_unit = unit_for("time", layout.time_unit, "s");
+  rep.gyro_unit = unit_for("gyro", layout.gyro_unit, "rad/s");
+  rep.acc_unit = unit_for("acc", layout.acc_unit, "m/s^2");
+  rep.mag_unit = unit_for("mag", layout.mag_unit, "uT");
+  const double f_t = unit_factor("time", rep.time_unit), f_g = unit_factor("gyro", rep.gyro_unit),
+               f_a = unit_factor("acc", rep.acc_unit), f_m = unit_factor("mag", rep.mag_unit);
 
   SensorLog log;
   const double nan = std::numeric_limits<double>::quiet_NaN();
@@ -130,6 +296,10 @@ SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport*
       rep.has_reference = rep.has_reference || ref;
     }
     const bool imu = g || a;
+    t *= f_t;
+    gyr *= f_g;
+    acc *= f_a;
+    mag *= f_m;
     log.push_back(t, imu ? &gyr : nullptr, imu ? &acc : nullptr, m ? &mag : nullptr, ref ? &q : nullptr);
   }
   if (log.size() == 0) throw std::invalid_argument(name + ": no data rows");
@@ -138,10 +308,21 @@ SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport*
   return log;
 }
 
-SensorLog read_log_csv(const std::string& path, CsvReadReport* report) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::invalid_argument(path + ": cannot open file");
-  return read_log_csv(in, path, report);
+SensorLog read_log_csv(const std::string& path, CsvReadReport* report, const CsvLayout& layout) {
+  bool gz = false;
+  const std::string text = read_file(path, &gz);
+  CsvReadReport rep;
+  SensorLog log;
+  if (gz) {
+    std::istringstream in(text);
+    log = read_log_csv(in, path, &rep, layout);
+  } else {
+    std::ifstream in(path, std::ios::binary);
+    log = read_log_csv(in, path, &rep, layout);
+  }
+  rep.gzip = gz;
+  if (report) *report = rep;
+  return log;
 }
 
 void write_log_csv(std::ostream& out, const SensorLog& log) {

@@ -11,25 +11,56 @@
 
 #include <cstdint>
 #include <istream>
+#include <map>
+#include <optional>
 #include <ostream>
 #include <string>
+#include <vector>
 
 #include "ironcal/calibrate.h"
 
 namespace ironcal {
 
+// Other layouts. Headers that carry names and units, like x-io's
+// "Time (s)", "Gyroscope X (deg/s)", "Accelerometer X (g)",
+// "Magnetometer X (uT)", are recognised and converted automatically.
+// Anything else: name the column of each field and give the units.
+// Units: time s, ms, us, ns; gyro rad/s, deg/s; accelerometer m/s^2, g;
+// magnetometer uT, nT, mG, G, T.
+struct CsvLayout {
+  std::map<std::string, std::string> columns;  // field (t, gx, ..., mz, ref_qw, ...) → header name
+  std::optional<std::string> time_unit, gyro_unit, acc_unit, mag_unit;  // override the header's
+};
+
 struct CsvReadReport {
   std::uint64_t rows = 0;              // data rows read into the log
   std::uint64_t truncated_last_line = 0;  // 1 if the file ended inside a row (dropped)
   bool has_reference = false;
+  bool gzip = false;
+  std::string time_unit = "s", gyro_unit = "rad/s", acc_unit = "m/s^2", mag_unit = "uT";
+  std::map<std::string, std::string> columns;  // field → header name used
 };
+
+// Factor taking a value in `unit` to the library's unit for `quantity`
+// ("time", "gyro", "acc", "mag"); throws std::invalid_argument listing the
+// accepted units.
+double unit_factor(const std::string& quantity, const std::string& unit);
+
+// Likely unit mistakes in a log already in library units, one message each:
+// an accelerometer whose median magnitude is ~1 (g given as m/s²), a
+// magnetometer far outside 5–500 µT (G, nT or mG given as µT), a gyro whose
+// peaks exceed 50 rad/s (deg/s given as rad/s).
+std::vector<std::string> unit_problems(const SensorLog& log);
 
 // Throws std::invalid_argument with file, line and column for: no header,
 // missing required columns, a cell that is not a number, a row with too few
 // or too many cells (other than a truncated last line, which is dropped and
 // reported), lines over 1 MiB, and files with no data rows.
-SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport* report = nullptr);
-SensorLog read_log_csv(const std::string& path, CsvReadReport* report = nullptr);
+SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport* report = nullptr,
+                       const CsvLayout& layout = CsvLayout());
+// From a file, plain or gzip-compressed (detected from its first bytes).
+SensorLog read_log_csv(const std::string& path, CsvReadReport* report = nullptr,
+                       const CsvLayout& layout = CsvLayout());
 
 // Writes the same layout (with ref_q* when any row has a reference).
 void write_log_csv(std::ostream& out, const SensorLog& log);
