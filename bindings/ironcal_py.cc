@@ -499,10 +499,26 @@ PYBIND11_MODULE(_ironcal, m) {
     d["m_e"] = s.m_e;
     return d;
   });
-  m.def("_load_csv", [](const std::string& path) {
+  m.def("_load_csv", [](const std::string& path, const std::map<std::string, std::string>& columns,
+                        std::optional<std::string> time_unit, std::optional<std::string> gyro_unit,
+                        std::optional<std::string> acc_unit, std::optional<std::string> mag_unit, bool unit_check) {
     SensorLog log;
+    CsvLayout layout;
+    layout.columns = columns;
+    layout.time_unit = time_unit;
+    layout.gyro_unit = gyro_unit;
+    layout.acc_unit = acc_unit;
+    layout.mag_unit = mag_unit;
     try {
-      log = read_log_csv(path);
+      log = read_log_csv(path, nullptr, layout);
+      if (unit_check) {
+        const auto problems = unit_problems(log);
+        if (!problems.empty()) {
+          std::string msg = path + ": likely unit mistake:";
+          for (const auto& p : problems) msg += " " + p + ";";
+          fail(msg + " pass the unit or unit_check=False");
+        }
+      }
     } catch (const std::invalid_argument& e) {
       fail(e.what());
     }

@@ -137,6 +137,22 @@ def small():
     return log.t, log.gyr, log.acc, log.mag
 
 
+def test_loader_reads_other_layouts_and_units(tmp_path):
+    p = tmp_path / "xio.csv"
+    p.write_text("Time (s),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),Accelerometer X (g),"
+                 "Accelerometer Y (g),Accelerometer Z (g),Magnetometer X (uT),Magnetometer Y (uT),Magnetometer Z (uT)\n"
+                 "0,180,0,0,0,0,1,15,0.4,-41\n")
+    log = ironcal.load_csv(p)
+    assert log.gyr[0, 0] == pytest.approx(np.pi) and log.acc[0, 2] == pytest.approx(9.80665)
+    q = tmp_path / "custom.csv"
+    q.write_text("ms,wx,wy,wz,fx,fy,fz,bx,by,bz\n1500,0,0,0,0,0,9.8,20000,0,-40000\n")
+    cols = dict(zip(["t", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz"], q.read_text().split("\n")[0].split(",")))
+    log = ironcal.load_csv(q, columns=cols, time_unit="ms", mag_unit="nT")
+    assert log.t[0] == 1.5 and log.mag[0, 0] == pytest.approx(20.0)
+    with pytest.raises(ValueError, match="likely unit mistake.*nT or mG"):
+        ironcal.load_csv(q, columns=cols, time_unit="ms")
+
+
 def test_bad_input_raises_value_error_naming_the_argument(small):
     t, gyr, acc, mag = small
     cases = [

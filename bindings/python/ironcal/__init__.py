@@ -145,9 +145,16 @@ def simulate(scenario: str = "figure8", duration: float = 60.0, seed: int = 1, i
     return Log(d["t"], d["gyr"], d["acc"], d["mag"], d["ref_q"], {"W": d["W"], "V": d["V"], "m_e": d["m_e"]})
 
 
-def load_csv(path: str) -> Log:
-    """Read a log in the layout the ``ironcal`` command reads (header
-    t,gx,gy,gz,ax,ay,az,mx,my,mz[,ref_qw..ref_qz]); empty cells become NaN rows."""
-    d = _ironcal._load_csv(str(path))
+def load_csv(path: str, columns: Optional[dict] = None, time_unit: Optional[str] = None,
+             gyro_unit: Optional[str] = None, acc_unit: Optional[str] = None, mag_unit: Optional[str] = None,
+             unit_check: bool = True) -> Log:
+    """Read a log the way the ``ironcal`` command does: the native header
+    t,gx,gy,gz,ax,ay,az,mx,my,mz[,ref_qw..ref_qz], headers with units such as
+    "Gyroscope X (deg/s)" (converted), or any CSV given ``columns``
+    ({field: header}) and units (time s/ms/us/ns, gyro rad/s/deg/s, acc
+    m/s^2/g, mag uT/nT/mG/G/T); plain or gzip. Empty cells become NaN rows.
+    Likely unit mistakes raise ValueError unless ``unit_check=False``."""
+    d = _ironcal._load_csv(str(path), dict(columns or {}), time_unit, gyro_unit, acc_unit, mag_unit,
+                           bool(unit_check))
     ref = d["ref_q"]
     return Log(d["t"], d["gyr"], d["acc"], d["mag"], None if np.isnan(ref).all() else ref)

@@ -2,6 +2,7 @@
 ironcal: real-time magnetometer calibration (C++ core)
 """
 from __future__ import annotations
+import collections.abc
 import numpy
 import numpy.typing
 import typing
@@ -537,7 +538,7 @@ class SlidingWindowSmoother:
         ...
 def _calibrate(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: str, arg5: CalibratorConfig, arg6: bool, arg7: SmootherConfig, arg8: typing.Any, arg9: bool, arg10: bool) -> dict:
     ...
-def _load_csv(arg0: str) -> dict:
+def _load_csv(arg0: str, arg1: collections.abc.Mapping[str, str], arg2: str | None, arg3: str | None, arg4: str | None, arg5: str | None, arg6: bool) -> dict:
     ...
 def _run_calibrator(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: CalibratorConfig) -> dict:
     ...
