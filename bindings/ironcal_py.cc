@@ -158,6 +158,17 @@ py::array_t<double> to_array(const std::vector<Vec3d>& v, const std::vector<std:
   return out;
 }
 
+// Reference attitudes as (N, 4) [w x y z], NaN rows where a row has none.
+py::array_t<double> quat_array(const SensorLog& log) {
+  py::array_t<double> q({static_cast<py::ssize_t>(log.size()), static_cast<py::ssize_t>(4)});
+  auto u = q.mutable_unchecked<2>();
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    const Eigen::Vector4d v = log.has_ref[i] ? quat_to_wxyz(log.ref_q_es[i]) : Eigen::Vector4d::Constant(NAN);
+    for (int k = 0; k < 4; ++k) u(static_cast<py::ssize_t>(i), k) = v[k];
+  }
+  return q;
+}
+
 py::list status_list(const std::vector<UpdateStatus>& s) {
   py::list l;
   for (auto x : s) l.append(status_name(x));
@@ -486,14 +497,7 @@ PYBIND11_MODULE(_ironcal, m) {
     d["gyr"] = to_array(log.gyr, &log.has_imu);
     d["acc"] = to_array(log.acc, &log.has_imu);
     d["mag"] = to_array(log.mag, &log.has_mag);
-    py::array_t<double> q({static_cast<py::ssize_t>(log.size()), static_cast<py::ssize_t>(4)});
-    auto u = q.mutable_unchecked<2>();
-    for (std::size_t i = 0; i < log.size(); ++i) {
-      const auto& qq = log.ref_q_es[i];
-      u(static_cast<py::ssize_t>(i), 0) = qq.w(); u(static_cast<py::ssize_t>(i), 1) = qq.x();
-      u(static_cast<py::ssize_t>(i), 2) = qq.y(); u(static_cast<py::ssize_t>(i), 3) = qq.z();
-    }
-    d["ref_q"] = q;
+    d["ref_q"] = quat_array(log);
     d["W"] = s.W;
     d["V"] = s.V;
     d["m_e"] = s.m_e;
@@ -527,15 +531,7 @@ PYBIND11_MODULE(_ironcal, m) {
     d["gyr"] = to_array(log.gyr, &log.has_imu);
     d["acc"] = to_array(log.acc, &log.has_imu);
     d["mag"] = to_array(log.mag, &log.has_mag);
-    py::array_t<double> q({static_cast<py::ssize_t>(log.size()), static_cast<py::ssize_t>(4)});
-    auto u = q.mutable_unchecked<2>();
-    for (std::size_t i = 0; i < log.size(); ++i) {
-      const auto& qq = log.ref_q_es[i];
-      const bool h = log.has_ref[i];
-      u(static_cast<py::ssize_t>(i), 0) = h ? qq.w() : NAN; u(static_cast<py::ssize_t>(i), 1) = h ? qq.x() : NAN;
-      u(static_cast<py::ssize_t>(i), 2) = h ? qq.y() : NAN; u(static_cast<py::ssize_t>(i), 3) = h ? qq.z() : NAN;
-    }
-    d["ref_q"] = q;
+    d["ref_q"] = quat_array(log);
     return d;
   });
   m.def("status_name", [](UpdateStatus s) { return std::string(status_name(s)); });

@@ -138,16 +138,7 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
     r.message = e.message;
     return run;
   }
-  r.W = e.W;
-  r.V = e.V;
-  r.sigma_W = e.sigma_W;
-  r.sigma_V = e.sigma_V;
-  r.mag_time_offset = e.time_offset;
-  r.sigma_mag_time_offset = e.sigma_time_offset;
-  r.gyro_bias = e.gyro_bias;
-  r.sigma_gyro_bias = e.sigma_bias;
-  r.solver = CalibrationResult::SolverInfo{e.solver.iterations, e.solver.initial_cost, e.solver.final_cost,
-                                           e.solver.time_s, e.solver.converged, e.solver.message, e.keyframes};
+  copy_estimate(e, &r);
   const Mat3d Winv = r.W.inverse();
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (log.has_mag[i] && log.mag[i].allFinite()) {

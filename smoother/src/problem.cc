@@ -155,4 +155,18 @@ void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* e
   est->field_strength = est->m_e.norm();
 }
 
+void copy_estimate(const SmootherEstimate& e, CalibrationResult* r) {
+  r->W = e.W;
+  r->V = e.V;
+  r->sigma_W = e.sigma_W;
+  r->sigma_V = e.sigma_V;
+  r->mag_time_offset = e.time_offset;
+  r->sigma_mag_time_offset = e.sigma_time_offset;
+  r->gyro_bias = e.gyro_bias;
+  r->sigma_gyro_bias = e.sigma_bias;
+  r->solver = CalibrationResult::SolverInfo{e.solver.iterations, e.solver.initial_cost, e.solver.final_cost,
+                                            e.solver.time_s,     e.solver.converged,    e.solver.message,
+                                            e.keyframes};
+}
+
 }  // namespace ironcal::smoother::detail

@@ -63,4 +63,8 @@ bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, Smoo
 
 void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* est);
 
+// The estimate's calibration, σ, bias, time offset and solver report into a
+// CalibrationResult (both smoother entry points report through it).
+void copy_estimate(const SmootherEstimate& e, CalibrationResult* r);
+
 }  // namespace ironcal::smoother::detail
