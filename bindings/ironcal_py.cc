@@ -420,21 +420,36 @@ PYBIND11_MODULE(_ironcal, m) {
           o.estimate_time_offset = estimate_time_offset;
           o.record_history = history;
           CalibrationResult r;
+          std::optional<smoother::SmootherEstimate> est;
           {
             py::gil_scoped_release release;
-            if (o.method == Method::kBatch) {
+            if (o.method == Method::kBatch || o.method == Method::kSmoother) {
               smoother::SmootherConfig sc = smoother_config;
               sc.estimate_time_offset = estimate_time_offset;
-              r = smoother::calibrate_log_batch(log, o, sc, hold_reference).result;
-            } else if (o.method == Method::kSmoother) {
-              smoother::SmootherConfig sc = smoother_config;
-              sc.estimate_time_offset = estimate_time_offset;
-              r = smoother::calibrate_log_window(log, o, sc).result;
+              smoother::SmootherRun run = o.method == Method::kBatch
+                                              ? smoother::calibrate_log_batch(log, o, sc, hold_reference)
+                                              : smoother::calibrate_log_window(log, o, sc);
+              r = std::move(run.result);
+              est = std::move(run.estimate);
             } else {
               r = calibrate_log(log, o);
             }
           }
-          return result_dict(r, log);
+          py::dict d = result_dict(r, log);
+          if (est) {
+            // Keyframe attitudes (batch: the whole log; window: its last window).
+            py::array_t<double> q({static_cast<py::ssize_t>(est->q_es.size()), static_cast<py::ssize_t>(4)});
+            auto u = q.mutable_unchecked<2>();
+            for (std::size_t i = 0; i < est->q_es.size(); ++i) {
+              const Eigen::Vector4d v = quat_to_wxyz(est->q_es[i]);
+              for (int k = 0; k < 4; ++k) u(static_cast<py::ssize_t>(i), k) = v[k];
+            }
+            d["trajectory_t"] = py::array_t<double>(static_cast<py::ssize_t>(est->t.size()), est->t.data());
+            d["trajectory_q"] = q;
+            d["m_e"] = est->m_e;
+            d["sigma_gyro_bias"] = est->sigma_bias ? py::cast(*est->sigma_bias) : py::none();
+          }
+          return d;
         });
   m.def("_run_calibrator", [](const py::object& t, const py::object& gyr, const py::object& acc,
                               const py::object& mag, const CalibratorConfig& config) {

@@ -59,6 +59,11 @@ def test_result_fields_and_methods(broad02):
         assert r.extra["world_rms_angle_after"] < np.deg2rad(3.0)
     rb = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method="batch", field_strength=44.3)
     assert rb.extra["gyro_bias"].shape == (3,)
+    tq = rb.extra["trajectory_q"]
+    assert tq.shape == (len(rb.extra["trajectory_t"]), 4) and len(tq) > 900  # 20 Hz over 50 s
+    np.testing.assert_allclose(np.linalg.norm(tq, axis=1), 1.0, atol=1e-12)
+    assert np.linalg.norm(rb.extra["m_e"]) == pytest.approx(44.3, abs=0.1)
+    assert abs(rb.extra["m_e"][0]) < 0.01  # heading gauge: no east component
     assert 0.008 < rb.extra["mag_time_offset"] < 0.016
 
 

@@ -94,6 +94,9 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
     ref_q: optional (N, 4) reference attitude [w x y z], for the world-frame metric.
     hold_reference_attitude: batch only — hold the attitudes at ref_q (the
     "oracle" fit of W, V and the earth field).
+    Smoother methods add ``extra["trajectory_t"]`` and ``extra["trajectory_q"]``
+    (keyframe attitudes [w x y z]; batch: whole log, window: its last window),
+    ``extra["m_e"]``, ``extra["gyro_bias"]`` and their σ.
     history: online methods — also return the estimate after every row in
     ``extra["history"]``: ``w`` (N, 6) [W11 W22 W33 W12 W13 W23], ``V`` (N, 3)
     and their 1-σ, in the result's gauge, NaN before the EKF starts.
