@@ -94,6 +94,8 @@ TEST(SlidingWindow, AgreesWithTheBatchOnTheSameData) {
   // The window's covariance includes the marginalised past: σ close to the batch's.
   EXPECT_THAT(*w.estimate.sigma_V, test::RelativelyNear(sV, 0.3));
   EXPECT_LE(w.estimate.keyframes, 10.0 * c.keyframe_rate + 2);
+  // Readings left out between keyframes are said so (their row status is the frontend's "used").
+  EXPECT_THAT(w.result.message, ::testing::HasSubstr("readings between keyframes left out"));
 }
 
 TEST(SlidingWindow, BatchAndWindowBeatTheEkfOnShortLimitedMotionWithGyroBias) {

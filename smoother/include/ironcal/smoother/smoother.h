@@ -189,6 +189,8 @@ class SlidingWindowSmoother {
   const StatusCounts& mag_stats() const { return builder_.frontend().mag_stats(); }
   double last_solve_seconds() const { return last_solve_s_; }
   const SolverReport& last_solve() const { return last_report_; }
+  // Readings the frontend used but the window left out (attach_readings off).
+  std::uint64_t decimated() const { return builder_.decimated(); }
   std::size_t window_size() const { return kf_.size(); }
 
  private:
