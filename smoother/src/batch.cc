@@ -146,12 +146,7 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
       r.has_cal[i] = 1;
     }
   }
-  finish_result(log, options, &r);
-  if (!e.message.empty()) r.message += (r.message.empty() ? "" : "; ") + e.message;
-  if (builder.decimated() > 0) {
-    r.message += std::string(r.message.empty() ? "" : "; ") + std::to_string(builder.decimated()) +
-                 " readings between keyframes left out of the solve (attach_readings off; their status is the frontend's)";
-  }
+  finish_smoother_result(log, options, e, builder.decimated(), &r);
   return run;
 }
 

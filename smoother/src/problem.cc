@@ -169,4 +169,15 @@ void copy_estimate(const SmootherEstimate& e, CalibrationResult* r) {
                                             e.keyframes};
 }
 
+void finish_smoother_result(const SensorLog& log, const CalibrationOptions& options, const SmootherEstimate& e,
+                            std::uint64_t decimated, CalibrationResult* r) {
+  finish_result(log, options, r);
+  auto add = [&](const std::string& m) { r->message += (r->message.empty() ? "" : "; ") + m; };
+  if (!e.message.empty()) add(e.message);
+  if (decimated > 0) {
+    add(std::to_string(decimated) +
+        " readings between keyframes left out of the solve (attach_readings off; their status is the frontend's)");
+  }
+}
+
 }  // namespace ironcal::smoother::detail

@@ -67,4 +67,9 @@ void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* e
 // CalibrationResult (both smoother entry points report through it).
 void copy_estimate(const SmootherEstimate& e, CalibrationResult* r);
 
+// The common finish (core's finish_result), then the estimate's own message
+// and the count of readings left out between keyframes.
+void finish_smoother_result(const SensorLog& log, const CalibrationOptions& options, const SmootherEstimate& e,
+                            std::uint64_t decimated, CalibrationResult* r);
+
 }  // namespace ironcal::smoother::detail

@@ -264,12 +264,7 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
     return run;
   }
   copy_estimate(e, &r);
-  finish_result(log, options, &r);
-  if (!e.message.empty()) r.message += (r.message.empty() ? "" : "; ") + e.message;
-  if (sw.decimated() > 0) {
-    r.message += std::string(r.message.empty() ? "" : "; ") + std::to_string(sw.decimated()) +
-                 " readings between keyframes left out of the solve (attach_readings off; their status is the frontend's)";
-  }
+  finish_smoother_result(log, options, e, sw.decimated(), &r);
   return run;
 }
 
