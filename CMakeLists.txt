@@ -30,6 +30,7 @@ add_library(ironcal_core
   core/src/ellipsoid_fit.cc
   core/src/mahony.cc
   core/src/metrics.cc
+  core/src/quality.cc
   core/src/residuals.cc
   core/src/rotation.cc
   core/src/simulator.cc
@@ -61,7 +62,7 @@ target_compile_options(ironcal_smoother PRIVATE ${IRONCAL_WARNINGS})
 
 # ---- tools: log I/O library and the ironcal command ------------------------
 if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS OR IRONCAL_BUILD_PYTHON)
-  add_library(ironcal_io tools/io/log_csv.cc tools/io/json.cc)
+  add_library(ironcal_io tools/io/log_csv.cc tools/io/json.cc tools/io/export.cc)
   add_library(ironcal::io ALIAS ironcal_io)
   set_target_properties(ironcal_io PROPERTIES EXPORT_NAME io OUTPUT_NAME ironcal_io)
   target_include_directories(ironcal_io PUBLIC
@@ -72,7 +73,7 @@ if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS OR IRONCAL_BUILD_PYTHON)
   target_compile_options(ironcal_io PRIVATE ${IRONCAL_WARNINGS})
 endif()
 if(IRONCAL_BUILD_TOOLS)
-  add_executable(ironcal tools/ironcal_main.cc)
+  add_executable(ironcal tools/ironcal_main.cc tools/reproduce.cc)
   target_link_libraries(ironcal PRIVATE ironcal_io ironcal_smoother)
   target_compile_options(ironcal PRIVATE ${IRONCAL_WARNINGS})
 endif()

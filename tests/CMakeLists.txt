@@ -3,7 +3,7 @@ find_package(Ceres 2.0 QUIET)  # header-only use of ceres/jet.h in the Jacobian 
 
 set(IRONCAL_CPP_TESTS
   rotation_test mahony_test ekf_test residuals_test ellipsoid_fit_test
-  simulator_test metrics_test calibrate_test log_csv_test)
+  simulator_test metrics_test quality_test calibrate_test log_csv_test)
 foreach(t ${IRONCAL_CPP_TESTS})
   add_executable(${t} cpp/${t}.cc)
   target_link_libraries(${t} PRIVATE ironcal_io ZLIB::ZLIB GTest::gtest GTest::gmock GTest::gtest_main)

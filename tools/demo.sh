@@ -2,7 +2,8 @@
 # The main job: set up, build, and calibrate the real sample log shipped in
 # tests/data (BROAD trial 34, a magnet attached to the board from 46 s to
 # 99.5 s) with the online EKF, the Ceres batch smoother, and the paper's
-# baselines (gyro-only EKF, ellipsoid fit).
+# baselines (gyro-only EKF, ellipsoid fit); prints W, V and the quality
+# report of each, and writes plots and parameter exports for the EKF and batch.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 "$root/tools/setup.sh"
@@ -11,8 +12,16 @@ log="$root/tests/data/broad34_attached_magnet_40-100s.csv"
 out="$root/out"
 mkdir -p "$out"
 for method in ekf batch gyro-ekf ellipsoid; do
+  extra=()
+  if [[ $method == ekf || $method == batch ]]; then
+    mkdir -p "$out/plots_$method"
+    extra=(--plot "$out/plots_$method"
+           --export "fusion=$out/$method.fusion.h,matlab=$out/$method.magcal.m,ardupilot=$out/$method.parm,px4=$out/$method.px4.params")
+  fi
   "$root/build/ironcal" calibrate "$log" --t-start 46 --t-end 99.5 --field-strength 44.3 \
-    --method "$method" --json "$out/demo_$method.json" --output "$out/demo_$method.csv"
+    --method "$method" --json "$out/demo_$method.json" --output "$out/demo_$method.csv" "${extra[@]}"
   echo
 done
 echo "JSON reports and calibrated logs: $out/demo_*.json, $out/demo_*.csv"
+echo "Plots: $out/plots_ekf/*.png, $out/plots_batch/*.png"
+echo "Parameters for other tools (x-io Fusion, MATLAB magcal, ArduPilot, PX4): $out/{ekf,batch}.*"

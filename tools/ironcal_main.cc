@@ -6,6 +6,8 @@
 //   simulate OUT.csv [--motion NAME] [--duration S] [--seed N] [--imu-rate HZ]
 //             [--mag-rate HZ] [--gyro-bias-dps X]
 // Exit codes: 0 success; 1 usage; 2 bad input; 3 calibration not usable.
+#include <unistd.h>
+
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -19,10 +21,12 @@
 #include <vector>
 
 #include "ironcal/calibrate.h"
+#include "ironcal/export.h"
 #include "ironcal/json.h"
 #include "ironcal/log_csv.h"
 #include "ironcal/simulator.h"
 #include "ironcal/smoother/smoother.h"
+#include "reproduce.h"
 
 namespace {
 
@@ -43,11 +47,14 @@ const char* kUsage =
     "                    [--columns t=NAME,gx=NAME,...] [--time-unit s|ms|us|ns] [--gyro-unit rad/s|deg/s]\n"
     "                    [--acc-unit m/s^2|g] [--mag-unit uT|nT|mG|G|T] [--unit-check on|off]\n"
     "                    (LOG may be gzip-compressed; headers like 'Gyroscope X (deg/s)' are read as such)\n"
-    "                    [--json OUT.json] [--output CALIBRATED.csv]\n"
+    "                    [--json OUT.json] [--output CALIBRATED.csv] [--plot DIR]\n"
+    "                    [--export fusion=F.h,matlab=F.m,ardupilot=F.parm,px4=F.params]\n"
     "  ironcal distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]\n"
     "  ironcal simulate OUT.csv [--motion figure8|phone_call|walking|shaking|static]\n"
-    "                    [--duration S] [--seed N] [--imu-rate HZ] [--mag-rate HZ]\n"
-    "                    [--gyro-bias-dps X]\n";
+    "                    [--duration S] [--rest S (static afterwards)] [--seed N] [--imu-rate HZ] [--mag-rate HZ]\n"
+    "                    [--gyro-bias-dps X]\n"
+    "  ironcal reproduce [--experiment convenience|accuracy|stability|all] [--short on|off]\n"
+    "                    [--data DIR (default tests/data; real logs, skipped if absent)] [--seed N]\n";
 
 // --key value pairs after the positional arguments.
 struct Args {
@@ -109,6 +116,41 @@ SensorLog slice(const SensorLog& log, double t0, double t1) {
   return out;
 }
 
+void print_quality(const CalibrationResult& r) {
+  const QualityReport& q = r.quality;
+  if (q.n == 0) {
+    std::cout << "  verdict: " << q.verdict << "\n";
+    for (const auto& why : q.reasons) std::cout << "    - " << why << "\n";
+    return;
+  }
+  std::cout << std::setprecision(2);
+  std::cout << "  quality (" << q.n << " readings, final W and V):\n";
+  std::cout << "    RMS residual " << q.rms_residual << " uT (" << q.rms_residual_pct << " % of the field); |Bc| std "
+            << q.norm_std << " uT, 5-95 % " << q.norm_p05 << " .. " << q.norm_p95 << " uT\n";
+  if (q.n_static > 0) {
+    std::cout << "    dip " << q.dip_mean * kDeg << " deg, spread " << q.dip_std * kDeg << " deg (" << q.n_static
+              << " quasi-static readings)\n";
+  } else {
+    std::cout << "    dip: no quasi-static readings (|a| within 2 % of g)\n";
+  }
+  std::cout << "    coverage " << 100.0 * q.coverage << " % of the sphere of directions; spread eigenvalues ["
+            << std::setprecision(4) << q.direction_spread[0] << ", " << q.direction_spread[1] << ", "
+            << q.direction_spread[2] << "]\n"
+            << std::setprecision(2);
+  if (q.heading_sigma_rms) {
+    std::cout << "    predicted heading error (1-sigma, from the covariance) " << *q.heading_sigma_rms * kDeg
+              << " deg RMS, " << *q.heading_sigma_max * kDeg << " deg worst\n";
+  } else {
+    const std::string why = r.fell_back_to_prior ? "the prior was kept"
+                            : !r.cov_wV          ? "no covariance (method " + std::string(method_name(r.method)) + ")"
+                                                 : "no readings with |a| within 5 % of g";
+    std::cout << "    predicted heading error: not available, " << why << "\n";
+  }
+  std::cout << "  verdict: " << q.verdict << "\n";
+  for (const auto& why : q.reasons) std::cout << "    - " << why << "\n";
+  std::cout << std::setprecision(3);
+}
+
 void print_summary(const CalibrationResult& r, const std::string& name) {
   std::cout << std::fixed << std::setprecision(4);
   std::cout << "ironcal calibrate " << name << " --method " << method_name(r.method) << "\n";
@@ -159,23 +201,87 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
               << *r.world_rms_angle_raw * kDeg << " deg -> calibrated " << *r.world_rms_angle_after * kDeg
               << " deg\n";
   }
-  std::cout << "  verdict: " << (r.usable ? "usable" : "NOT usable");
-  if (!r.message.empty()) std::cout << " - " << r.message;
-  std::cout << "\n";
+  print_quality(r);
 }
 
+// One row per input row: the reading calibrated as the method gave it at
+// that row (online methods: causal) and with the final W, V, and statuses.
 void write_output_csv(const std::string& path, const SensorLog& log, const CalibrationResult& r) {
   std::ofstream out(path);
   if (!out) throw std::invalid_argument(path + ": cannot write");
-  out << "t,cal_mx,cal_my,cal_mz,status,imu_status\n" << std::setprecision(10);
+  out << "t,cal_mx,cal_my,cal_mz,fin_mx,fin_my,fin_mz,status,imu_status\n" << std::setprecision(10);
+  const Mat3d Winv = r.W.inverse();
   for (std::size_t i = 0; i < log.size(); ++i) {
     out << log.t[i];
     for (int k = 0; k < 3; ++k) {
       out << ',';
       if (r.has_cal[i]) out << r.cal[i][k];
     }
+    const bool fin = log.has_mag[i] && log.mag[i].allFinite();
+    const Vec3d b = fin ? Vec3d(Winv * (log.mag[i] - r.V)) : Vec3d::Zero();
+    for (int k = 0; k < 3; ++k) {
+      out << ',';
+      if (fin) out << b[k];
+    }
     out << ',' << (log.has_mag[i] ? status_name(r.mag_status[i]) : "no_mag") << ','
         << (log.has_imu[i] ? status_name(r.imu_status[i]) : "no_imu") << '\n';
+  }
+}
+
+// The files `python3 -m ironcal.plot DIR` draws from: the result, and per
+// magnetometer row the raw and calibrated reading, the gyro rate and (online
+// methods) W, V and their σ at that row.
+void write_plot_data(const std::string& dir, const std::string& log_name, const SensorLog& log,
+                     const CalibrationResult& r) {
+  {
+    std::ofstream json(dir + "/result.json");
+    if (!json) throw std::invalid_argument(dir + ": cannot write (does the directory exist?)");
+    write_result_json(json, r, log_name);
+  }
+  std::ofstream out(dir + "/rows.csv");
+  if (!out) throw std::invalid_argument(dir + "/rows.csv: cannot write");
+  out << "t,mx,my,mz,cal_mx,cal_my,cal_mz,fin_mx,fin_my,fin_mz,gyro_norm,status";
+  const char* const kW[6] = {"W11", "W22", "W33", "W12", "W13", "W23"};
+  const char* const kV[3] = {"V_x", "V_y", "V_z"};
+  if (r.history) {
+    for (const char* w : kW) out << ',' << w << ",sigma_" << w;
+    for (const char* v : kV) out << ',' << v << ",sigma_" << v;
+  }
+  out << '\n' << std::setprecision(9);
+  const Mat3d Winv = r.W.inverse();
+  double gyro_norm = NAN;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i]) gyro_norm = log.gyr[i].norm();
+    if (!log.has_mag[i] || !log.mag[i].allFinite()) continue;
+    const Vec3d fin = Winv * (log.mag[i] - r.V);
+    out << log.t[i] << ',' << log.mag[i][0] << ',' << log.mag[i][1] << ',' << log.mag[i][2];
+    for (int k = 0; k < 3; ++k) out << ',' << (r.has_cal[i] ? r.cal[i][k] : NAN);
+    out << ',' << fin[0] << ',' << fin[1] << ',' << fin[2] << ',' << gyro_norm << ',' << status_name(r.mag_status[i]);
+    if (r.history) {
+      const auto& h = *r.history;
+      for (int k = 0; k < 6; ++k) out << ',' << h.w[i][k] << ',' << h.sigma_w[i][k];
+      for (int k = 0; k < 3; ++k) out << ',' << h.V[i][k] << ',' << h.sigma_V[i][k];
+    }
+    out << '\n';
+  }
+}
+
+// --export fusion=PATH,matlab=PATH,ardupilot=PATH,px4=PATH
+void write_exports(const std::string& spec, const CalibrationResult& r) {
+  std::stringstream ss(spec);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    const auto eq = item.find('=');
+    if (eq == std::string::npos) throw UsageError("--export takes format=PATH pairs (got '" + item + "')");
+    ExportFormat f;
+    try {
+      f = export_format_from_name(item.substr(0, eq));
+    } catch (const std::invalid_argument& e) {
+      throw UsageError(std::string("--export: ") + e.what());
+    }
+    std::ofstream out(item.substr(eq + 1));
+    if (!out) throw std::invalid_argument(item.substr(eq + 1) + ": cannot write");
+    write_export(out, r, f);
   }
 }
 
@@ -183,7 +289,7 @@ int cmd_calibrate(int argc, char** argv) {
   const Args a = parse_args(argc, argv, 2,
                             {"method", "field-strength", "json", "output", "mag-time-offset", "t-start", "t-end",
                              "kp-scale", "sigma-m", "keyframe-rate", "window", "reference-attitude", "columns",
-                             "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check"});
+                             "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check", "export", "plot"});
   if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
   CalibrationOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
@@ -195,6 +301,18 @@ int cmd_calibrate(int argc, char** argv) {
   } else if (a.has("mag-time-offset")) {
     opt.config.mag_time_offset = to_double("mag-time-offset", a.get("mag-time-offset"));
   }
+  if (a.has("export")) {  // fail on a bad format before the work, not after
+    std::stringstream ss(a.get("export"));
+    std::string item;
+    while (std::getline(ss, item, ',')) {
+      try {
+        export_format_from_name(item.substr(0, item.find('=')));
+      } catch (const std::invalid_argument& e) {
+        throw UsageError(std::string("--export: ") + e.what());
+      }
+    }
+  }
+  opt.record_history = a.has("plot");
   if (a.has("kp-scale")) opt.config.filter.kp_scale = to_double("kp-scale", a.get("kp-scale"));
   if (a.has("sigma-m")) opt.config.ekf.sigma_m = to_double("sigma-m", a.get("sigma-m"));
   CsvLayout layout;
@@ -232,6 +350,20 @@ int cmd_calibrate(int argc, char** argv) {
     log = slice(log, a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY,
                 a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY);
   }
+  // Progress on long logs, on stderr: updated in place on a terminal, a line
+  // per 10 % otherwise.
+  if (log.size() > 200000 && opt.method != Method::kEllipsoid) {
+    const bool tty = isatty(fileno(stderr));
+    opt.progress = [tty, last = -1](double f) mutable {
+      const int pct = static_cast<int>(100.0 * f);
+      if (tty && pct != last) {
+        std::fprintf(stderr, "\r  %s: %3d %%", "calibrating", pct);
+      } else if (!tty && pct / 10 != last / 10) {
+        std::fprintf(stderr, "  calibrating: %d %%\n", pct / 10 * 10);
+      }
+      last = pct;
+    };
+  }
   CalibrationResult r;
   if (opt.method == Method::kBatch || opt.method == Method::kSmoother) {
     smoother::SmootherConfig sc;
@@ -252,6 +384,7 @@ int cmd_calibrate(int argc, char** argv) {
   } else {
     r = calibrate_log(log, opt);
   }
+  if (opt.progress) std::fprintf(stderr, isatty(fileno(stderr)) ? "\r  calibrating: 100 %%\n" : "  calibrating: done\n");
   print_summary(r, a.pos[0]);
   if (a.has("json")) {
     std::ofstream out(a.get("json"));
@@ -259,6 +392,19 @@ int cmd_calibrate(int argc, char** argv) {
     write_result_json(out, r, a.pos[0]);
   }
   if (a.has("output")) write_output_csv(a.get("output"), log, r);
+  if (a.has("export")) write_exports(a.get("export"), r);
+  if (a.has("plot")) {
+    const std::string dir = a.get("plot");
+    write_plot_data(dir, a.pos[0], log, r);
+    const char* py = std::getenv("IRONCAL_PYTHON");
+    const std::string cmd = std::string(py ? py : "python3") + " -m ironcal.plot '" + dir + "'";
+    std::cout.flush();
+    if (std::system(cmd.c_str()) != 0) {
+      std::cerr << "ironcal: plotting failed; the data are in " << dir << " (run: " << cmd
+                << "; needs the ironcal Python package and matplotlib, see tools/setup.sh)\n";
+      return 2;
+    }
+  }
   return r.usable ? 0 : 3;
 }
 
@@ -285,12 +431,27 @@ int cmd_distort(int argc, char** argv) {
   return 0;
 }
 
+int cmd_reproduce(int argc, char** argv) {
+  const Args a = parse_args(argc, argv, 2, {"experiment", "short", "data", "seed"});
+  if (!a.pos.empty()) throw UsageError("reproduce takes options only");
+  ReproduceOptions o;
+  o.experiment = a.get("experiment", "all");
+  const std::string s = a.get("short", "off");
+  if (s != "on" && s != "off") throw UsageError("--short takes on or off");
+  o.short_mode = s == "on";
+  o.data_dir = a.get("data", "tests/data");
+  if (a.has("seed")) o.seed = static_cast<unsigned>(to_double("seed", a.get("seed")));
+  reproduce(o, std::cout);
+  return 0;
+}
+
 int cmd_simulate(int argc, char** argv) {
-  const Args a = parse_args(argc, argv, 2, {"motion", "duration", "seed", "imu-rate", "mag-rate", "gyro-bias-dps"});
+  const Args a = parse_args(argc, argv, 2, {"motion", "duration", "rest", "seed", "imu-rate", "mag-rate", "gyro-bias-dps"});
   if (a.pos.size() != 1) throw UsageError("simulate needs OUT.csv");
   SimConfig c;
   c.motion = motion_from_name(a.get("motion", "figure8"));
   if (a.has("duration")) c.duration = to_double("duration", a.get("duration"));
+  if (a.has("rest")) c.rest_after = to_double("rest", a.get("rest"));
   if (a.has("seed")) c.seed = static_cast<std::uint32_t>(to_double("seed", a.get("seed")));
   if (a.has("imu-rate")) c.imu_rate = to_double("imu-rate", a.get("imu-rate"));
   if (a.has("mag-rate")) c.mag_rate = to_double("mag-rate", a.get("mag-rate"));
@@ -313,6 +474,7 @@ int main(int argc, char** argv) {
     if (cmd == "calibrate") return cmd_calibrate(argc, argv);
     if (cmd == "distort") return cmd_distort(argc, argv);
     if (cmd == "simulate") return cmd_simulate(argc, argv);
+    if (cmd == "reproduce") return cmd_reproduce(argc, argv);
     if (cmd == "--help" || cmd == "-h" || cmd == "help") {
       std::cout << kUsage;
       return 0;

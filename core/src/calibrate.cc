@@ -41,8 +41,10 @@ bool plausible_W(const Mat3d& W, std::string* why) {
 // into r, the final EKF (nullopt if no reading entered it) and the score
 // for the time-offset search: mean NIS of the recursive updates, each
 // capped at 25.
+// progress(fraction of this pass) is called every 1 % of the rows.
 std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& cfg, bool record,
-                                  CalibrationResult* r, double* score) {
+                                  CalibrationResult* r, double* score,
+                                  const std::function<void(double)>& progress) {
   Calibrator cal(cfg);
   if (record) {
     CalibrationResult::History h;
@@ -56,7 +58,9 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
   }
   double nis_sum = 0.0;
   std::size_t nis_n = 0;
+  const std::size_t step = std::max<std::size_t>(1, log.size() / 100);
   for (std::size_t i = 0; i < log.size(); ++i) {
+    if (progress && i % step == 0) progress(static_cast<double>(i) / static_cast<double>(log.size()));
     if (log.has_imu[i]) r->imu_status[i] = cal.update_imu(log.t[i], log.gyr[i], log.acc[i]);
     if (!log.has_mag[i]) continue;
     const UpdateStatus s = cal.update_mag(log.t[i], log.mag[i]);
@@ -179,14 +183,22 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
   CalibrationResult& r = *rp;
   const std::optional<double> F_given = options.config.ekf.field_strength;
   // Distinct readings (screened) used for the metrics, with their row.
+  // acc, gyr: the latest IMU sample at or before the row.
   std::vector<std::size_t> rows;
-  std::vector<Vec3d> Bp;
+  std::vector<Vec3d> Bp, acc, gyr;
+  Vec3d last_acc = Vec3d::Constant(std::numeric_limits<double>::quiet_NaN()), last_gyr = last_acc;
   for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i]) {
+      last_acc = log.acc[i];
+      last_gyr = log.gyr[i];
+    }
     const UpdateStatus s = r.mag_status[i];
     if (log.has_mag[i] && s != UpdateStatus::kAbsent && s != UpdateStatus::kSkippedNonFinite &&
         s != UpdateStatus::kSkippedTimeNotIncreasing && s != UpdateStatus::kSkippedRepeated) {
       rows.push_back(i);
       Bp.push_back(log.mag[i]);
+      acc.push_back(last_acc);
+      gyr.push_back(last_gyr);
     }
   }
   // Field strength of a calibration: given, or the mean |Bc| (det W = 1 gauge).
@@ -250,6 +262,28 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     for (const auto& s : r.undetermined) r.message += " " + s;
     r.message += " (their σ stayed above half the prior's; they remain near the prior)";
   }
+
+  // The quality report: the covariance describes the estimate, so it is left
+  // out when the prior replaced it.
+  r.quality = assess_quality(Bc, acc, gyr, r.field_strength, r.W,
+                             r.fell_back_to_prior ? std::nullopt : r.cov_wV);
+  auto& reasons = r.quality.reasons;
+  if (!r.message.empty() && (r.fell_back_to_prior || !r.undetermined.empty())) {
+    reasons.insert(reasons.begin(), r.message);
+  }
+  if (!r.usable) {
+    r.quality.verdict = "not usable";
+    reasons.insert(reasons.begin(), r.message);
+  } else {
+    r.quality.verdict = reasons.empty() ? "good" : "limited";
+  }
+}
+
+void mark_not_usable(CalibrationResult* r, const std::string& why) {
+  r->usable = false;
+  r->message = why;
+  r->quality.verdict = "not usable";
+  r->quality.reasons = {why};
 }
 
 CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options) {
@@ -279,8 +313,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       r.V = fit.V;
       r.field_strength = fit.field_strength;
     } catch (const std::domain_error& e) {
-      r.usable = false;
-      r.message = e.what();
+      mark_not_usable(&r, e.what());
       return r;
     }
     const Mat3d Winv = r.W.inverse();
@@ -296,11 +329,15 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
     std::optional<MagEkf> ekf;
     if (options.estimate_time_offset && !options.time_offset_candidates.empty()) {
       double best = INFINITY;
+      const double passes = static_cast<double>(options.time_offset_candidates.size());
       for (double offset : options.time_offset_candidates) {
         cfg.mag_time_offset = offset;
         CalibrationResult trial = r;
         double score;
-        std::optional<MagEkf> e = online_pass(log, cfg, options.record_history, &trial, &score);
+        const double done = static_cast<double>(r.time_offset_scores.size());
+        std::function<void(double)> pass_progress;
+        if (options.progress) pass_progress = [&](double f) { options.progress((done + f) / passes); };
+        std::optional<MagEkf> e = online_pass(log, cfg, options.record_history, &trial, &score, pass_progress);
         r.time_offset_scores.emplace_back(offset, score);
         if (e && score < best) {
           best = score;
@@ -314,12 +351,11 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       cfg.mag_time_offset = r.mag_time_offset;
     } else {
       double score;
-      ekf = online_pass(log, cfg, options.record_history, &r, &score);
+      ekf = online_pass(log, cfg, options.record_history, &r, &score, options.progress);
       r.mag_time_offset = cfg.mag_time_offset;
     }
     if (!ekf) {
-      r.usable = false;
-      r.message = "no magnetometer sample entered the EKF (the attitude filter needs IMU samples first)";
+      mark_not_usable(&r, "no magnetometer sample entered the EKF (the attitude filter needs IMU samples first)");
       return r;
     }
     r.W = ekf->W();
@@ -327,6 +363,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
     r.sigma_W = ekf->sigma_W();
     r.sigma_V = ekf->sigma_V();
     r.covariance = ekf->P();
+    r.cov_wV = r.covariance->bottomRightCorner<9, 9>();
     const EkfConfig& e = cfg.ekf;
     for (int k = kIdxW; k < kStateDim; ++k) {
       const double prior = k >= kIdxV ? e.sigma_V0 : (k < kIdxW + 3 ? e.sigma_w0_diag : e.sigma_w0_offdiag);

@@ -134,8 +134,7 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
   run.estimate = solve(kfs, builder, config, fix_attitude_to_reference);
   const SmootherEstimate& e = run.estimate;
   if (!e.usable) {
-    r.usable = false;
-    r.message = e.message;
+    mark_not_usable(&r, e.message);
     return run;
   }
   copy_estimate(e, &r);

@@ -160,6 +160,7 @@ void copy_estimate(const SmootherEstimate& e, CalibrationResult* r) {
   r->V = e.V;
   r->sigma_W = e.sigma_W;
   r->sigma_V = e.sigma_V;
+  r->cov_wV = e.cov_wV;
   r->mag_time_offset = e.time_offset;
   r->sigma_mag_time_offset = e.sigma_time_offset;
   r->gyro_bias = e.gyro_bias;

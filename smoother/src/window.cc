@@ -259,8 +259,7 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
   run.estimate = sw.estimate();
   const SmootherEstimate& e = run.estimate;
   if (!sw.has_estimate()) {
-    r.usable = false;
-    r.message = "the window never solved (" + e.message + ")";
+    mark_not_usable(&r, "the window never solved (" + e.message + ")");
     return run;
   }
   copy_estimate(e, &r);

@@ -1,5 +1,7 @@
 #include "ironcal/json.h"
 
+#include "ironcal/export.h"
+
 #include <cmath>
 #include <iomanip>
 #include <sstream>
@@ -103,7 +105,42 @@ void write_result_json(std::ostream& out, const CalibrationResult& r, const std:
   out << "  \"world_rms_angle_deg_raw\": "
       << (r.world_rms_angle_raw ? num(*r.world_rms_angle_raw * kDeg) : "null") << ",\n";
   out << "  \"world_rms_angle_deg_after\": "
-      << (r.world_rms_angle_after ? num(*r.world_rms_angle_after * kDeg) : "null") << "\n";
+      << (r.world_rms_angle_after ? num(*r.world_rms_angle_after * kDeg) : "null") << ",\n";
+  const QualityReport& q = r.quality;
+  auto opt_deg = [&](const std::optional<double>& v) { return v ? num(*v * kDeg) : std::string("null"); };
+  out << "  \"quality\": {\n";
+  out << "    \"verdict\": " << str(q.verdict) << ",\n";
+  out << "    \"reasons\": [";
+  for (std::size_t i = 0; i < q.reasons.size(); ++i) out << (i ? ", " : "") << str(q.reasons[i]);
+  out << "],\n";
+  out << "    \"readings\": " << q.n << ",\n";
+  out << "    \"rms_residual\": " << num(q.rms_residual) << ",\n";
+  out << "    \"rms_residual_pct\": " << num(q.rms_residual_pct) << ",\n";
+  out << "    \"norm_std\": " << num(q.norm_std) << ",\n";
+  out << "    \"norm_p05\": " << num(q.norm_p05) << ",\n";
+  out << "    \"norm_p95\": " << num(q.norm_p95) << ",\n";
+  out << "    \"quasi_static_readings\": " << q.n_static << ",\n";
+  out << "    \"dip_deg\": " << num(q.dip_mean * kDeg) << ",\n";
+  out << "    \"dip_std_deg\": " << num(q.dip_std * kDeg) << ",\n";
+  out << "    \"coverage\": " << num(q.coverage) << ",\n";
+  out << "    \"direction_spread\": " << vec(q.direction_spread) << ",\n";
+  out << "    \"least_spread_axis\": " << vec(q.least_spread_axis) << ",\n";
+  out << "    \"heading_sigma_deg_rms\": " << opt_deg(q.heading_sigma_rms) << ",\n";
+  out << "    \"heading_sigma_deg_max\": " << opt_deg(q.heading_sigma_max) << "\n";
+  out << "  },\n";
+  out << "  \"exports\": {";
+  bool first_format = true;
+  for (ExportFormat f : all_export_formats()) {
+    out << (first_format ? "\n" : ",\n") << "    " << str(export_format_name(f)) << ": {";
+    first_format = false;
+    bool first = true;
+    for (const auto& [name, v] : export_parameters(r, f)) {
+      out << (first ? "" : ", ") << str(name) << ": " << num(v);
+      first = false;
+    }
+    out << "}";
+  }
+  out << "\n  }\n";
   out << "}\n";
 }
 

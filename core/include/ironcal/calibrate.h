@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 #include <utility>
@@ -12,6 +13,7 @@
 #include <Eigen/Geometry>
 
 #include "ironcal/calibrator.h"
+#include "ironcal/quality.h"
 #include "ironcal/simulator.h"
 
 namespace ironcal {
@@ -49,6 +51,10 @@ struct CalibrationOptions {
   // Online methods: record W, V and their σ after every magnetometer row
   // (CalibrationResult::history).
   bool record_history = false;
+  // Called now and then (every 1 % of the work) with the fraction done, for
+  // a progress display on long logs; the time-offset search counts each
+  // candidate's pass. Empty: not called.
+  std::function<void(double)> progress;
   std::vector<double> time_offset_candidates = {-0.005, -0.0025, 0.0,  0.0025, 0.005, 0.0075,
                                                 0.01,   0.0125,  0.015, 0.0175, 0.02,  0.025};
 };
@@ -66,6 +72,7 @@ struct CalibrationResult {
   std::optional<Mat3d> sigma_W;
   std::optional<Vec3d> sigma_V;
   std::optional<StateCov> covariance;
+  std::optional<CovWV> cov_wV;  // [w, V] block, every method with an error model (EKF and smoother)
   std::vector<std::string> undetermined;  // parameters whose σ stayed above half the prior's
   // Do no harm (online methods; the ellipsoid baseline stays plain): when the
   // estimate makes |Bc| less constant than the prior
@@ -95,6 +102,7 @@ struct CalibrationResult {
   double rms_before = 0.0;     // µT, RMS distance of raw |Bp| to field_strength
   double rms_after = 0.0;      // µT, RMS distance of |W⁻¹(Bp − V)| to field_strength
   std::optional<double> world_rms_angle_raw, world_rms_angle_after;  // rad, with a reference
+  QualityReport quality;       // of the final W, V over the metric readings (quality.h)
   // Per input row: calibrated reading (online methods: with the estimate at
   // that row, causal; ellipsoid: the final estimate), and what happened.
   std::vector<Vec3d> cal;
@@ -124,5 +132,8 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
 CalibrationResult new_result(const SensorLog& log, Method method,
                              const std::optional<double>& field_strength);
 void finish_result(const SensorLog& log, const CalibrationOptions& options, CalibrationResult* r);
+// Ends a result that has no estimate: usable = false, the reason as message
+// and as the quality report's verdict.
+void mark_not_usable(CalibrationResult* r, const std::string& why);
 
 }  // namespace ironcal

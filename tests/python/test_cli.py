@@ -1,0 +1,213 @@
+"""The `ironcal` command end to end: input layouts and units, output forms
+(exports applied with each tool's own formula reproduce the calibrated data),
+plots, failure messages and the paper's experiments in short mode."""
+
+import gzip
+import json
+import os
+import pathlib
+import re
+import subprocess
+
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+CLI = pathlib.Path(os.environ.get("IRONCAL_CLI", ROOT / "build" / "ironcal"))
+LOG = ROOT / "tests" / "data" / "broad34_attached_magnet_40-100s.csv"
+PIECE = ["--t-start", "46", "--t-end", "70", "--field-strength", "44.3", "--mag-time-offset", "0.0125"]
+
+
+def run(*args, rc=0):
+    if not CLI.exists():
+        pytest.fail(f"{CLI} not built (tools/build.sh, or set IRONCAL_CLI)")
+    p = subprocess.run([str(CLI), *map(str, args)], capture_output=True, text=True)
+    assert rc is None or p.returncode == rc, f"ironcal {' '.join(map(str, args))}: exit {p.returncode}\n{p.stdout}\n{p.stderr}"
+    return p
+
+
+@pytest.fixture(scope="module")
+def native():
+    """Columns of the shipped log (native layout: s, rad/s, m/s^2, uT)."""
+    with open(LOG) as f:
+        header = f.readline().strip().split(",")
+    data = np.genfromtxt(LOG, delimiter=",", skip_header=1)
+    return header, data
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ref")
+    run("calibrate", LOG, *PIECE, "--json", d / "r.json")
+    return json.loads((d / "r.json").read_text())
+
+
+def write(path, header, rows, opener=open):
+    with opener(path, "wt") as f:
+        f.write(",".join(header) + "\n")
+        np.savetxt(f, rows, delimiter=",", fmt="%.10g")
+
+
+def same_calibration(a, b, tol=1e-6):
+    assert np.allclose(a["W"], b["W"], atol=tol), (a["W"], b["W"])
+    assert np.allclose(a["V"], b["V"], atol=tol * 100), (a["V"], b["V"])
+
+
+# Each layout holds the same data in other columns and units; t in s.
+SCALE = {"s": 1.0, "ms": 1e3, "us": 1e6, "ns": 1e9, "rad/s": 1.0, "deg/s": 180 / np.pi, "m/s^2": 1.0,
+         "g": 1 / 9.80665, "uT": 1.0, "nT": 1e3, "mG": 10.0, "G": 0.01, "T": 1e-6}
+
+
+@pytest.mark.parametrize("time_unit,gyro_unit,acc_unit,mag_unit", [
+    ("ms", "deg/s", "g", "nT"),
+    ("us", "rad/s", "m/s^2", "mG"),
+    ("ns", "deg/s", "m/s^2", "G"),
+    ("s", "rad/s", "g", "T"),
+])
+def test_other_columns_and_units_give_the_same_calibration(tmp_path, native, reference, time_unit, gyro_unit,
+                                                            acc_unit, mag_unit):
+    header, data = native
+    cols = {name: data[:, header.index(name)] for name in ["t", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz"]}
+    names = {"t": "stamp", "gx": "wx", "gy": "wy", "gz": "wz", "ax": "fx", "ay": "fy", "az": "fz",
+             "mx": "bx", "my": "by", "mz": "bz"}
+    unit = {"t": time_unit, "g": gyro_unit, "a": acc_unit, "m": mag_unit}
+    # Shuffled column order, an extra column, foreign names.
+    order = ["mz", "t", "ax", "gy", "extra", "my", "gz", "az", "gx", "mx", "ay"]
+    out = np.column_stack([np.zeros(len(data)) if k == "extra" else cols[k] * SCALE[unit[k[0]]] for k in order])
+    path = tmp_path / "foreign.csv.gz"
+    write(path, [names.get(k, k) for k in order], out, opener=gzip.open)
+    r = run("calibrate", path, "--columns", ",".join(f"{k}={v}" for k, v in names.items()),
+            "--time-unit", time_unit, "--gyro-unit", gyro_unit, "--acc-unit", acc_unit, "--mag-unit", mag_unit,
+            "--t-start", repr(float(PIECE[1])), "--t-end", repr(float(PIECE[3])), *PIECE[4:], "--json", tmp_path / "r.json")
+    if (time_unit, gyro_unit, acc_unit, mag_unit) != ("s", "rad/s", "m/s^2", "uT"):
+        assert "units read as" in r.stderr
+    same_calibration(json.loads((tmp_path / "r.json").read_text()), reference)
+
+
+def test_xio_unit_headers_are_detected(tmp_path, native, reference):
+    header, data = native
+    c = lambda n: data[:, header.index(n)]
+    deg, g = 180 / np.pi, 1 / 9.80665
+    hdr = ["Time (s)"] + [f"Gyroscope {a} (deg/s)" for a in "XYZ"] + [f"Accelerometer {a} (g)" for a in "XYZ"] + \
+          [f"Magnetometer {a} (uT)" for a in "XYZ"]
+    rows = np.column_stack([c("t")] + [c(k) * deg for k in ["gx", "gy", "gz"]] + [c(k) * g for k in ["ax", "ay", "az"]] +
+                           [c(k) for k in ["mx", "my", "mz"]])
+    write(tmp_path / "xio.csv", hdr, rows)
+    r = run("calibrate", tmp_path / "xio.csv", *PIECE, "--json", tmp_path / "r.json")
+    assert "units read as time s, gyro deg/s, accelerometer g, magnetometer uT" in r.stderr
+    same_calibration(json.loads((tmp_path / "r.json").read_text()), reference)
+
+
+def read_params(path, sep):
+    out = {}
+    for line in pathlib.Path(path).read_text().splitlines():
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split(sep)
+        name, value = (parts[2], parts[3]) if sep == "\t" else (parts[0], parts[1])
+        out[name] = float(value)
+    return out
+
+
+def numbers_in(text, name):
+    m = re.search(name + r"\s*=\s*[\[{]([^\]}]*)[\]}]", text)
+    return np.array([float(x) for x in re.split(r"[,;\s]+", m.group(1).strip()) if x])
+
+
+@pytest.mark.parametrize("method", ["ekf", "batch", "ellipsoid"])
+def test_exports_applied_with_each_tools_formula_give_the_calibrated_data(tmp_path, native, method):
+    header, data = native
+    ex = {f: tmp_path / f"cal.{f}" for f in ["fusion", "matlab", "ardupilot", "px4"]}
+    run("calibrate", LOG, *PIECE, "--method", method, "--output", tmp_path / "out.csv", "--json", tmp_path / "r.json",
+        "--export", ",".join(f"{k}={v}" for k, v in ex.items()))
+    out = np.genfromtxt(tmp_path / "out.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    t = data[:, header.index("t")]
+    sel = (t >= 46) & (t <= 70)
+    raw = data[sel][:, [header.index(k) for k in ["mx", "my", "mz"]]]
+    fin = np.column_stack([out["fin_mx"], out["fin_my"], out["fin_mz"]])
+    assert len(fin) == len(raw)
+    ok = np.isfinite(raw).all(axis=1)
+    assert ok.sum() > 1000
+    raw, fin = raw[ok], fin[ok]
+
+    # x-io Fusion: calibrated = softIronMatrix * (uncalibrated - hardIronOffset), row-major matrix.
+    text = ex["fusion"].read_text()
+    S = numbers_in(text, "softIronMatrix").reshape(3, 3)
+    h = numbers_in(text, "hardIronOffset")
+    np.testing.assert_allclose((raw - h) @ S.T, fin, atol=1e-5)
+    # MATLAB magcal: C = (D - b) * A.
+    text = ex["matlab"].read_text()
+    A = numbers_in(text, "A").reshape(3, 3)
+    b = numbers_in(text, "b")
+    np.testing.assert_allclose((raw - b) @ A, fin, atol=1e-5)
+    # ArduPilot: field (mGauss) += OFS; field = M * field.
+    p = read_params(ex["ardupilot"], ",")
+    ofs = np.array([p["COMPASS_OFS_X"], p["COMPASS_OFS_Y"], p["COMPASS_OFS_Z"]])
+    M = np.array([[p["COMPASS_DIA_X"], p["COMPASS_ODI_X"], p["COMPASS_ODI_Y"]],
+                  [p["COMPASS_ODI_X"], p["COMPASS_DIA_Y"], p["COMPASS_ODI_Z"]],
+                  [p["COMPASS_ODI_Y"], p["COMPASS_ODI_Z"], p["COMPASS_DIA_Z"]]])
+    np.testing.assert_allclose(((raw * 10.0 + ofs) @ M.T) / 10.0, fin, atol=1e-5)
+    # PX4: corrected = S * (data - OFF), gauss.
+    p = read_params(ex["px4"], "\t")
+    off = np.array([p["CAL_MAG0_XOFF"], p["CAL_MAG0_YOFF"], p["CAL_MAG0_ZOFF"]])
+    S = np.array([[p["CAL_MAG0_XSCALE"], p["CAL_MAG0_XODIAG"], p["CAL_MAG0_YODIAG"]],
+                  [p["CAL_MAG0_XODIAG"], p["CAL_MAG0_YSCALE"], p["CAL_MAG0_ZODIAG"]],
+                  [p["CAL_MAG0_YODIAG"], p["CAL_MAG0_ZODIAG"], p["CAL_MAG0_ZSCALE"]]])
+    np.testing.assert_allclose(((raw * 0.01 - off) @ S.T) * 100.0, fin, atol=1e-5)
+    # The JSON carries the same parameters.
+    j = json.loads((tmp_path / "r.json").read_text())
+    assert j["exports"]["px4"]["CAL_MAG0_XOFF"] == pytest.approx(off[0], rel=1e-8)
+    assert j["quality"]["verdict"] in ("good", "limited")
+
+
+def test_plots_are_written(tmp_path):
+    sim = tmp_path / "sim.csv"
+    run("simulate", sim, "--motion", "figure8", "--duration", "30", "--rest", "10")
+    d = tmp_path / "plots"
+    d.mkdir()
+    r = run("calibrate", sim, "--field-strength", "52.6", "--mag-time-offset", "0", "--plot", d)
+    for name in ["sphere.png", "parameters.png", "static_drift.png"]:
+        assert (d / name).stat().st_size > 20000, name
+    assert "plots:" in r.stdout
+    # A batch result has no W, V history: two plots, and the output says why.
+    r = run("calibrate", sim, "--method", "batch", "--field-strength", "52.6", "--plot", d)
+    assert "no W, V history" in r.stdout
+
+
+@pytest.mark.parametrize("args,rc,message", [
+    (["calibrate", LOG, "--export", "qgc=x.params"], 1, "unknown export format 'qgc'"),
+    (["calibrate", LOG, "--export", "px4"], 1, "format=PATH"),
+    (["calibrate", LOG, "--t-start", "46", "--t-end", "50", "--plot", "/nonexistent/dir"], 2, "cannot write"),
+    (["reproduce", "--experiment", "speed"], 2, "unknown experiment 'speed'"),
+    (["reproduce", "--short", "yes"], 1, "--short takes on or off"),
+])
+def test_failure_messages(args, rc, message):
+    r = run(*args, rc=rc)
+    assert message in r.stderr
+
+
+def test_garbage_and_truncated_files_are_refused_with_a_reason(tmp_path):
+    (tmp_path / "bin.csv").write_bytes(bytes(range(256)) * 40)
+    r = run("calibrate", tmp_path / "bin.csv", rc=2)
+    assert "ironcal:" in r.stderr and len(r.stderr.splitlines()) <= 3
+    text = LOG.read_text().splitlines()
+    (tmp_path / "cut.csv").write_text("\n".join(text[:3000]) + "\n" + text[3000][:25])
+    r = run("calibrate", tmp_path / "cut.csv", "--method", "ellipsoid", rc=None)
+    assert "truncated last line dropped" in r.stderr
+
+
+def test_reproduce_short_mode_prints_each_table_beside_the_paper():
+    r = run("reproduce", "--short", "on")
+    out = r.stdout
+    for marker in ["1. Convenience", "2. Accuracy and speed", "3. Stability", "71.12", "0.42", "4.12", "11.10"]:
+        assert marker in out
+    # Convenience: on each motion the EKF's calibration error is far below the ellipsoid fit's.
+    for motion in ["phone_call", "walking", "shaking"]:
+        line = next(l for l in out.splitlines() if l.strip().startswith(motion))
+        errors = [float(x) for x in re.findall(r"\[\s*([0-9.]+)\]", line)]
+        assert len(errors) == 3, line
+        assert errors[1] < 0.2 * errors[0], line
+    # Stability with 0.5 deg/s bias: the filter-fed EKF drifts less than the gyro-only one.
+    line = next(l for l in out.splitlines() if re.match(r"\s+0\.5\s", l))
+    filt, gyro = (float(x) for x in line.split()[1:3])
+    assert filt < gyro, line
