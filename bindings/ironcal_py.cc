@@ -13,6 +13,7 @@
 
 #include "ironcal/calibrate.h"
 #include "ironcal/ellipsoid_fit.h"
+#include "ironcal/export.h"
 #include "ironcal/log_csv.h"
 #include "ironcal/metrics.h"
 #include "ironcal/rotation.h"
@@ -210,6 +211,31 @@ py::dict result_dict(const CalibrationResult& r, const SensorLog& log) {
   d["gyro_bias"] = r.gyro_bias ? py::cast(*r.gyro_bias) : py::none();
   d["world_rms_angle_raw"] = r.world_rms_angle_raw ? py::cast(*r.world_rms_angle_raw) : py::none();
   d["world_rms_angle_after"] = r.world_rms_angle_after ? py::cast(*r.world_rms_angle_after) : py::none();
+  d["cov_wV"] = r.cov_wV ? py::cast(*r.cov_wV) : py::none();
+  {
+    // The JSON report's "quality" object, angles in degrees as there.
+    constexpr double kDeg = 57.29577951308232;
+    const QualityReport& q = r.quality;
+    auto deg = [&](const std::optional<double>& v) { return v ? py::cast(*v * kDeg) : py::none(); };
+    py::dict qd;
+    qd["verdict"] = q.verdict;
+    qd["reasons"] = q.reasons;
+    qd["readings"] = q.n;
+    qd["rms_residual"] = q.rms_residual;
+    qd["rms_residual_pct"] = q.rms_residual_pct;
+    qd["norm_std"] = q.norm_std;
+    qd["norm_p05"] = q.norm_p05;
+    qd["norm_p95"] = q.norm_p95;
+    qd["quasi_static_readings"] = q.n_static;
+    qd["dip_deg"] = q.dip_mean * kDeg;
+    qd["dip_std_deg"] = q.dip_std * kDeg;
+    qd["coverage"] = q.coverage;
+    qd["direction_spread"] = q.direction_spread;
+    qd["least_spread_axis"] = q.least_spread_axis;
+    qd["heading_sigma_deg_rms"] = deg(q.heading_sigma_rms);
+    qd["heading_sigma_deg_max"] = deg(q.heading_sigma_max);
+    d["quality"] = qd;
+  }
   d["cal"] = to_array(r.cal, &r.has_cal);
   d["mag_status"] = status_list(r.mag_status);
   d["imu_status"] = status_list(r.imu_status);
@@ -549,6 +575,20 @@ PYBIND11_MODULE(_ironcal, m) {
     d["ref_q"] = quat_array(log);
     return d;
   });
+  m.def(
+      "export_parameters",
+      [](const Mat3d& W, const Vec3d& V, double field_strength, const std::string& format) {
+        CalibrationResult r;
+        r.W = W;
+        r.V = V;
+        r.field_strength = field_strength;
+        py::dict d;
+        for (const auto& [name, v] : export_parameters(r, export_format_from_name(format))) d[name.c_str()] = v;
+        return d;
+      },
+      py::arg("W"), py::arg("V"), py::arg("field_strength"), py::arg("format"),
+      "The calibration as another tool's parameters (format: fusion, matlab, ardupilot, px4), in its\n"
+      "names and units; conventions in the README and tools/io/include/ironcal/export.h.");
   m.def("status_name", [](UpdateStatus s) { return std::string(status_name(s)); });
   py::register_exception_translator([](std::exception_ptr p) {
     try {

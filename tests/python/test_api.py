@@ -214,3 +214,22 @@ def test_streaming_smoother_and_filter():
     assert sw.covariance.shape == (9, 9)
     q = f.q_es
     assert q.shape == (4,) and abs(np.linalg.norm(q) - 1) < 1e-12
+
+
+def test_result_carries_the_quality_report_and_exports(broad02):
+    r = ironcal.calibrate(broad02.t, broad02.gyr, broad02.acc, broad02.mag, field_strength=44.3,
+                          mag_time_offset=0.0125)
+    q = r.quality
+    assert q["verdict"] in ("good", "limited")
+    assert q["rms_residual"] == pytest.approx(r.rms_after)
+    assert 0.0 < q["coverage"] <= 1.0
+    assert q["heading_sigma_deg_rms"] is not None and q["heading_sigma_deg_rms"] > 0.0
+    assert r.cov_wV.shape == (9, 9)
+    np.testing.assert_allclose(np.sqrt(np.diag(r.cov_wV))[6:], r.sigma_V, rtol=1e-9)
+    # PX4: S (data - OFF) in gauss reproduces W^-1 (Bp - V).
+    p = ironcal.export_parameters(r.W, r.V, r.field_strength, "px4")
+    off = np.array([p["CAL_MAG0_XOFF"], p["CAL_MAG0_YOFF"], p["CAL_MAG0_ZOFF"]])
+    np.testing.assert_allclose(off * 100.0, r.V)
+    assert p["CAL_MAG0_XODIAG"] == pytest.approx(np.linalg.inv(r.W)[0, 1])
+    with pytest.raises(ValueError, match="unknown export format"):
+        ironcal.export_parameters(r.W, r.V, r.field_strength, "qgc")

@@ -32,12 +32,13 @@ from ._ironcal import (  # noqa: F401  (re-exported)
     UpdateStatus,
     apply,
     ellipsoid_fit,
+    export_parameters,
 )
 
 __all__ = [
     "Calibrator", "CalibratorConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
     "SlidingWindowSmoother", "SmootherConfig", "UpdateStatus", "CalibrationResult", "Log",
-    "apply", "calibrate", "ellipsoid_fit", "load_csv", "run_calibrator", "simulate",
+    "apply", "calibrate", "ellipsoid_fit", "export_parameters", "load_csv", "run_calibrator", "simulate",
 ]
 
 METHODS = ("ekf", "gyro-ekf", "ellipsoid", "smoother", "batch")
@@ -64,6 +65,8 @@ class CalibrationResult:
     samples_skipped: int
     rms_before: float
     rms_after: float
+    quality: dict                   # the quality report: verdict, reasons, residual, dip, coverage, heading σ
+    cov_wV: Optional[np.ndarray]    # (9, 9) covariance of [W11 W22 W33 W12 W13 W23, V]
     extra: dict = field(default_factory=dict)  # counts, time offset, gyro bias, world angles, ...
 
 

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'status_name']
+__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
 class UpdateStatus:
     """
     Members:
@@ -551,6 +551,11 @@ def apply(W: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], 
 def ellipsoid_fit(mag: typing.Any, field_strength: typing.SupportsFloat | typing.SupportsIndex | None = None) -> dict:
     """
     Li & Griffiths ellipsoid fit → W, V, field strength.
+    """
+def export_parameters(W: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], V: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], field_strength: typing.SupportsFloat | typing.SupportsIndex, format: str) -> dict:
+    """
+    The calibration as another tool's parameters (format: fusion, matlab, ardupilot, px4), in its
+    names and units; conventions in the README and tools/io/include/ironcal/export.h.
     """
 def status_name(arg0: UpdateStatus) -> str:
     ...
