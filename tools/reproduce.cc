@@ -112,7 +112,7 @@ void experiment_convenience(const ReproduceOptions& o, std::ostream& out) {
   if (o.data_dir.empty()) return;
   out << "\nReal logs (tests/data, BROAD; field 44.3 uT): RMS distance to the sphere (uT) | [world-frame direction\n"
          "RMS, deg, with the optical reference attitude]\n";
-  out << "  log                               raw              ellipsoid            ekf                  batch\n";
+  out << "  log                                   raw            ellipsoid            ekf                  batch\n";
   struct Piece {
     const char* file;
     double t0, t1;
@@ -133,7 +133,7 @@ void experiment_convenience(const ReproduceOptions& o, std::ostream& out) {
       log.push_back(full.t[i], full.has_imu[i] ? &full.gyr[i] : nullptr, full.has_imu[i] ? &full.acc[i] : nullptr,
                     full.has_mag[i] ? &full.mag[i] : nullptr, full.has_ref[i] ? &full.ref_q_es[i] : nullptr);
     }
-    out << "  " << fmt("%-32s", p.file);
+    out << "  " << fmt("%-36s", p.file);
     bool raw_done = false;
     for (Method meth : {Method::kEllipsoid, Method::kEkf, Method::kBatch}) {
       CalibrationOptions opt = sim_options(meth, 44.3);
