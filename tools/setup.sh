@@ -3,7 +3,7 @@
 # only checks. Needs root (or sudo) for the Debian packages.
 set -euo pipefail
 
-debs=(build-essential cmake ninja-build zlib1g-dev libceres-dev libeigen3-dev libgtest-dev libgmock-dev)
+debs=(build-essential cmake ninja-build zlib1g-dev libceres-dev libeigen3-dev libgtest-dev libgmock-dev libbenchmark-dev)
 missing=()
 for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -174,7 +174,9 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     const Eigen::Matrix<double, 3, kStateDim> H = mag_jacobians(Bc, w).H();
     const Vec3d y = Bp - predict_raw(w.data(), x.data() + kIdxV, Bc);
     const double r = config_.sigma_m * config_.sigma_m;
-    const Eigen::Matrix<double, kStateDim, 3> PHt = P * H.transpose();
+    // lazyProduct: at these sizes Eigen would otherwise take its blocked GEMM
+    // path (packing buffers), 2–3× slower than the plain loops.
+    const Eigen::Matrix<double, kStateDim, 3> PHt = P.lazyProduct(H.transpose());
     const Mat3d S = H * PHt + r * Mat3d::Identity();
     const Eigen::LLT<Mat3d> llt(S);
     if (llt.info() != Eigen::Success) {
@@ -186,11 +188,15 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
       } else {
         const Eigen::Matrix<double, kStateDim, 3> K = llt.solve(PHt.transpose()).transpose();
         const StateVec x_new = x + K * y;
-        const StateCov IKH = StateCov::Identity() - K * H;
-        const StateCov P_new = IKH * P * IKH.transpose() + r * K * K.transpose();
-        if (x_new.allFinite() && P_new.allFinite()) {
+        // With the optimal gain, (I − KH)P(I − KH)ᵀ + K·R·Kᵀ (Joseph) equals
+        // P − K·S·Kᵀ = P − K·(PHᵀ)ᵀ exactly; this form costs 12·3·12 products
+        // instead of two 12³ ones, and the symmetrisation below keeps P
+        // symmetric.
+        // K and x finite ⇒ the product is (P and PHᵀ are finite already).
+        if (K.allFinite() && x_new.allFinite()) {
           x = x_new;
-          P = 0.5 * (P_new + P_new.transpose());
+          P.noalias() -= K.lazyProduct(PHt.transpose());
+          symmetrize(P);
         } else {
           status = UpdateStatus::kNumericalFailure;  // state kept as predicted
         }

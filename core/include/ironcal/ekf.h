@@ -3,7 +3,9 @@
 // State x = [Bc (3, µT), W11 W22 W33 W12 W13 W23 (6), V (3, µT)] (paper eq. 11).
 // Predict (eq. 12):  Bc ← dR·Bc; W, V constant (optionally a random walk).
 // Update (eq. 15):   Bp = W·Bc + V + n, n ~ N(0, σm²·I); H = [W, J_Bp_w, I]
-//                    (eq. 14, 16) from mag_jacobians(); Joseph form; P kept
+//                    (eq. 14, 16) from mag_jacobians(); P ← P − K·S·Kᵀ (the
+//                    Joseph form's value for the optimal gain, at a ninth of
+//                    its cost; the NumPy reference keeps Joseph), P kept
 //                    symmetric.
 //
 // Process noise. The paper's eq. (13) is ad hoc; here it is derived from the
