@@ -77,7 +77,7 @@ SmootherEstimate solve(const std::vector<Keyframe>& all, const KeyframeBuilder& 
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
   so.max_num_iterations = c.max_iterations;
-  so.num_threads = 1;
+  so.num_threads = resolve_threads(c.num_threads);
   so.function_tolerance = 1e-10;
   so.gradient_tolerance = 1e-12;
   so.parameter_tolerance = 1e-10;
@@ -103,7 +103,7 @@ SmootherEstimate solve(const std::vector<Keyframe>& all, const KeyframeBuilder& 
     est.message = "solver failed: " + summary.message;
     return est;
   }
-  if (!global_covariance(P, g, c.estimate_time_offset && !oracle, &est)) {
+  if (!global_covariance(P, g, c.estimate_time_offset && !oracle, &est, resolve_threads(c.num_threads))) {
     est.message = "covariance not computable (the problem is rank deficient)";
   }
   est.usable = true;

@@ -1,6 +1,8 @@
 #include "problem.h"
 
+#include <algorithm>
 #include <cmath>
+#include <thread>
 
 #include "ironcal/rotation.h"
 #include "ironcal/smoother/factors.h"
@@ -111,9 +113,15 @@ Eigen::Quaterniond propagate(const Eigen::Quaterniond& q_prev, const Keyframe& k
   return (q_prev * kf.dq_bar * quat_exp(kf.J_b * b)).normalized();
 }
 
-bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est) {
+int resolve_threads(int n) {
+  return n > 0 ? n : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+}
+
+bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est,
+                       int num_threads) {
   ceres::Covariance::Options co;
   co.algorithm_type = ceres::SPARSE_QR;
+  co.num_threads = num_threads;
   ceres::Covariance cov(co);
   std::vector<std::pair<const double*, const double*>> pairs = {
       {g.w.data(), g.w.data()}, {g.V.data(), g.V.data()}, {g.w.data(), g.V.data()}, {g.b.data(), g.b.data()}};

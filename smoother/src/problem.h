@@ -59,7 +59,11 @@ std::array<double, 4> from_quat(const Eigen::Quaterniond& q);
 
 // Covariances of w, V, b, δ from the problem; false if Ceres could not
 // compute them (rank deficiency).
-bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est);
+bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est,
+                       int num_threads = 1);
+
+// SmootherConfig::num_threads: 0 means all cores.
+int resolve_threads(int n);
 
 void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* est);
 

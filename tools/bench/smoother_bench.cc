@@ -4,13 +4,20 @@
 // without readings attached between keyframes. Medians over repetitions;
 // run on an otherwise idle machine and compare ratios, not absolute times.
 //   ironcal_bench_smoother [LOG.csv] [REPEATS]
+//   ironcal_bench_smoother --sim-minutes M [REPEATS]   batch on a simulated
+//       M-minute 100 Hz figure-8 log (Table 2 W, V): time, accuracy and the
+//       process's peak RSS (run it alone: the peak is the whole process's).
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <string>
 #include <vector>
 
+#include <sys/resource.h>
+
 #include "ironcal/log_csv.h"
+#include "ironcal/simulator.h"
 #include "ironcal/smoother/smoother.h"
 
 using namespace ironcal;
@@ -29,7 +36,43 @@ double now() {
 }
 }  // namespace
 
+double peak_rss_mb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_maxrss) / 1024.0;  // Linux: kB
+}
+
+int sim_batch(double minutes, int repeats) {
+  SimConfig c;
+  c.duration = 60.0 * minutes;
+  const SimLog s = simulate(c);
+  const SensorLog log = to_sensor_log(s);
+  const double rss_before = peak_rss_mb();
+  CalibrationOptions o;
+  o.config.ekf.field_strength = c.field_strength;
+  smoother::SmootherConfig sc;
+  sc.estimate_time_offset = false;
+  std::vector<double> total, solve;
+  CalibrationResult r;
+  for (int k = 0; k < repeats; ++k) {
+    const double t0 = now();
+    const smoother::SmootherRun run = smoother::calibrate_log_batch(log, o, sc);
+    total.push_back(now() - t0);
+    solve.push_back(run.estimate.solver.time_s);
+    r = run.result;
+  }
+  std::printf("sim batch: %.0f min at 100 Hz (%zu rows), median %.3f s total (frontend + solve + covariance), "
+              "%.3f s Ceres solve, %d repeats; |V - V_true| %.4f uT, ||W - W_true||_F %.5f; peak RSS %.1f MB "
+              "(%.1f MB before the batch, with the log)\n",
+              minutes, log.size(), median(total), median(solve), repeats, (r.V - s.V).norm(), (r.W - s.W).norm(),
+              peak_rss_mb(), rss_before);
+  return 0;
+}
+
 int main(int argc, char** argv) {
+  if (argc > 2 && std::string(argv[1]) == "--sim-minutes") {
+    return sim_batch(std::atof(argv[2]), argc > 3 ? std::atoi(argv[3]) : 3);
+  }
   const std::string path = argc > 1 ? argv[1] : "../shared/data/broad/02_undisturbed_slow_rotation_B.csv";
   const int repeats = argc > 2 ? std::atoi(argv[2]) : 3;
   SensorLog log = read_log_csv(path);

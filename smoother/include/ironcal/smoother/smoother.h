@@ -64,6 +64,9 @@ struct SmootherConfig {
   double loss_scale = 3.0;
   int max_iterations = 100;         // batch; the window uses window_iterations
   bool progress = false;            // batch: one line per iteration on stderr
+  // Threads for the batch's Jacobians, solve and covariance (results do not
+  // depend on it beyond rounding); 0: all cores.
+  int num_threads = 0;
   // Sliding window.
   double window_length = 10.0;      // s
   int window_iterations = 5;
