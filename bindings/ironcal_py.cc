@@ -378,6 +378,7 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_readwrite("loss", &smoother::SmootherConfig::loss)
       .def_readwrite("loss_scale", &smoother::SmootherConfig::loss_scale)
       .def_readwrite("max_iterations", &smoother::SmootherConfig::max_iterations)
+      .def_readwrite("num_threads", &smoother::SmootherConfig::num_threads)
       .def_readwrite("window_length", &smoother::SmootherConfig::window_length)
       .def_readwrite("window_iterations", &smoother::SmootherConfig::window_iterations)
       .def_readwrite("hand_back", &smoother::SmootherConfig::hand_back)
