@@ -104,7 +104,10 @@ void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
 }
 
 double MagEkf::rotation_variance(const Mat3d& dR, double dt) const {
-  const double rs = config_.rotation_scale_noise * so3_log(dR).norm();
+  // |Log(dR)| from trace and skew part: the angle without the axis.
+  const Vec3d v(dR(2, 1) - dR(1, 2), dR(0, 2) - dR(2, 0), dR(1, 0) - dR(0, 1));
+  const double angle = std::atan2(0.5 * v.norm(), 0.5 * (dR.trace() - 1.0));
+  const double rs = config_.rotation_scale_noise * angle;
   const double an2 =
       config_.gyro_noise * config_.gyro_noise + config_.attitude_noise * config_.attitude_noise;
   return an2 * dt + rs * rs;
@@ -141,7 +144,11 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
     const double q = *config_.V_random_walk * *config_.V_random_walk * dt;
     for (int i = 0; i < 3; ++i) P(kIdxV + i, kIdxV + i) += q;
   }
-  symmetrize(P);
+  // Only the Bc rows and columns changed: make them mirror each other.
+  const Eigen::Matrix<double, kStateDim, 3> cols =
+      0.5 * (P.block<kStateDim, 3>(0, kIdxBc) + P.block<3, kStateDim>(kIdxBc, 0).transpose());
+  P.block<kStateDim, 3>(0, kIdxBc) = cols;
+  P.block<3, kStateDim>(kIdxBc, 0) = cols.transpose();
   return true;
 }
 
@@ -174,9 +181,15 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     const Eigen::Matrix<double, 3, kStateDim> H = mag_jacobians(Bc, w).H();
     const Vec3d y = Bp - predict_raw(w.data(), x.data() + kIdxV, Bc);
     const double r = config_.sigma_m * config_.sigma_m;
-    // lazyProduct: at these sizes Eigen would otherwise take its blocked GEMM
-    // path (packing buffers), 2–3× slower than the plain loops.
-    const Eigen::Matrix<double, kStateDim, 3> PHt = P.lazyProduct(H.transpose());
+    // P·Hᵀ with H = [W, J_Bp_w, I] taken apart: J_Bp_w has 9 non-zeros
+    // (residuals.cc), so this costs a quarter of the dense product.
+    const Eigen::Matrix<double, 3, 3> W = H.block<3, 3>(0, kIdxBc);
+    Eigen::Matrix<double, kStateDim, 3> PHt = P.block<kStateDim, 3>(0, kIdxBc).lazyProduct(W.transpose());
+    PHt += P.block<kStateDim, 3>(0, kIdxV);
+    const auto Pw = P.block<kStateDim, 6>(0, kIdxW);  // columns W11 W22 W33 W12 W13 W23
+    PHt.col(0) += Pw.col(0) * Bc.x() + Pw.col(3) * Bc.y() + Pw.col(4) * Bc.z();
+    PHt.col(1) += Pw.col(1) * Bc.y() + Pw.col(3) * Bc.x() + Pw.col(5) * Bc.z();
+    PHt.col(2) += Pw.col(2) * Bc.z() + Pw.col(4) * Bc.x() + Pw.col(5) * Bc.y();
     const Mat3d S = H * PHt + r * Mat3d::Identity();
     const Eigen::LLT<Mat3d> llt(S);
     if (llt.info() != Eigen::Success) {
@@ -195,8 +208,13 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
         // K and x finite ⇒ the product is (P and PHᵀ are finite already).
         if (K.allFinite() && x_new.allFinite()) {
           x = x_new;
-          P.noalias() -= K.lazyProduct(PHt.transpose());
-          symmetrize(P);
+          // P −= K·PHᵀᵀ on the lower triangle, mirrored: P stays exactly symmetric.
+          for (int j = 0; j < kStateDim; ++j) {
+            for (int i = j; i < kStateDim; ++i) {
+              P(i, j) -= K.row(i).dot(PHt.row(j));
+              P(j, i) = P(i, j);
+            }
+          }
         } else {
           status = UpdateStatus::kNumericalFailure;  // state kept as predicted
         }
