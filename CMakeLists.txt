@@ -48,6 +48,7 @@ target_compile_options(ironcal_core PRIVATE ${IRONCAL_WARNINGS})
 find_package(Ceres 2.0 REQUIRED)
 add_library(ironcal_smoother
   smoother/src/batch.cc
+  smoother/src/factors.cc
   smoother/src/keyframes.cc
   smoother/src/problem.cc
   smoother/src/window.cc

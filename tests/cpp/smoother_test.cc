@@ -5,7 +5,14 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <random>
+
+#include <ceres/autodiff_cost_function.h>
+#include <ceres/manifold.h>
+
 #include "ironcal/log_csv.h"
+#include "ironcal/rotation.h"
+#include "ironcal/smoother/factors.h"
 #include "ironcal/simulator.h"
 #include "test_util.h"
 
@@ -31,6 +38,67 @@ CalibrationOptions options(double F) {
   CalibrationOptions o;
   o.config.ekf.field_strength = F;
   return o;
+}
+
+TEST(MagReadingCost, AnalyticJacobiansEqualAutodiffOnTheManifold) {
+  // The analytic cost against the templated functor it implements, at
+  // random points: residuals equal, and Jacobians equal in the tangent space
+  // (the quaternion's ambient Jacobian times the manifold's PlusJacobian).
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n(0.0, 1.0);
+  auto v3 = [&](double s) { return Vec3d(s * n(rng), s * n(rng), s * n(rng)); };
+  const ceres::QuaternionManifold manifold;
+  for (int trial = 0; trial < 50; ++trial) {
+    const Eigen::Quaterniond dq = quat_exp(v3(0.3));
+    MagReadingResidual f{MagAttitudeResidual{v3(40.0), 1.0 / 0.8}, v3(2.0),
+                         Eigen::Vector4d(dq.w(), dq.x(), dq.y(), dq.z()), skew(v3(0.05)) + 0.04 * Mat3d::Identity()};
+    if (trial == 0) {  // a keyframe's own reading: dq = I, J_b = 0
+      f.dq = Eigen::Vector4d(1, 0, 0, 0);
+      f.J_b.setZero();
+    }
+    const Eigen::Quaterniond qk = quat_exp(v3(1.5));
+    double q[4] = {qk.w(), qk.x(), qk.y(), qk.z()};
+    Vec3d m_e = v3(30.0);
+    Vec6d w;
+    w << 1.0 + 0.05 * n(rng), 1.0 + 0.05 * n(rng), 1.0 + 0.05 * n(rng), 0.03 * n(rng), 0.03 * n(rng), 0.03 * n(rng);
+    Vec3d V = v3(20.0), b = v3(0.02);
+    double dt = trial % 3 == 0 ? 0.0 : 0.02 * n(rng);
+    const double* params[6] = {q, m_e.data(), w.data(), V.data(), b.data(), &dt};
+    const int sizes[6] = {4, 3, 6, 3, 3, 1};
+    double r_a[3], r_b[3];
+    std::vector<std::vector<double>> J_a(6), J_b(6);
+    double* ja[6];
+    double* jb[6];
+    for (int k = 0; k < 6; ++k) {
+      J_a[k].resize(3 * sizes[k]);
+      J_b[k].resize(3 * sizes[k]);
+      ja[k] = J_a[k].data();
+      jb[k] = J_b[k].data();
+    }
+    ceres::AutoDiffCostFunction<MagReadingResidual, 3, 4, 3, 6, 3, 3, 1> autodiff(new MagReadingResidual(f));
+    MagReadingCost analytic(f);
+    ASSERT_TRUE(autodiff.Evaluate(params, r_a, ja));
+    ASSERT_TRUE(analytic.Evaluate(params, r_b, jb));
+    for (int i = 0; i < 3; ++i) EXPECT_NEAR(r_a[i], r_b[i], 1e-9 * (1.0 + std::abs(r_a[i])));
+    double pj[12];
+    manifold.PlusJacobian(q, pj);
+    const Eigen::Map<const Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> PJ(pj);
+    const Eigen::Matrix<double, 3, 3> Jq_a =
+        Eigen::Map<const Eigen::Matrix<double, 3, 4, Eigen::RowMajor>>(ja[0]) * PJ;
+    const Eigen::Matrix<double, 3, 3> Jq_b =
+        Eigen::Map<const Eigen::Matrix<double, 3, 4, Eigen::RowMajor>>(jb[0]) * PJ;
+    EXPECT_LT((Jq_a - Jq_b).norm(), 1e-8 * (1.0 + Jq_a.norm())) << "trial " << trial << "\n" << Jq_a << "\n" << Jq_b;
+    for (int k = 1; k < 6; ++k) {
+      double diff = 0.0, scale = 1.0;
+      for (int i = 0; i < 3 * sizes[k]; ++i) {
+        diff = std::max(diff, std::abs(J_a[k][i] - J_b[k][i]));
+        scale = std::max(scale, std::abs(J_a[k][i]));
+      }
+      // The bias and offset Jacobians use the first-order right Jacobian,
+      // as exact as autodiff of the closed form.
+      EXPECT_LT(diff, 1e-7 * scale) << "block " << k << ", trial " << trial;
+    }
+  }
 }
 
 TEST(SmootherBatch, RecoversWVAndGyroBiasOnSimulatedMotions) {

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <ceres/rotation.h>
+#include <ceres/sized_cost_function.h>
 
 #include <Eigen/Core>
 
@@ -57,6 +58,20 @@ struct MagReadingResidual {
     quat_mul(q_j, dq_off, q_meas);
     return mag(q_meas, m_e, w, V, r);
   }
+};
+
+// MagReadingResidual with analytic Jacobians (what the solvers use; the
+// templated functor above stays as the definition it is tested against,
+// tests/cpp/smoother_test.cc). Same blocks and residual; the q_k Jacobian is
+// given in the ambient 4-vector such that, times the manifold's
+// PlusJacobian, it is the derivative in the left perturbation δ.
+class MagReadingCost : public ceres::SizedCostFunction<3, 4, 3, 6, 3, 3, 1> {
+ public:
+  explicit MagReadingCost(const MagReadingResidual& f) : f_(f) {}
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override;
+
+ private:
+  MagReadingResidual f_;
 };
 
 // Gyro residual between consecutive keyframes k, k+1 (3 values):
