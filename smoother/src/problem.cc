@@ -4,6 +4,9 @@
 #include <cmath>
 #include <thread>
 
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
+
 #include "ironcal/rotation.h"
 #include "ironcal/smoother/factors.h"
 
@@ -118,36 +121,81 @@ int resolve_threads(int n) {
 
 bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est,
                        int num_threads) {
-  ceres::Covariance::Options co;
-  co.algorithm_type = ceres::SPARSE_QR;
-  co.num_threads = num_threads;
-  ceres::Covariance cov(co);
-  std::vector<std::pair<const double*, const double*>> pairs = {
-      {g.w.data(), g.w.data()}, {g.V.data(), g.V.data()}, {g.w.data(), g.V.data()}, {g.b.data(), g.b.data()}};
-  if (estimate_offset) pairs.emplace_back(&g.dt, &g.dt);
-  if (!cov.Compute(pairs, &P)) return false;
-  Eigen::Matrix<double, 6, 6, Eigen::RowMajor> Cww;
-  Eigen::Matrix<double, 3, 3, Eigen::RowMajor> CVV, Cbb;
-  Eigen::Matrix<double, 6, 3, Eigen::RowMajor> CwV;
-  cov.GetCovarianceBlock(g.w.data(), g.w.data(), Cww.data());
-  cov.GetCovarianceBlock(g.V.data(), g.V.data(), CVV.data());
-  cov.GetCovarianceBlock(g.w.data(), g.V.data(), CwV.data());
-  cov.GetCovarianceBlock(g.b.data(), g.b.data(), Cbb.data());
-  Eigen::Matrix<double, 9, 9> C;
-  C.topLeftCorner<6, 6>() = Cww;
-  C.topRightCorner<6, 3>() = CwV;
-  C.bottomLeftCorner<3, 6>() = CwV.transpose();
-  C.bottomRightCorner<3, 3>() = CVV;
-  est->cov_wV = C;
-  const Vec6d sw = Cww.diagonal().cwiseMax(0.0).cwiseSqrt();
-  est->sigma_W = soft_iron_matrix(sw.data());
-  est->sigma_V = Vec3d(CVV.diagonal().cwiseMax(0.0).cwiseSqrt());
-  est->sigma_bias = Vec3d(Cbb.diagonal().cwiseMax(0.0).cwiseSqrt());
-  if (estimate_offset) {
-    double v;
-    cov.GetCovarianceBlock(&g.dt, &g.dt, &v);
-    est->sigma_time_offset = std::sqrt(std::max(0.0, v));
+  // Marginal covariance of the globals by the Schur complement of the
+  // Gauss-Newton information H = JᵀJ (tangent space, robust loss applied, as
+  // ceres::Covariance): Σ_gg = (H_gg − H_agᵀ·H_aa⁻¹·H_ag)⁻¹, with H_aa the
+  // attitude block — sparse (a chain through the gyro residuals), so a
+  // sparse Cholesky solves it in linear time. (ceres::Covariance's sparse QR
+  // of the whole problem took 0.95 s of a 10-minute batch.)
+  std::vector<double*> globals = {g.w.data(), g.V.data(), g.b.data(), g.m_e.data()};
+  if (estimate_offset) globals.push_back(&g.dt);
+  std::vector<double*> all, blocks;
+  P.GetParameterBlocks(&all);
+  for (double* x : all) {
+    const bool global = x == g.w.data() || x == g.V.data() || x == g.b.data() || x == g.m_e.data() || x == &g.dt;
+    if (!global && !P.IsParameterBlockConstant(x)) blocks.push_back(x);
   }
+  for (double* x : globals) {
+    if (P.IsParameterBlockConstant(x)) return false;
+  }
+  const int n_att = [&] {
+    int n = 0;
+    for (double* x : blocks) n += P.ParameterBlockTangentSize(x);
+    return n;
+  }();
+  blocks.insert(blocks.end(), globals.begin(), globals.end());
+  ceres::Problem::EvaluateOptions eo;
+  eo.parameter_blocks = blocks;
+  eo.num_threads = num_threads;
+  ceres::CRSMatrix crs;
+  if (!P.Evaluate(eo, nullptr, nullptr, nullptr, &crs)) return false;
+  // H = JᵀJ accumulated row by row: a row's attitude entries (at most two
+  // keyframes) give H_aa triplets, its global entries H_ag and H_gg.
+  const int n_g = crs.num_cols - n_att;
+  std::vector<Eigen::Triplet<double>> trips;
+  Eigen::MatrixXd H_ag = Eigen::MatrixXd::Zero(n_att, n_g), H_gg = Eigen::MatrixXd::Zero(n_g, n_g);
+  std::vector<std::pair<int, double>> att, glob;
+  for (int r = 0; r < crs.num_rows; ++r) {
+    att.clear();
+    glob.clear();
+    for (int k = crs.rows[r]; k < crs.rows[r + 1]; ++k) {
+      if (crs.values[k] == 0.0) continue;
+      if (crs.cols[k] < n_att) {
+        att.emplace_back(crs.cols[k], crs.values[k]);
+      } else {
+        glob.emplace_back(crs.cols[k] - n_att, crs.values[k]);
+      }
+    }
+    for (const auto& [i, vi] : att) {
+      for (const auto& [j, vj] : att) trips.emplace_back(i, j, vi * vj);
+      for (const auto& [j, vj] : glob) H_ag(i, j) += vi * vj;
+    }
+    for (const auto& [i, vi] : glob) {
+      for (const auto& [j, vj] : glob) H_gg(i, j) += vi * vj;
+    }
+  }
+  Eigen::SparseMatrix<double> H_aa(n_att, n_att);
+  H_aa.setFromTriplets(trips.begin(), trips.end());  // sums duplicates
+  Eigen::MatrixXd S = H_gg;
+  if (n_att > 0) {
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(H_aa);
+    if (ldlt.info() != Eigen::Success) return false;
+    const Eigen::MatrixXd X = ldlt.solve(H_ag);
+    if (ldlt.info() != Eigen::Success) return false;
+    S -= H_ag.transpose() * X;
+  }
+  const Eigen::LDLT<Eigen::MatrixXd> sl(0.5 * (S + S.transpose()));
+  if (sl.info() != Eigen::Success || !sl.isPositive() || sl.vectorD().minCoeff() <= 0.0) return false;
+  const Eigen::MatrixXd C_all = sl.solve(Eigen::MatrixXd::Identity(n_g, n_g));
+  if (!C_all.allFinite()) return false;
+  // Globals in order w (6), V (3), b (3), m_e (3)[, dt (1)].
+  Eigen::Matrix<double, 9, 9> C = C_all.topLeftCorner<9, 9>();
+  est->cov_wV = C;
+  const Vec6d sw = C.topLeftCorner<6, 6>().diagonal().cwiseMax(0.0).cwiseSqrt();
+  est->sigma_W = soft_iron_matrix(sw.data());
+  est->sigma_V = Vec3d(C.bottomRightCorner<3, 3>().diagonal().cwiseMax(0.0).cwiseSqrt());
+  est->sigma_bias = Vec3d(C_all.block<3, 3>(9, 9).diagonal().cwiseMax(0.0).cwiseSqrt());
+  if (estimate_offset) est->sigma_time_offset = std::sqrt(std::max(0.0, C_all(15, 15)));
   return true;
 }
 
