@@ -213,6 +213,11 @@ py::dict result_dict(const CalibrationResult& r, const SensorLog& log) {
   d["world_rms_angle_after"] = r.world_rms_angle_after ? py::cast(*r.world_rms_angle_after) : py::none();
   d["cov_wV"] = r.cov_wV ? py::cast(*r.cov_wV) : py::none();
   {
+    py::list ev;
+    for (const ChangeEvent& e : r.change_events) ev.append(py::make_tuple(e.t, change_event_name(e.kind)));
+    d["change_events"] = ev;
+  }
+  {
     // The JSON report's "quality" object, angles in degrees as there.
     constexpr double kDeg = 57.29577951308232;
     const QualityReport& q = r.quality;
@@ -349,6 +354,20 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_readwrite("init_sigma_V", &EkfConfig::init_sigma_V)
       .def("validate", &EkfConfig::validate);
 
+  py::class_<ChangeDetectionConfig> chg(m, "ChangeDetectionConfig",
+                                       "Persistent-change detection, re-opening and rollback (see calibrator.h).");
+  config_class(chg);
+  chg.def_readwrite("enabled", &ChangeDetectionConfig::enabled)
+      .def_readwrite("short_tau", &ChangeDetectionConfig::short_tau)
+      .def_readwrite("long_tau", &ChangeDetectionConfig::long_tau)
+      .def_readwrite("min_nis", &ChangeDetectionConfig::min_nis)
+      .def_readwrite("ratio", &ChangeDetectionConfig::ratio)
+      .def_readwrite("hold", &ChangeDetectionConfig::hold)
+      .def_readwrite("settle", &ChangeDetectionConfig::settle)
+      .def_readwrite("quiet_sigma", &ChangeDetectionConfig::quiet_sigma)
+      .def_readwrite("nis_cap", &ChangeDetectionConfig::nis_cap)
+      .def("validate", &ChangeDetectionConfig::validate);
+
   py::class_<CalibratorConfig> cc(m, "CalibratorConfig", "Filter + EKF pipeline settings (see calibrator.h).");
   config_class(cc);
   cc.def_readwrite("filter", &CalibratorConfig::filter)
@@ -356,6 +375,7 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_readwrite("mag_time_offset", &CalibratorConfig::mag_time_offset)
       .def_readwrite("skip_repeated_mag", &CalibratorConfig::skip_repeated_mag)
       .def_readwrite("max_mag_gap", &CalibratorConfig::max_mag_gap)
+      .def_readwrite("change", &CalibratorConfig::change)
       .def("validate", &CalibratorConfig::validate);
 
   py::enum_<smoother::Loss>(m, "Loss")

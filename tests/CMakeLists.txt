@@ -3,7 +3,7 @@ find_package(Ceres 2.0 QUIET)  # header-only use of ceres/jet.h in the Jacobian 
 
 set(IRONCAL_CPP_TESTS
   rotation_test mahony_test ekf_test residuals_test ellipsoid_fit_test
-  simulator_test metrics_test quality_test calibrate_test log_csv_test)
+  simulator_test metrics_test quality_test calibrator_test calibrate_test log_csv_test)
 foreach(t ${IRONCAL_CPP_TESTS})
   add_executable(${t} cpp/${t}.cc)
   target_link_libraries(${t} PRIVATE ironcal_io ZLIB::ZLIB GTest::gtest GTest::gmock GTest::gtest_main)
@@ -43,3 +43,29 @@ add_test(NAME CliCalibrate
   COMMAND ${CMAKE_COMMAND} -DIRONCAL=$<TARGET_FILE:ironcal> -DDATA=${CMAKE_CURRENT_SOURCE_DIR}/data
     -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/cli_test
     -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.cmake)
+
+# Fuzz regression: the corpus in tests/fuzz/corpus through the fuzz entry points.
+add_executable(fuzz_regression_test cpp/fuzz_regression_test.cc fuzz/fuzz_targets.cc)
+target_link_libraries(fuzz_regression_test PRIVATE ironcal_io GTest::gtest GTest::gtest_main)
+target_include_directories(fuzz_regression_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/fuzz)
+target_compile_options(fuzz_regression_test PRIVATE ${IRONCAL_WARNINGS})
+target_compile_definitions(fuzz_regression_test PRIVATE IRONCAL_FUZZ_CORPUS="${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus")
+gtest_discover_tests(fuzz_regression_test DISCOVERY_TIMEOUT 60)
+
+# libFuzzer binaries (clang only; tools/fuzz.sh configures this).
+if(IRONCAL_BUILD_FUZZERS)
+  foreach(target csv_reader update_api)
+    add_executable(fuzz_${target} fuzz/libfuzzer_main.cc fuzz/fuzz_targets.cc)
+    target_link_libraries(fuzz_${target} PRIVATE ironcal_io)
+    target_include_directories(fuzz_${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/fuzz)
+    target_compile_definitions(fuzz_${target} PRIVATE IRONCAL_FUZZ_TARGET=${target})
+    target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  endforeach()
+endif()
+
+# Short soak: 6 simulated minutes through the Calibrator, covariance checked
+# every second (the 24-hour run is `build/ironcal_soak`, README).
+if(IRONCAL_BUILD_TOOLS)
+  add_test(NAME SoakShort COMMAND ironcal_soak --hours 0.1 --report-hours 0.05)
+  set_tests_properties(SoakShort PROPERTIES TIMEOUT 300)
+endif()

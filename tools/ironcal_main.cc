@@ -43,6 +43,8 @@ const char* kUsage =
     "  ironcal calibrate LOG.csv [--method ekf|gyro-ekf|ellipsoid|smoother|batch] [--field-strength UT]\n"
     "                    [--mag-time-offset S|auto (default)] [--t-start S] [--t-end S]\n"
     "                    [--kp-scale K] [--sigma-m UT] [--keyframe-rate HZ] [--window S]\n"
+    "                    [--change-detection on (default)|off]   (online methods: re-open on a persistent change)\n"
+    "                    [--chi2-gate X|off (default)]   (EKF: skip readings whose NIS exceeds X, e.g. 16.3)\n"
     "                    [--reference-attitude hold]   (batch: attitudes held at the log's reference)\n"
     "                    [--columns t=NAME,gx=NAME,...] [--time-unit s|ms|us|ns] [--gyro-unit rad/s|deg/s]\n"
     "                    [--acc-unit m/s^2|g] [--mag-unit uT|nT|mG|G|T] [--unit-check on|off]\n"
@@ -194,6 +196,11 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
     }
   }
   std::cout << (any ? ")" : "") << "\n";
+  if (!r.change_events.empty()) {
+    std::cout << "  change detector:";
+    for (const ChangeEvent& e : r.change_events) std::cout << " " << change_event_name(e.kind) << " at " << e.t << " s;";
+    std::cout << "\n";
+  }
   std::cout << "  RMS distance to the sphere: raw " << r.rms_before << " uT -> calibrated " << r.rms_after
             << " uT\n";
   if (r.world_rms_angle_after) {
@@ -289,7 +296,8 @@ int cmd_calibrate(int argc, char** argv) {
   const Args a = parse_args(argc, argv, 2,
                             {"method", "field-strength", "json", "output", "mag-time-offset", "t-start", "t-end",
                              "kp-scale", "sigma-m", "keyframe-rate", "window", "reference-attitude", "columns",
-                             "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check", "export", "plot"});
+                             "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check", "export", "plot",
+                             "change-detection", "chi2-gate"});
   if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
   CalibrationOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
@@ -313,6 +321,10 @@ int cmd_calibrate(int argc, char** argv) {
     }
   }
   opt.record_history = a.has("plot");
+  const std::string cd = a.get("change-detection", "on");
+  if (cd != "on" && cd != "off") throw UsageError("--change-detection takes on or off");
+  opt.config.change.enabled = cd == "on";
+  if (a.has("chi2-gate") && a.get("chi2-gate") != "off") opt.config.ekf.chi2_gate = to_double("chi2-gate", a.get("chi2-gate"));
   if (a.has("kp-scale")) opt.config.filter.kp_scale = to_double("kp-scale", a.get("kp-scale"));
   if (a.has("sigma-m")) opt.config.ekf.sigma_m = to_double("sigma-m", a.get("sigma-m"));
   CsvLayout layout;

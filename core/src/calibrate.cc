@@ -46,6 +46,7 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
                                   CalibrationResult* r, double* score,
                                   const std::function<void(double)>& progress) {
   Calibrator cal(cfg);
+  r->change_events.clear();
   if (record) {
     CalibrationResult::History h;
     const Vec6d nan6 = Vec6d::Constant(std::numeric_limits<double>::quiet_NaN());
@@ -65,6 +66,10 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
     if (!log.has_mag[i]) continue;
     const UpdateStatus s = cal.update_mag(log.t[i], log.mag[i]);
     r->mag_status[i] = s;
+    if (cal.last_change() && (r->change_events.empty() || r->change_events.back().t != cal.last_change()->t ||
+                              r->change_events.back().kind != cal.last_change()->kind)) {
+      r->change_events.push_back(*cal.last_change());
+    }
     if (s == UpdateStatus::kUsed && !cal.ekf().state().in_init_window) {
       nis_sum += std::min(25.0, cal.ekf().state().last_nis);
       ++nis_n;

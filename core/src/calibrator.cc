@@ -7,9 +7,29 @@
 
 namespace ironcal {
 
+const char* change_event_name(ChangeEvent::Kind k) {
+  switch (k) {
+    case ChangeEvent::Kind::kReopened: return "reopened";
+    case ChangeEvent::Kind::kRolledBack: return "rolled_back";
+    case ChangeEvent::Kind::kAccepted: return "accepted";
+  }
+  return "unknown";
+}
+
+void ChangeDetectionConfig::validate() const {
+  auto pos = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!pos(short_tau) || !pos(long_tau) || !pos(min_nis) || !pos(ratio) || !pos(hold) || !pos(settle) ||
+      !pos(nis_cap) || !pos(quiet_sigma) || short_tau >= long_tau) {
+    throw std::invalid_argument(
+        "ChangeDetectionConfig: short_tau < long_tau, min_nis, ratio, hold, settle, nis_cap and quiet_sigma "
+        "must be > 0");
+  }
+}
+
 void CalibratorConfig::validate() const {
   filter.validate();
   ekf.validate();
+  change.validate();
   if (!std::isfinite(mag_time_offset) || std::abs(mag_time_offset) > 1.0) {
     throw std::invalid_argument("CalibratorConfig.mag_time_offset must be finite and within 1 s (got " +
                                 std::to_string(mag_time_offset) + ")");
@@ -47,17 +67,21 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
     const double t_meas = t - config_.mag_time_offset;
     const Eigen::Quaterniond q = filter_.attitude_at(t_meas);
     const std::uint64_t reinit = filter_.state().reinit_count;
+    double dt = 0.0;
     if (have_prev_) {
-      if (reinit != filter_reinit_seen_ || t_meas - t_prev_ > config_.max_mag_gap) {
+      dt = t_meas - t_prev_;
+      if (reinit != filter_reinit_seen_ || dt > config_.max_mag_gap) {
         ekf_.reopen_Bc();
       } else {
-        ekf_.predict(MahonyFilter::delta_R(q_prev_, q), t_meas - t_prev_,
-                     filter_.state().correction_var - correction_var_prev_);
+        const Mat3d dR = MahonyFilter::delta_R(q_prev_, q);
+        const double var = filter_.state().correction_var - correction_var_prev_;
+        ekf_.predict(dR, dt, var);
       }
     }
     // Bc now lives at this epoch whatever the update does (a gated or failed
     // update keeps the predicted state), so this epoch is the next origin.
     status = ekf_.update(Bp);
+    if (config_.change.enabled) watch_for_change(t_meas, Bp, status, dt);
     have_prev_ = true;
     q_prev_ = q;
     t_prev_ = t_meas;
@@ -66,6 +90,98 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
   }
   mag_stats_.add(status);
   return status;
+}
+
+void Calibrator::record(ChangeEvent::Kind k, double t) {
+  last_change_ = ChangeEvent{k, t};
+  ++change_counts_[static_cast<int>(k)];
+}
+
+void Calibrator::watch_for_change(double t, const Vec3d& Bp, UpdateStatus s, double dt) {
+  const ChangeDetectionConfig& c = config_.change;
+  auto ew = [&](double& mean, double x, double tau) { mean += (1.0 - std::exp(-dt / tau)) * (x - mean); };
+  const EkfState& st = ekf_.state();
+  const bool settled = st.initialized && !st.in_init_window && s != UpdateStatus::kInitialized;
+  // While a rollback is possible: does the kept calibration explain the
+  // readings again?
+  if (pending_) {
+    const double e = (kept_.W.inverse() * (Bp - kept_.V)).norm() - kept_.F;
+    ew(kept_ms_, e * e, c.short_tau);
+    const double sm = config_.ekf.sigma_m;
+    kept_quiet_ = kept_ms_ < c.quiet_sigma * c.quiet_sigma * sm * sm ? kept_quiet_ + dt : 0.0;
+    if (kept_quiet_ >= c.hold && settled && ekf_.set_calibration(kept_.W, kept_.V, kept_.cov)) {
+      pending_ = false;
+      have_nis_ = false;
+      record(ChangeEvent::Kind::kRolledBack, t);
+      return;
+    }
+    if (t - t_reopened_ >= c.settle) {
+      pending_ = false;
+      record(ChangeEvent::Kind::kAccepted, t);
+    }
+  }
+  if (!settled) {
+    have_nis_ = false;
+    return;
+  }
+  if (s != UpdateStatus::kUsed && s != UpdateStatus::kGatedDisturbance) return;
+  const double nis = std::min(c.nis_cap, st.last_nis);
+  if (!std::isfinite(nis)) return;
+  if (!have_nis_) {
+    nis_recent_ = std::min(nis, c.min_nis);
+    nis_baseline_ = 3.0;
+    alarm_time_ = 0.0;
+    have_nis_ = true;
+    return;
+  }
+  ew(nis_recent_, nis, c.short_tau);
+  const double threshold = std::max(c.min_nis, c.ratio * nis_baseline_);
+  if (nis_recent_ > threshold) {
+    alarm_time_ += dt;
+  } else {
+    alarm_time_ = 0.0;
+    ew(nis_baseline_, nis, c.long_tau);
+    const Snapshot& last = ring_[(ring_next_ + 3) % 4];
+    if (t - last.t >= 0.5) {
+      const GaugedEstimate g = ekf_.estimate();
+      ring_[ring_next_] = Snapshot{t, soft_iron_matrix(g.x.data() + kIdxW), g.x.segment<3>(kIdxV),
+                                   g.P.bottomRightCorner<9, 9>(), g.x.segment<3>(kIdxBc).norm()};
+      ring_next_ = (ring_next_ + 1) % 4;
+    }
+  }
+  if (alarm_time_ < c.hold) return;
+  // Re-open: a fresh EKF with the current estimate as its prior mean. The
+  // calibration kept is the newest snapshot from before the alarm began
+  // (the recent mean lags the change by about short_tau); a run of alarms
+  // keeps the one from before the first.
+  const GaugedEstimate g = ekf_.estimate();
+  if (!g.x.allFinite() || !(std::abs(soft_iron_matrix(g.x.data() + kIdxW).determinant()) > 1e-6)) return;
+  if (!pending_) {
+    const double onset = t - alarm_time_ - c.short_tau;
+    const Snapshot* best = nullptr;
+    for (const Snapshot& r : ring_) {
+      if (r.t <= onset && (!best || r.t > best->t)) best = &r;
+    }
+    if (!best) {  // no snapshot old enough: the oldest there is
+      for (const Snapshot& r : ring_) {
+        if (std::isfinite(r.t) && (!best || r.t < best->t)) best = &r;
+      }
+    }
+    if (best) {
+      kept_ = *best;
+      kept_ms_ = 100.0 * c.quiet_sigma * c.quiet_sigma * config_.ekf.sigma_m * config_.ekf.sigma_m;  // not quiet yet
+      kept_quiet_ = 0.0;
+      for (Snapshot& r : ring_) r.t = -INFINITY;  // snapshots of the old surroundings are spent
+      pending_ = true;
+    }
+  }
+  EkfConfig e = config_.ekf;
+  e.w0 = g.x.segment<6>(kIdxW);
+  e.V0 = g.x.segment<3>(kIdxV);
+  ekf_ = MagEkf(e);
+  t_reopened_ = t;
+  have_nis_ = false;
+  record(ChangeEvent::Kind::kReopened, t);
 }
 
 }  // namespace ironcal

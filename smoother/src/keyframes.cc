@@ -33,6 +33,10 @@ void SmootherConfig::validate() const {
 namespace {
 CalibratorConfig frontend_config(const SmootherConfig& c) {
   CalibratorConfig f = c.frontend;
+  // The smoother solves for one constant W, V (its robust loss handles
+  // transients); a frontend that re-opens on a change would hand it the
+  // initial values of only the last part.
+  f.change.enabled = false;
   if (!f.ekf.chi2_gate && c.frontend_chi2_gate) f.ekf.chi2_gate = c.frontend_chi2_gate;
   return f;
 }

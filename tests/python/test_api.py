@@ -233,3 +233,25 @@ def test_result_carries_the_quality_report_and_exports(broad02):
     assert p["CAL_MAG0_XODIAG"] == pytest.approx(np.linalg.inv(r.W)[0, 1])
     with pytest.raises(ValueError, match="unknown export format"):
         ironcal.export_parameters(r.W, r.V, r.field_strength, "qgc")
+
+
+def test_change_detection_reports_events_and_can_be_turned_off():
+    s = ironcal.simulate("figure8", duration=120.0, seed=4)
+    mag = s.mag.copy()
+    after = s.t >= 60.0
+    mag[after] += np.array([12.0, -6.0, 9.0])
+    r = ironcal.calibrate(s.t, s.gyr, s.acc, mag, field_strength=52.6, mag_time_offset=0.0)
+    kinds = [k for _, k in r.extra["change_events"]]
+    assert kinds[:2] == ["reopened", "accepted"]
+    assert 60.0 < r.extra["change_events"][0][0] < 62.0
+    np.testing.assert_allclose(r.V, s.truth["V"] + [12.0, -6.0, 9.0], atol=0.3)
+    cfg = ironcal.CalibratorConfig()
+    cfg.change.enabled = False
+    r_off = ironcal.calibrate(s.t, s.gyr, s.acc, mag, field_strength=52.6, mag_time_offset=0.0, config=cfg)
+    assert r_off.extra["change_events"] == []
+    assert np.linalg.norm(r_off.V - (s.truth["V"] + [12.0, -6.0, 9.0])) > 1.0
+    bad = ironcal.ChangeDetectionConfig()
+    bad.hold = 0.0
+    cfg.change = bad
+    with pytest.raises(ValueError, match="ChangeDetectionConfig"):
+        ironcal.calibrate(s.t, s.gyr, s.acc, mag, config=cfg)

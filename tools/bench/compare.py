@@ -330,7 +330,7 @@ def main():
     row(f"same batch problem, {minutes:.0f}-min sim, {len(kf)} keyframes: ironcal (Python API, incl. frontend) "
         f"vs GTSAM LM ({it} iterations, from the same EKF start)",
         f"{t_ours:.2f} s, |dV| {e_ours[0]:.3f} uT, |dW| {e_ours[1]:.4f}",
-        f"{t_g:.2f} s, |dV| {e_g[0]:.3f} uT, |dW| {e_g[1]:.4f}", f"{t_ours / t_g:.2f}x", "<= 0.5x GTSAM")
+        f"{t_g:.2f} s, |dV| {e_g[0]:.3f} uT, |dW| {e_g[1]:.4f}", f"{t_ours / t_g:.4f}x", "<= 0.5x GTSAM")
 
     import python_vs_cli
 

@@ -83,6 +83,12 @@ void write_result_json(std::ostream& out, const CalibrationResult& r, const std:
   out << "  \"rms_prior\": " << num(r.rms_prior) << ",\n";
   out << "  \"samples_used\": " << r.samples_used() << ",\n";
   out << "  \"samples_skipped\": " << r.samples_skipped() << ",\n";
+  out << "  \"change_events\": [";
+  for (std::size_t i = 0; i < r.change_events.size(); ++i) {
+    out << (i ? ", " : "") << "{\"t\": " << num(r.change_events[i].t) << ", \"kind\": "
+        << str(change_event_name(r.change_events[i].kind)) << "}";
+  }
+  out << "],\n";
   out << "  \"mag_status_counts\": " << counts(r.mag_counts) << ",\n";
   out << "  \"imu_status_counts\": " << counts(r.imu_counts) << ",\n";
   out << "  \"mag_time_offset\": " << num(r.mag_time_offset) << ",\n";

@@ -22,6 +22,7 @@ from . import _ironcal
 from ._ironcal import (  # noqa: F401  (re-exported)
     Calibrator,
     CalibratorConfig,
+    ChangeDetectionConfig,
     EkfConfig,
     Loss,
     MagEkf,
@@ -36,7 +37,7 @@ from ._ironcal import (  # noqa: F401  (re-exported)
 )
 
 __all__ = [
-    "Calibrator", "CalibratorConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
+    "Calibrator", "CalibratorConfig", "ChangeDetectionConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
     "SlidingWindowSmoother", "SmootherConfig", "UpdateStatus", "CalibrationResult", "Log",
     "apply", "calibrate", "ellipsoid_fit", "export_parameters", "load_csv", "run_calibrator", "simulate",
 ]

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
+__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'ChangeDetectionConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
 class UpdateStatus:
     """
     Members:
@@ -258,10 +258,70 @@ class EkfConfig:
     @w_random_walk.setter
     def w_random_walk(self, arg0: typing.SupportsFloat | typing.SupportsIndex | None) -> None:
         ...
+class ChangeDetectionConfig:
+    """
+    Persistent-change detection, re-opening and rollback (see calibrator.h).
+    """
+    enabled: bool
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def hold(self) -> float:
+        ...
+    @hold.setter
+    def hold(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def long_tau(self) -> float:
+        ...
+    @long_tau.setter
+    def long_tau(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_nis(self) -> float:
+        ...
+    @min_nis.setter
+    def min_nis(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def nis_cap(self) -> float:
+        ...
+    @nis_cap.setter
+    def nis_cap(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def quiet_sigma(self) -> float:
+        ...
+    @quiet_sigma.setter
+    def quiet_sigma(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def ratio(self) -> float:
+        ...
+    @ratio.setter
+    def ratio(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def settle(self) -> float:
+        ...
+    @settle.setter
+    def settle(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def short_tau(self) -> float:
+        ...
+    @short_tau.setter
+    def short_tau(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
 class CalibratorConfig:
     """
     Filter + EKF pipeline settings (see calibrator.h).
     """
+    change: ChangeDetectionConfig
     ekf: EkfConfig
     filter: MahonyConfig
     skip_repeated_mag: bool

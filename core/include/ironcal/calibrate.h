@@ -99,6 +99,8 @@ struct CalibrationResult {
   // Estimated offsets: candidate (s) and its score (mean capped NIS).
   std::vector<std::pair<double, double>> time_offset_scores;
   StatusCounts mag_counts, imu_counts;
+  // Online methods: what the change detector did (calibrator.h), in order.
+  std::vector<ChangeEvent> change_events;
   double rms_before = 0.0;     // µT, RMS distance of raw |Bp| to field_strength
   double rms_after = 0.0;      // µT, RMS distance of |W⁻¹(Bp − V)| to field_strength
   std::optional<double> world_rms_angle_raw, world_rms_angle_after;  // rad, with a reference

@@ -1,0 +1,103 @@
+#include "ironcal/calibrator.h"
+
+#include <cmath>
+#include <cstdio>
+
+#include <gtest/gtest.h>
+
+#include "ironcal/simulator.h"
+
+namespace ironcal {
+namespace {
+
+// A figure-8 log whose hard iron jumps by dV at t_change (a magnet attached)
+// and, if t_back > t_change, returns at t_back (a transient disturbance).
+struct ChangeRun {
+  double detected = NAN, decided = NAN;
+  ChangeEvent::Kind decision = ChangeEvent::Kind::kReopened;
+  Vec3d V_end = Vec3d::Zero();
+  std::uint64_t reopened = 0, rolled_back = 0;
+  double t_reconverged = NAN;  // first time after the change that |V − V_now| < 0.5 µT and stays
+};
+
+ChangeRun run(const Vec3d& dV, double t_change, double t_back, double duration, bool enabled = true) {
+  SimConfig c;
+  c.duration = duration;
+  c.seed = 4;
+  SimLog s = simulate(c);
+  for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
+    if (s.t_mag[j] >= t_change && s.t_mag[j] < t_back) s.mag[j] += dV;
+  }
+  CalibratorConfig cfg;
+  cfg.ekf.field_strength = c.field_strength;
+  cfg.change.enabled = enabled;
+  Calibrator cal(cfg);
+  ChangeRun r;
+  std::size_t j = 0;
+  double last_bad = -1.0;
+  for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
+    cal.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+    for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) {
+      cal.update_mag(s.t_mag[j], s.mag[j]);
+      const auto& e = cal.last_change();
+      if (e && e->kind == ChangeEvent::Kind::kReopened && std::isnan(r.detected)) r.detected = e->t;
+      if (e && e->kind != ChangeEvent::Kind::kReopened && std::isnan(r.decided)) {
+        r.decided = e->t;
+        r.decision = e->kind;
+      }
+      const double t = s.t_mag[j];
+      const Vec3d V_now = s.V + (t >= t_change && t < t_back ? dV : Vec3d::Zero());
+      if (t >= t_change && (!cal.ekf().initialized() || (cal.ekf().V() - V_now).norm() >= 0.5)) last_bad = t;
+    }
+  }
+  r.t_reconverged = last_bad;
+  r.V_end = cal.ekf().V();
+  r.reopened = cal.changes(ChangeEvent::Kind::kReopened);
+  r.rolled_back = cal.changes(ChangeEvent::Kind::kRolledBack);
+  return r;
+}
+
+TEST(ChangeDetection, PersistentChangeIsDetectedWithinTwoSecondsAndReconverges) {
+  const Vec3d dV(12.0, -6.0, 9.0);
+  const ChangeRun r = run(dV, 60.0, INFINITY, 120.0);
+  std::printf("magnet attached at 60 s: detected at %.2f s (delay %.2f s), decision %s at %.2f s, "
+              "|V - V_new| < 0.5 uT from %.2f s on, |V_end - V_new| %.3f uT\n",
+              r.detected, r.detected - 60.0, change_event_name(r.decision), r.decided, r.t_reconverged,
+              (r.V_end - (SimConfig().V + dV)).norm());
+  ASSERT_FALSE(std::isnan(r.detected));
+  EXPECT_LT(r.detected - 60.0, 2.0);
+  EXPECT_EQ(r.decision, ChangeEvent::Kind::kAccepted);
+  EXPECT_LT((r.V_end - (SimConfig().V + dV)).norm(), 0.3);
+  EXPECT_LT(r.t_reconverged - 60.0, 15.0);
+  // Without the detector the EKF, sure of its old V, is still far off 60 s later.
+  const ChangeRun off = run(dV, 60.0, INFINITY, 120.0, false);
+  EXPECT_GT((off.V_end - (SimConfig().V + dV)).norm(), 1.0);
+}
+
+TEST(ChangeDetection, NoAlarmOnCleanDataAndATransientIsRolledBack) {
+  const ChangeRun clean = run(Vec3d::Zero(), 1e9, 1e9, 120.0);
+  EXPECT_EQ(clean.reopened, 0u);
+  // 3 s near a magnet, then back: a change is declared, and rolled back once
+  // the re-opened estimate agrees with the kept one.
+  const Vec3d dV(12.0, -6.0, 9.0);
+  const ChangeRun r = run(dV, 60.0, 63.0, 120.0);
+  std::printf("transient 60-63 s: re-opened %llu, rolled back %llu, |V_end - V| %.3f uT\n",
+              static_cast<unsigned long long>(r.reopened), static_cast<unsigned long long>(r.rolled_back),
+              (r.V_end - SimConfig().V).norm());
+  EXPECT_LT((r.V_end - SimConfig().V).norm(), 0.3);
+  EXPECT_GE(r.reopened, 1u);
+  EXPECT_GE(r.rolled_back, 1u);
+  EXPECT_EQ(r.decision, ChangeEvent::Kind::kRolledBack);
+}
+
+TEST(ChangeDetectionConfig, Validates) {
+  CalibratorConfig c;
+  c.change.hold = 0.0;
+  EXPECT_THROW(Calibrator{c}, std::invalid_argument);
+  c.change.hold = 0.5;
+  c.change.short_tau = 40.0;
+  EXPECT_THROW(Calibrator{c}, std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace ironcal

@@ -1,0 +1,132 @@
+"""Persistent change on the real BROAD trial 34 (magnet on the board until ~100 s,
+removed in the middle of the motion), and the transient disturbance of trial 30.
+
+    python3 tools/change_study.py [--data ../shared/data/broad] [--cli build/ironcal]
+
+Trial 34, moving part (48.3-138.3 s) in two parts: A magnet on (to 99.5 s), B magnet
+off (from 100.5 s). World-frame direction error: RMS angle of R_es * Bc (optical
+reference attitude) about its mean over the part, for
+  - the online EKF's per-row (causal) output with change detection, and without;
+  - the best calibration of each part on its own (batch smoother on that part);
+  - one constant calibration of the whole moving part (batch smoother).
+Trial 30: the EKF's estimate from the whole log (chi-square gate on, and change
+detection) against the same log with the disturbed stretch cut out: |dV| / sigma.
+"""
+import argparse
+import json
+import os
+import subprocess
+import tempfile
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run(cli, *args):
+    p = subprocess.run([cli, *map(str, args)], capture_output=True, text=True)
+    if p.returncode not in (0, 3):
+        raise SystemExit(p.stderr)
+    return p.stdout
+
+
+def rot(q):
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def world_rms_deg(q, cal):
+    ok = np.isfinite(cal).all(1) & np.isfinite(q).all(1)
+    v = np.einsum("nij,nj->ni", rot(q[ok]), cal[ok])
+    u = v / np.linalg.norm(v, axis=1, keepdims=True)
+    m = u.mean(0)
+    m /= np.linalg.norm(m)
+    return float(np.degrees(np.sqrt(np.mean(np.arccos(np.clip(u @ m, -1, 1)) ** 2))))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", default=os.path.join(ROOT, "..", "shared", "data", "broad"))
+    ap.add_argument("--cli", default=os.path.join(ROOT, "build", "ironcal"))
+    a = ap.parse_args()
+    log = os.path.join(a.data, "34_disturbed_attached_magnet_3cm.csv")
+    d = np.genfromtxt(log, delimiter=",", names=True)
+    t = d["t"]
+    q = np.column_stack([d["ref_qw"], d["ref_qx"], d["ref_qy"], d["ref_qz"]])
+    parts = {"A (magnet on, 48.3-99.5 s)": (48.3, 99.5), "B (magnet off, 100.5-138.3 s)": (100.5, 138.3)}
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = {}
+        for cd in ("on", "off"):
+            out = os.path.join(tmp, f"ekf_{cd}.csv")
+            js = os.path.join(tmp, f"ekf_{cd}.json")
+            run(a.cli, "calibrate", log, "--field-strength", 44.3, "--change-detection", cd, "--output", out, "--json", js)
+            o = np.genfromtxt(out, delimiter=",", names=True, dtype=None, encoding=None)
+            rows[cd] = (np.column_stack([o["cal_mx"], o["cal_my"], o["cal_mz"]]).astype(float), json.load(open(js)))
+        out = os.path.join(tmp, "batch_all.csv")
+        run(a.cli, "calibrate", log, "--method", "batch", "--field-strength", 44.3, "--t-start", 48.3, "--t-end", 138.3,
+            "--output", out)
+        o = np.genfromtxt(out, delimiter=",", names=True, dtype=None, encoding=None)
+        t_all = o["t"].astype(float)
+        fin_all = np.column_stack([o["fin_mx"], o["fin_my"], o["fin_mz"]]).astype(float)
+        events = rows["on"][1]["change_events"]
+        print("trial 34: change detector events (online EKF): " +
+              ", ".join(f"{e['kind']} at {e['t']:.2f} s" for e in events))
+        print(f"{'part':34s} {'EKF + change det.':>18s} {'EKF, no detection':>18s} {'best of the part':>17s} "
+              f"{'one constant cal.':>18s}   (world direction RMS, deg)")
+        for name, (t0, t1) in parts.items():
+            sel = (t >= t0) & (t <= t1)
+            best_json = os.path.join(tmp, "best.json")
+            run(a.cli, "calibrate", log, "--method", "batch", "--field-strength", 44.3, "--t-start", t0, "--t-end", t1,
+                "--json", best_json)
+            best = json.load(open(best_json))["world_rms_angle_deg_after"]
+            sel_all = (t_all >= t0) & (t_all <= t1)
+            q_all = np.array([q[np.searchsorted(t, x)] for x in t_all[sel_all]])
+            const = world_rms_deg(q_all, fin_all[sel_all])
+            print(f"{name:34s} {world_rms_deg(q[sel], rows['on'][0][sel]):18.2f} "
+                  f"{world_rms_deg(q[sel], rows['off'][0][sel]):18.2f} {best:17.2f} {const:18.2f}")
+        # The parts without the first seconds after each detection.
+        for label, t0, t1 in [("A from 60 s", 60.0, 99.5), ("A from 70 s", 70.0, 99.5),
+                              ("B from 105.5 s", 105.5, 138.3)]:
+            sel = (t >= t0) & (t <= t1)
+            print(f"{label:34s} {world_rms_deg(q[sel], rows['on'][0][sel]):18.2f} "
+                  f"{world_rms_deg(q[sel], rows['off'][0][sel]):18.2f}")
+
+        # Trial 30: whole log against the log with the disturbed stretches cut out
+        # (| |m| - 44.3 | > 3 uT, the magnetometer being calibrated in this trial, +-0.5 s).
+        log30 = os.path.join(a.data, "30_disturbed_stationary_magnet_C.csv")
+        with open(log30) as f:
+            header = f.readline()
+            lines = f.readlines()
+        d30 = np.genfromtxt(log30, delimiter=",", names=True)
+        m = np.sqrt(d30["mx"] ** 2 + d30["my"] ** 2 + d30["mz"] ** 2)
+        bad_t = d30["t"][np.abs(m - 44.3) > 3.0]
+        keep = np.ones(len(lines), bool)
+        for tb in bad_t:
+            keep &= ~((d30["t"] >= tb - 0.5) & (d30["t"] <= tb + 0.5))
+        cut = os.path.join(tmp, "30_cut.csv")
+        with open(cut, "w") as f:
+            f.write(header)
+            f.writelines(l for l, k in zip(lines, keep) if k)
+        print(f"\ntrial 30: {len(lines) - keep.sum()} of {len(lines)} rows cut (disturbed stretches +- 0.5 s)")
+        print(f"{'EKF configuration':40s} {'max |dV|/sigma_cut':>19s} {'max |dW|/sigma_cut':>19s} {'gated':>7s}  events")
+        for label, extra in [("default (change detection, no gate)", []), ("chi2 gate 16.3 + change detection",
+                                                                             ["--chi2-gate", 16.3]),
+                             ("chi2 gate 16.3, no change detection", ["--chi2-gate", 16.3, "--change-detection", "off"])]:
+            rf = json.loads(open(_calib(a.cli, log30, tmp, extra, "full")).read())
+            rc = json.loads(open(_calib(a.cli, cut, tmp, extra, "cut")).read())
+            dv = np.max(np.abs(np.array(rf["V"]) - rc["V"]) / np.array(rc["sigma_V"]))
+            dw = np.max(np.abs(np.array(rf["W"]) - rc["W"]) / np.array(rc["sigma_W"]))
+            ev = ", ".join(f"{e['kind']} {e['t']:.1f}" for e in rf["change_events"]) or "none"
+            print(f"{label:40s} {dv:19.2f} {dw:19.2f} {rf['mag_status_counts'].get('gated_disturbance', 0):7d}  {ev}")
+
+
+def _calib(cli, log, tmp, extra, tag="r30"):
+    js = os.path.join(tmp, f"{tag}.json")
+    run(cli, "calibrate", log, "--field-strength", 44.3, "--json", js, *extra)
+    return js
+
+
+if __name__ == "__main__":
+    main()
