@@ -18,7 +18,7 @@ fi
 flags="-fsanitize=address,undefined,fuzzer-no-link -fno-sanitize-recover=all -fno-omit-frame-pointer -g -O1"
 CC=clang CXX=clang++ cmake -S "$root" -B "$root/build-fuzz" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
-  -DIRONCAL_BUILD_FUZZERS=ON -DIRONCAL_BUILD_PYTHON=OFF >/dev/null
+  -DIRONCAL_BUILD_FUZZERS=ON -DIRONCAL_BUILD_PYTHON=OFF -DIRONCAL_BUILD_TOOLS=ON >/dev/null
 cmake --build "$root/build-fuzz" -j "$(nproc)" --target fuzz_csv_reader fuzz_update_api
 mkdir -p "$root/build-fuzz/crashes"
 status=0

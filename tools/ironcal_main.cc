@@ -50,6 +50,7 @@ const char* kUsage =
     "                    [--acc-unit m/s^2|g] [--mag-unit uT|nT|mG|G|T] [--unit-check on|off]\n"
     "                    (LOG may be gzip-compressed; headers like 'Gyroscope X (deg/s)' are read as such)\n"
     "                    [--json OUT.json] [--output CALIBRATED.csv] [--plot DIR]\n"
+    "                    [--stream on|off (default)]   (online methods, plain CSV or - for stdin: bounded memory)\n"
     "                    [--export fusion=F.h,matlab=F.m,ardupilot=F.parm,px4=F.params]\n"
     "  ironcal distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]\n"
     "  ironcal simulate OUT.csv [--motion figure8|phone_call|walking|shaking|static]\n"
@@ -184,7 +185,8 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
   std::cout << "\n  field strength " << r.field_strength << " uT, gauge " << gauge_name(r.gauge) << "\n";
   std::cout << "  magnetometer samples used " << r.samples_used() << ", skipped " << r.samples_skipped();
   const char* reasons[] = {"skipped_repeated", "skipped_non_finite", "skipped_time_not_increasing",
-                           "skipped_not_initialized", "gated_disturbance", "numerical_failure"};
+                           "skipped_not_initialized", "gated_disturbance", "numerical_failure",
+                           "skipped_implausible_field"};
   bool any = false;
   for (int k = 0; k < kNumUpdateStatus; ++k) {
     const auto s = static_cast<UpdateStatus>(k);
@@ -292,12 +294,111 @@ void write_exports(const std::string& spec, const CalibrationResult& r) {
   }
 }
 
+// --stream on: the online pipeline row by row from the reader, the per-row
+// output written as it goes: memory does not grow with the log. The metrics
+// are causal (each reading calibrated with the estimate at its row); the
+// quality report and the time-offset search need the whole log.
+int calibrate_stream(const std::string& path, const CalibrationOptions& opt, const CsvLayout& layout,
+                     const Args& a) {
+  std::ifstream file;
+  std::istream* in = &std::cin;
+  if (path != "-") {
+    file.open(path, std::ios::binary);
+    if (!file) throw std::invalid_argument(path + ": cannot open file");
+    if (file.peek() == 0x1f) throw std::invalid_argument(path + ": --stream reads plain CSV (gzip: zcat LOG | ironcal calibrate - --stream on ...)");
+    in = &file;
+  }
+  CsvLogReader reader(*in, path, layout);
+  CalibratorConfig cfg = opt.config;
+  if (opt.method == Method::kGyroEkf) cfg.filter.use_accelerometer = false;
+  Calibrator cal(cfg);
+  std::ofstream out;
+  if (a.has("output")) {
+    out.open(a.get("output"));
+    if (!out) throw std::invalid_argument(a.get("output") + ": cannot write");
+    out << "t,cal_mx,cal_my,cal_mz,status,imu_status\n" << std::setprecision(10);
+  }
+  const double t0 = a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY;
+  const double t1 = a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY;
+  LogRow row;
+  std::uint64_t rows = 0, rows_out = 0, n_cal = 0, n_raw = 0;
+  double sum_cal = 0.0, sum_raw = 0.0, sum_norm = 0.0;
+  std::vector<ChangeEvent> events;
+  const std::optional<double> F = cfg.ekf.field_strength;
+  while (reader.next(&row)) {
+    ++rows;
+    if (!(row.t >= t0 && row.t <= t1)) continue;
+    UpdateStatus si = UpdateStatus::kAbsent, sm = UpdateStatus::kAbsent;
+    if (row.has_imu) si = cal.update_imu(row.t, row.gyr, row.acc);
+    Vec3d c = Vec3d::Constant(NAN);
+    if (row.has_mag) {
+      sm = cal.update_mag(row.t, row.mag);
+      if (cal.last_change() && (events.empty() || events.back().t != cal.last_change()->t)) {
+        events.push_back(*cal.last_change());
+      }
+      if (cal.ekf().initialized() && row.mag.allFinite()) c = cal.ekf().calibrate(row.mag);
+      if (sm == UpdateStatus::kUsed && !cal.ekf().state().in_init_window) {
+        const double f = F ? *F : cal.ekf().Bc().norm();
+        sum_cal += (c.norm() - f) * (c.norm() - f);
+        sum_raw += (row.mag.norm() - f) * (row.mag.norm() - f);
+        sum_norm += c.norm();
+        ++n_cal;
+        ++n_raw;
+      }
+    }
+    if (out.is_open()) {
+      out << row.t;
+      for (int k = 0; k < 3; ++k) {
+        out << ',';
+        if (std::isfinite(c[k])) out << c[k];
+      }
+      out << ',' << (row.has_mag ? status_name(sm) : "no_mag") << ',' << (row.has_imu ? status_name(si) : "no_imu")
+          << '\n';
+    }
+    ++rows_out;
+  }
+  if (rows == 0) throw std::invalid_argument(path + ": no data rows");
+  CalibrationResult r;
+  r.method = opt.method;
+  r.mag_counts = cal.mag_stats();
+  r.imu_counts = cal.filter().stats();
+  r.change_events = events;
+  r.mag_time_offset = cfg.mag_time_offset;
+  r.gauge = F ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
+  r.usable = cal.ekf().initialized() && !cal.ekf().state().in_init_window;
+  if (r.usable) {
+    r.W = cal.ekf().W();
+    r.V = cal.ekf().V();
+    r.sigma_W = cal.ekf().sigma_W();
+    r.sigma_V = cal.ekf().sigma_V();
+    r.covariance = cal.ekf().P();
+    r.cov_wV = r.covariance->bottomRightCorner<9, 9>();
+    r.field_strength = F ? *F : (n_cal ? sum_norm / static_cast<double>(n_cal) : 0.0);
+    r.rms_after = n_cal ? std::sqrt(sum_cal / static_cast<double>(n_cal)) : 0.0;
+    r.rms_before = n_raw ? std::sqrt(sum_raw / static_cast<double>(n_raw)) : 0.0;
+    r.message = "streamed: rms_before/rms_after are causal (each reading with the estimate at its row); "
+                "no quality report or time-offset search (they need the whole log)";
+    r.quality.verdict = "not assessed (streamed)";
+  } else {
+    mark_not_usable(&r, "the EKF did not get past its start-up window");
+  }
+  std::cerr << "ironcal: streamed " << rows << " rows (" << rows_out << " in the time range, each written to the output)"
+            << (reader.report().truncated_last_line ? "; truncated last line dropped" : "") << "\n";
+  print_summary(r, path);
+  if (a.has("json")) {
+    std::ofstream js(a.get("json"));
+    if (!js) throw std::invalid_argument(a.get("json") + ": cannot write");
+    write_result_json(js, r, path);
+  }
+  return r.usable ? 0 : 3;
+}
+
 int cmd_calibrate(int argc, char** argv) {
   const Args a = parse_args(argc, argv, 2,
                             {"method", "field-strength", "json", "output", "mag-time-offset", "t-start", "t-end",
                              "kp-scale", "sigma-m", "keyframe-rate", "window", "reference-attitude", "columns",
                              "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check", "export", "plot",
-                             "change-detection", "chi2-gate"});
+                             "change-detection", "chi2-gate", "stream"});
   if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
   CalibrationOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
@@ -341,6 +442,20 @@ int cmd_calibrate(int argc, char** argv) {
   if (a.has("gyro-unit")) layout.gyro_unit = a.get("gyro-unit");
   if (a.has("acc-unit")) layout.acc_unit = a.get("acc-unit");
   if (a.has("mag-unit")) layout.mag_unit = a.get("mag-unit");
+  const std::string stream = a.get("stream", "off");
+  if (stream != "on" && stream != "off") throw UsageError("--stream takes on or off");
+  if (stream == "on") {
+    if (opt.method != Method::kEkf && opt.method != Method::kGyroEkf) {
+      throw UsageError("--stream on goes with the online methods (ekf, gyro-ekf)");
+    }
+    if (opt.estimate_time_offset) {
+      throw UsageError("--stream on: the time-offset search needs the whole log; give --mag-time-offset S");
+    }
+    for (const char* k : {"plot", "export"}) {
+      if (a.has(k)) throw UsageError(std::string("--stream on: --") + k + " needs the whole log");
+    }
+    return calibrate_stream(a.pos[0], opt, layout, a);
+  }
   CsvReadReport rep;
   SensorLog log = read_log_csv(a.pos[0], &rep, layout);
   if (rep.truncated_last_line) std::cerr << "ironcal: warning: " << a.pos[0] << ": truncated last line dropped\n";

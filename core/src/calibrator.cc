@@ -30,6 +30,10 @@ void CalibratorConfig::validate() const {
   filter.validate();
   ekf.validate();
   change.validate();
+  if (!(std::isfinite(field_min) && std::isfinite(field_max) && field_min >= 0.0 && field_min < field_max)) {
+    throw std::invalid_argument("CalibratorConfig.field_min, field_max must be finite with 0 <= min < max (got " +
+                                std::to_string(field_min) + ", " + std::to_string(field_max) + ")");
+  }
   if (!std::isfinite(mag_time_offset) || std::abs(mag_time_offset) > 1.0) {
     throw std::invalid_argument("CalibratorConfig.mag_time_offset must be finite and within 1 s (got " +
                                 std::to_string(mag_time_offset) + ")");
@@ -80,7 +84,11 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
     }
     // Bc now lives at this epoch whatever the update does (a gated or failed
     // update keeps the predicted state), so this epoch is the next origin.
-    status = ekf_.update(Bp);
+    const EkfState& st = ekf_.state();
+    const double field = st.initialized && !st.in_init_window && !st.reopen_Bc ? ekf_.calibrate(Bp).norm() : NAN;
+    status = std::isfinite(field) && (field < config_.field_min || field > config_.field_max)
+                 ? UpdateStatus::kSkippedImplausible
+                 : ekf_.update(Bp);
     if (config_.change.enabled) watch_for_change(t_meas, Bp, status, dt);
     have_prev_ = true;
     q_prev_ = q;
@@ -124,8 +132,11 @@ void Calibrator::watch_for_change(double t, const Vec3d& Bp, UpdateStatus s, dou
     have_nis_ = false;
     return;
   }
-  if (s != UpdateStatus::kUsed && s != UpdateStatus::kGatedDisturbance) return;
-  const double nis = std::min(c.nis_cap, st.last_nis);
+  if (s != UpdateStatus::kUsed && s != UpdateStatus::kGatedDisturbance && s != UpdateStatus::kSkippedImplausible) {
+    return;
+  }
+  // An implausible reading is as strong evidence as the NIS can count.
+  const double nis = s == UpdateStatus::kSkippedImplausible ? c.nis_cap : std::min(c.nis_cap, st.last_nis);
   if (!std::isfinite(nis)) return;
   if (!have_nis_) {
     nis_recent_ = std::min(nis, c.min_nis);

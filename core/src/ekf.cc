@@ -156,6 +156,8 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
   UpdateStatus status = UpdateStatus::kUsed;
   if (!Bp.allFinite()) {
     status = UpdateStatus::kSkippedNonFinite;
+  } else if (Bp.cwiseAbs().maxCoeff() > kMaxRawField) {
+    status = UpdateStatus::kSkippedImplausible;  // found by fuzzing: 1e201 µT made P infinite
   } else if (!state_.initialized || state_.reopen_Bc) {
     const bool first = !state_.initialized;
     initialize_from(Bp, state_.initialized);

@@ -13,6 +13,7 @@ const char* status_name(UpdateStatus s) {
     case UpdateStatus::kSkippedNotInitialized: return "skipped_not_initialized";
     case UpdateStatus::kGapReinitialized: return "gap_reinitialized";
     case UpdateStatus::kGatedDisturbance: return "gated_disturbance";
+    case UpdateStatus::kSkippedImplausible: return "skipped_implausible_field";
     case UpdateStatus::kNumericalFailure: return "numerical_failure";
     case UpdateStatus::kAbsent: return "absent";
   }

@@ -211,3 +211,38 @@ def test_reproduce_short_mode_prints_each_table_beside_the_paper():
     line = next(l for l in out.splitlines() if re.match(r"\s+0\.5\s", l))
     filt, gyro = (float(x) for x in line.split()[1:3])
     assert filt < gyro, line
+
+
+def test_stream_gives_the_in_memory_per_row_output_in_bounded_memory(tmp_path):
+
+    args = [LOG, "--field-strength", "44.3", "--mag-time-offset", "0.0125"]
+    run("calibrate", *args, "--output", tmp_path / "mem.csv")
+    run("calibrate", *args, "--stream", "on", "--output", tmp_path / "stream.csv", "--json", tmp_path / "s.json")
+    mem = np.genfromtxt(tmp_path / "mem.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    st = np.genfromtxt(tmp_path / "stream.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert len(mem) == len(st)
+    for k in ["cal_mx", "cal_my", "cal_mz"]:
+        np.testing.assert_array_equal(mem[k], st[k])
+    assert list(mem["status"]) == list(st["status"])
+    j = json.loads((tmp_path / "s.json").read_text())
+    assert j["usable"] and "streamed" in j["message"]
+    # Standard input, and memory that does not grow with the log: a 300 000-row
+    # log streams in a few MB where loading it takes tens.
+    sim = tmp_path / "big.csv"
+    run("simulate", sim, "--motion", "walking", "--duration", "3000")
+
+    def peak_kb(*a, stdin=None):
+        code = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL,"
+                " stderr=subprocess.DEVNULL); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+        p = subprocess.run(["python3", "-c", code, str(CLI), *map(str, a)], capture_output=True, text=True,
+                           stdin=open(stdin) if stdin else None, check=True)
+        return int(p.stdout.strip())
+
+    streamed = peak_kb("calibrate", "-", "--stream", "on", "--mag-time-offset", "0", stdin=sim)
+    loaded = peak_kb("calibrate", sim, "--mag-time-offset", "0")
+    assert streamed < 20_000 and streamed < loaded / 5, (streamed, loaded)
+
+
+def test_stream_refuses_what_needs_the_whole_log():
+    assert "time-offset search" in run("calibrate", LOG, "--stream", "on", rc=1).stderr
+    assert "online methods" in run("calibrate", LOG, "--stream", "on", "--method", "batch", rc=1).stderr

@@ -250,6 +250,9 @@ def main():
                                                   "02_undisturbed_slow_rotation_B.csv"))
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--gtsam-minutes", type=float, default=3.0,
+                    help="length of the simulated log for the GTSAM comparison (its Python factors are slow: "
+                         "the 10-minute log takes GTSAM ~8 min)")
     ap.add_argument("--quick", action="store_true", help="fewer repetitions and smaller logs (a smoke run)")
     a = ap.parse_args()
     reps = 2 if a.quick else a.repeats
@@ -308,7 +311,8 @@ def main():
         "", "", "< 2 s")
 
     # The same batch problem in GTSAM: keyframe readings only, no bias, no time offset.
-    s = sim_log(minutes)
+    g_minutes = 1.0 if a.quick else a.gtsam_minutes
+    s = sim_log(g_minutes)
     kf, _ = keyframe_problem(s)
     cfg = ironcal.SmootherConfig()
     cfg.attach_readings = False
@@ -327,7 +331,7 @@ def main():
     att = [_rot(q) for q in ironcal.run_calibrator(s.t, s.gyr, s.acc, s.mag)["q_es"][kf]]
     t_g, Wg, Vg, it = gtsam_batch(s, kf, ekf.W, ekf.V, att)
     e_g = (np.linalg.norm(Vg - s.truth["V"]), np.linalg.norm(Wg - s.truth["W"]))
-    row(f"same batch problem, {minutes:.0f}-min sim, {len(kf)} keyframes: ironcal (Python API, incl. frontend) "
+    row(f"same batch problem, {g_minutes:.0f}-min sim, {len(kf)} keyframes: ironcal (Python API, incl. frontend) "
         f"vs GTSAM LM ({it} iterations, from the same EKF start)",
         f"{t_ours:.2f} s, |dV| {e_ours[0]:.3f} uT, |dW| {e_ours[1]:.4f}",
         f"{t_g:.2f} s, |dV| {e_g[0]:.3f} uT, |dW| {e_g[1]:.4f}", f"{t_ours / t_g:.4f}x", "<= 0.5x GTSAM")

@@ -1,5 +1,7 @@
 #include "ironcal/log_csv.h"
 
+#include <memory>
+
 #include <algorithm>
 #include <array>
 #include <cctype>
@@ -181,28 +183,44 @@ std::vector<std::string> unit_problems(const SensorLog& log) {
   return out;
 }
 
-SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport* report,
-                       const CsvLayout& layout) {
+struct CsvLogReader::Impl {
+  std::istream& in;
+  std::string name;
   CsvReadReport rep;
   std::string line;
   std::size_t line_no = 0;
-  auto next_line = [&](std::string* l) -> bool {
+  std::vector<std::string> header;
+  std::array<int, 10> idx{};
+  std::array<int, 4> ref_idx{};
+  bool has_ref_cols = false;
+  double f_t = 1, f_g = 1, f_a = 1, f_m = 1;
+  bool done = false;
+  Impl(std::istream& s, const std::string& n) : in(s), name(n) {}
+  bool next_line(std::string* l) {
     if (!std::getline(in, *l)) return false;
     ++line_no;
     if (l->size() > kMaxLine) {
       throw std::invalid_argument(name + ":" + std::to_string(line_no) + ": line longer than 1 MiB");
     }
     return true;
-  };
-  if (!next_line(&line)) throw std::invalid_argument(name + ": empty file (no header)");
+  }
+};
+
+const char* const kRequired[] = {"t", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz"};
+
+CsvLogReader::CsvLogReader(std::istream& in, const std::string& name, const CsvLayout& layout)
+    : impl_(std::make_unique<Impl>(in, name)) {
+  Impl& m = *impl_;
+  CsvReadReport& rep = m.rep;
+  std::string& line = m.line;
+  if (!m.next_line(&line)) throw std::invalid_argument(name + ": empty file (no header)");
   if (line.find('\0') != std::string::npos) {
     throw std::invalid_argument(name + ": binary data, not a CSV log");
   }
-  const std::vector<std::string> header = split(line);
-  const char* required[] = {"t", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz"};
+  m.header = split(line);
+  const std::vector<std::string>& header = m.header;
+  const char* const* required = kRequired;
   const char* ref_names[] = {"ref_qw", "ref_qx", "ref_qy", "ref_qz"};
-  // Column of each field: the layout's explicit name, else the native name,
-  // else a recognised "Quantity X (unit)" header.
   std::map<std::string, int> where_col;
   std::map<std::string, std::string> header_unit;  // quantity → unit read from the header
   for (std::size_t i = 0; i < header.size(); ++i) {
@@ -223,20 +241,19 @@ SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport*
     }
     return c == where_col.end() ? -1 : c->second;
   };
-  std::array<int, 10> idx{};
   std::string missing;
   for (int k = 0; k < 10; ++k) {
-    idx[k] = col(required[k]);
-    if (idx[k] < 0) missing += std::string(missing.empty() ? "" : ", ") + required[k];
-    else rep.columns[required[k]] = header[static_cast<std::size_t>(idx[k])];
+    m.idx[k] = col(required[k]);
+    if (m.idx[k] < 0) missing += std::string(missing.empty() ? "" : ", ") + required[k];
+    else rep.columns[required[k]] = header[static_cast<std::size_t>(m.idx[k])];
   }
   if (!missing.empty()) {
     throw std::invalid_argument(name + ": missing column(s) " + missing +
                                 " (expected header t,gx,gy,gz,ax,ay,az,mx,my,mz, headers like "
                                 "'Gyroscope X (deg/s)', or a column mapping)");
   }
-  std::array<int, 4> ref_idx{col(ref_names[0]), col(ref_names[1]), col(ref_names[2]), col(ref_names[3])};
-  const bool has_ref_cols = ref_idx[0] >= 0 && ref_idx[1] >= 0 && ref_idx[2] >= 0 && ref_idx[3] >= 0;
+  m.ref_idx = {col(ref_names[0]), col(ref_names[1]), col(ref_names[2]), col(ref_names[3])};
+  m.has_ref_cols = m.ref_idx[0] >= 0 && m.ref_idx[1] >= 0 && m.ref_idx[2] >= 0 && m.ref_idx[3] >= 0;
   auto unit_for = [&](const char* quantity, const std::optional<std::string>& given, const char* def) {
     if (given) return *given;
     auto it = header_unit.find(quantity);
@@ -246,19 +263,31 @@ SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport*
   rep.gyro_unit = unit_for("gyro", layout.gyro_unit, "rad/s");
   rep.acc_unit = unit_for("acc", layout.acc_unit, "m/s^2");
   rep.mag_unit = unit_for("mag", layout.mag_unit, "uT");
-  const double f_t = unit_factor("time", rep.time_unit), f_g = unit_factor("gyro", rep.gyro_unit),
-               f_a = unit_factor("acc", rep.acc_unit), f_m = unit_factor("mag", rep.mag_unit);
+  m.f_t = unit_factor("time", rep.time_unit);
+  m.f_g = unit_factor("gyro", rep.gyro_unit);
+  m.f_a = unit_factor("acc", rep.acc_unit);
+  m.f_m = unit_factor("mag", rep.mag_unit);
+}
 
-  SensorLog log;
+CsvLogReader::~CsvLogReader() = default;
+
+const CsvReadReport& CsvLogReader::report() const { return impl_->rep; }
+
+bool CsvLogReader::next(LogRow* row) {
+  Impl& m = *impl_;
+  if (m.done) return false;
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  while (next_line(&line)) {
+  const std::vector<std::string>& header = m.header;
+  const char* const* required = kRequired;
+  std::string& line = m.line;
+  while (m.next_line(&line)) {
     if (line.empty() || line == "\r") continue;
-    const bool last_without_newline = in.eof();
+    const bool last_without_newline = m.in.eof();
     const std::vector<std::string> cells = split(line);
-    const std::string where = name + ":" + std::to_string(line_no);
+    const std::string where = m.name + ":" + std::to_string(m.line_no);
     if (cells.size() != header.size()) {
       if (last_without_newline && cells.size() < header.size()) {
-        rep.truncated_last_line = 1;  // the logger stopped mid-row
+        m.rep.truncated_last_line = 1;  // the logger stopped mid-row
         break;
       }
       throw std::invalid_argument(where + ": expected " + std::to_string(header.size()) +
@@ -268,43 +297,54 @@ SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport*
       int present = 0;
       for (int k = 0; k < 3; ++k) {
         double x = nan;
-        if (parse_cell(cells[idx[first + k]], &x, where + ", column '" + required[first + k] + "'")) ++present;
+        if (parse_cell(cells[m.idx[first + k]], &x, where + ", column '" + required[first + k] + "'")) ++present;
         (*v)[k] = x;
       }
       return present > 0;
     };
     double t = nan;
-    if (!parse_cell(cells[idx[0]], &t, where + ", column 't'")) {
+    if (!parse_cell(cells[m.idx[0]], &t, where + ", column 't'")) {
       throw std::invalid_argument(where + ", column 't': empty time");
     }
-    Vec3d gyr, acc, mag;
-    const bool g = read3(1, &gyr);
-    const bool a = read3(4, &acc);
-    const bool m = read3(7, &mag);
-    Eigen::Quaterniond q;
-    bool ref = false;
-    if (has_ref_cols) {
+    const bool g = read3(1, &row->gyr);
+    const bool a = read3(4, &row->acc);
+    row->has_mag = read3(7, &row->mag);
+    row->has_ref = false;
+    if (m.has_ref_cols) {
       double wxyz[4];
       int present = 0;
       for (int k = 0; k < 4; ++k) {
         wxyz[k] = nan;
-        if (parse_cell(cells[ref_idx[k]], &wxyz[k], where + ", reference quaternion")) ++present;
+        if (parse_cell(cells[m.ref_idx[k]], &wxyz[k], where + ", reference quaternion")) ++present;
       }
       const double norm = std::sqrt(wxyz[0] * wxyz[0] + wxyz[1] * wxyz[1] + wxyz[2] * wxyz[2] + wxyz[3] * wxyz[3]);
-      ref = present == 4 && std::isfinite(norm) && std::abs(norm - 1.0) < 1e-3;
-      if (ref) q = Eigen::Quaterniond(wxyz[0], wxyz[1], wxyz[2], wxyz[3]).normalized();
-      rep.has_reference = rep.has_reference || ref;
+      row->has_ref = present == 4 && std::isfinite(norm) && std::abs(norm - 1.0) < 1e-3;
+      if (row->has_ref) row->q_es = Eigen::Quaterniond(wxyz[0], wxyz[1], wxyz[2], wxyz[3]).normalized();
+      m.rep.has_reference = m.rep.has_reference || row->has_ref;
     }
-    const bool imu = g || a;
-    t *= f_t;
-    gyr *= f_g;
-    acc *= f_a;
-    mag *= f_m;
-    log.push_back(t, imu ? &gyr : nullptr, imu ? &acc : nullptr, m ? &mag : nullptr, ref ? &q : nullptr);
+    row->has_imu = g || a;
+    row->t = t * m.f_t;
+    row->gyr *= m.f_g;
+    row->acc *= m.f_a;
+    row->mag *= m.f_m;
+    ++m.rep.rows;
+    return true;
+  }
+  m.done = true;
+  return false;
+}
+
+SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport* report,
+                       const CsvLayout& layout) {
+  CsvLogReader reader(in, name, layout);
+  SensorLog log;
+  LogRow r;
+  while (reader.next(&r)) {
+    log.push_back(r.t, r.has_imu ? &r.gyr : nullptr, r.has_imu ? &r.acc : nullptr, r.has_mag ? &r.mag : nullptr,
+                  r.has_ref ? &r.q_es : nullptr);
   }
   if (log.size() == 0) throw std::invalid_argument(name + ": no data rows");
-  rep.rows = log.size();
-  if (report) *report = rep;
+  if (report) *report = reader.report();
   return log;
 }
 

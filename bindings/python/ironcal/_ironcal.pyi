@@ -29,6 +29,8 @@ class UpdateStatus:
     
       GATED_DISTURBANCE
     
+      SKIPPED_IMPLAUSIBLE
+    
       NUMERICAL_FAILURE
     
       ABSENT
@@ -38,6 +40,7 @@ class UpdateStatus:
     GATED_DISTURBANCE: typing.ClassVar[UpdateStatus]
     INITIALIZED: typing.ClassVar[UpdateStatus]
     NUMERICAL_FAILURE: typing.ClassVar[UpdateStatus]
+    SKIPPED_IMPLAUSIBLE: typing.ClassVar[UpdateStatus]
     SKIPPED_NON_FINITE: typing.ClassVar[UpdateStatus]
     SKIPPED_NOT_INITIALIZED: typing.ClassVar[UpdateStatus]
     SKIPPED_REPEATED: typing.ClassVar[UpdateStatus]

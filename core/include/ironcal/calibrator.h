@@ -77,6 +77,11 @@ struct CalibratorConfig {
   // them is too uncertain to carry Bc across).
   double max_mag_gap = 1.0;
   ChangeDetectionConfig change;
+  // µT; once the EKF is past its start-up window, a reading whose calibrated
+  // magnitude |W⁻¹(Bp − V)| falls outside this range is no earth field (a
+  // magnet next to the sensor, wrong units): it is not used
+  // (kSkippedImplausible, counted) but still counts as evidence of a change.
+  double field_min = 15.0, field_max = 80.0;
   void validate() const;
 };
 

@@ -99,6 +99,11 @@ struct GaugedEstimate {
 // Jacobian of the rescaling. Exposed for tests.
 GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig& config);
 
+// µT; a raw reading with a component beyond this (0.1 T, twenty times a
+// magnetometer's usual range) is garbage or in the wrong unit: the EKF
+// refuses it (kSkippedImplausible) rather than let it overflow the state.
+constexpr double kMaxRawField = 1e5;
+
 class MagEkf {
  public:
   explicit MagEkf(const EkfConfig& config = EkfConfig());

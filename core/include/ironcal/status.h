@@ -19,9 +19,10 @@ enum class UpdateStatus : std::uint8_t {
   kGapReinitialized,           // IMU: gap > max_gap; attitude re-initialised from the accelerometer
   kGatedDisturbance,           // magnetometer: innovation failed the chi-square gate
   kNumericalFailure,           // innovation covariance not positive definite; state unchanged
+  kSkippedImplausible,         // magnetometer: calibrated magnitude outside the earth-field range, or raw > 0.1 T
   kAbsent,                     // per-row results only: the row had no reading of this sensor
 };
-constexpr int kNumUpdateStatus = 11;
+constexpr int kNumUpdateStatus = 12;
 
 // Stable lower-case name, used in CSV and JSON output ("used", "skipped_repeated", ...).
 const char* status_name(UpdateStatus s);

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <istream>
 #include <map>
+#include <memory>
 #include <optional>
 #include <ostream>
 #include <string>
@@ -58,6 +59,30 @@ std::vector<std::string> unit_problems(const SensorLog& log);
 // reported), lines over 1 MiB, and files with no data rows.
 SensorLog read_log_csv(std::istream& in, const std::string& name, CsvReadReport* report = nullptr,
                        const CsvLayout& layout = CsvLayout());
+// One row of a log, as CsvLogReader streams it (library units).
+struct LogRow {
+  double t = 0.0;
+  Vec3d gyr = Vec3d::Zero(), acc = Vec3d::Zero(), mag = Vec3d::Zero();
+  bool has_imu = false, has_mag = false, has_ref = false;
+  Eigen::Quaterniond q_es = Eigen::Quaterniond::Identity();
+};
+
+// The same reader one row at a time, in bounded memory (a day-long log
+// streams through): the header is read by the constructor (errors as
+// read_log_csv), next() fills the next row or returns false at the end.
+// report() is complete once next() has returned false.
+class CsvLogReader {
+ public:
+  CsvLogReader(std::istream& in, const std::string& name, const CsvLayout& layout = CsvLayout());
+  ~CsvLogReader();
+  bool next(LogRow* row);
+  const CsvReadReport& report() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
 // From a file, plain or gzip-compressed (detected from its first bytes).
 SensorLog read_log_csv(const std::string& path, CsvReadReport* report = nullptr,
                        const CsvLayout& layout = CsvLayout());
