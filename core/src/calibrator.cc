@@ -84,8 +84,12 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
     }
     // Bc now lives at this epoch whatever the update does (a gated or failed
     // update keeps the predicted state), so this epoch is the next origin.
+    // The range test needs a settled estimate (V known to 2 µT); before that
+    // an uncalibrated reading may well lie outside it.
     const EkfState& st = ekf_.state();
-    const double field = st.initialized && !st.in_init_window && !st.reopen_Bc ? ekf_.calibrate(Bp).norm() : NAN;
+    const bool settled = st.initialized && !st.in_init_window && !st.reopen_Bc &&
+                         st.P.diagonal().segment<3>(kIdxV).maxCoeff() < 4.0;
+    const double field = settled ? ekf_.calibrate(Bp).norm() : NAN;
     status = std::isfinite(field) && (field < config_.field_min || field > config_.field_max)
                  ? UpdateStatus::kSkippedImplausible
                  : ekf_.update(Bp);

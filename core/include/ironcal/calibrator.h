@@ -77,7 +77,7 @@ struct CalibratorConfig {
   // them is too uncertain to carry Bc across).
   double max_mag_gap = 1.0;
   ChangeDetectionConfig change;
-  // µT; once the EKF is past its start-up window, a reading whose calibrated
+  // µT; once the EKF has settled (past its start-up window, σ of V < 2 µT), a reading whose calibrated
   // magnitude |W⁻¹(Bp − V)| falls outside this range is no earth field (a
   // magnet next to the sensor, wrong units): it is not used
   // (kSkippedImplausible, counted) but still counts as evidence of a change.
