@@ -314,6 +314,8 @@ PYBIND11_MODULE(_ironcal, m) {
       .value("SKIPPED_NOT_INITIALIZED", UpdateStatus::kSkippedNotInitialized)
       .value("GAP_REINITIALIZED", UpdateStatus::kGapReinitialized)
       .value("GATED_DISTURBANCE", UpdateStatus::kGatedDisturbance)
+      .value("SATURATED", UpdateStatus::kSaturated)
+      .value("SKIPPED_STUCK", UpdateStatus::kSkippedStuck)
       .value("SKIPPED_IMPLAUSIBLE", UpdateStatus::kSkippedImplausible)
       .value("NUMERICAL_FAILURE", UpdateStatus::kNumericalFailure)
       .value("ABSENT", UpdateStatus::kAbsent);

@@ -70,7 +70,9 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
   } else if (status == UpdateStatus::kUsed) {
     const double t_meas = t - config_.mag_time_offset;
     const Eigen::Quaterniond q = filter_.attitude_at(t_meas);
-    const std::uint64_t reinit = filter_.state().reinit_count;
+    // Re-initialised attitude, or rotation the gyro could not measure
+    // (saturated, stuck): Bc cannot be carried across.
+    const std::uint64_t reinit = filter_.state().reinit_count + filter_.state().rotation_lost;
     double dt = 0.0;
     if (have_prev_) {
       dt = t_meas - t_prev_;

@@ -28,6 +28,9 @@ void MahonyConfig::validate() const {
   require(std::isfinite(rest_acc) && rest_acc > 0.0, "rest_acc", rest_acc, "> 0");
   require(std::isfinite(rest_time) && rest_time > 0.0, "rest_time", rest_time, "> 0");
   require(std::isfinite(bias_tau) && bias_tau > 0.0, "bias_tau", bias_tau, "> 0");
+  require(std::isfinite(gyro_range) && gyro_range > 0.0, "gyro_range", gyro_range, "> 0");
+  require(std::isfinite(acc_range) && acc_range > acc_min, "acc_range", acc_range, "> acc_min");
+  require(stuck_samples >= 2, "stuck_samples", stuck_samples, ">= 2");
 }
 
 MahonyFilter::MahonyFilter(const MahonyConfig& config) : config_(config) { config_.validate(); }
@@ -70,16 +73,22 @@ UpdateStatus MahonyFilter::update(double t, const Vec3d& gyr, const Vec3d& acc) 
     state_.reinit_count = reinit;
     accumulate_init(t, acc.allFinite() ? acc : Vec3d::Zero());
     status = UpdateStatus::kGapReinitialized;
+  } else if (stuck(gyr, acc)) {
+    ++state_.rotation_lost;
+    state_.t = t;
+    status = UpdateStatus::kSkippedStuck;
   } else {
     const double dt = t - state_.t;
     const double n = acc.norm();
+    const bool gyro_clipped = gyr.cwiseAbs().maxCoeff() >= config_.gyro_range;
+    const bool acc_clipped = acc.allFinite() && acc.cwiseAbs().maxCoeff() >= config_.acc_range;
     if (config_.use_accelerometer && config_.rest_bias_estimation && acc.allFinite()) {
       track_rest(dt, gyr, acc);
     }
     Vec3d omega = gyr - state_.gyro_bias;
     status = UpdateStatus::kUsedGyroOnly;
-    if (config_.use_accelerometer && std::isfinite(n) && n >= config_.acc_min &&
-        n <= config_.acc_max) {
+    if (config_.use_accelerometer && std::isfinite(n) && n >= config_.acc_min && n <= config_.acc_max &&
+        !acc_clipped) {
       // Estimated up in the sensor frame, v̂ = R_es^T·z_e. e = a × v̂ turns v̂
       // towards a: dv̂/dt = v̂ × ω gains the term v̂ × (a × v̂) = a − v̂(v̂·a).
       const Vec3d up_est = state_.q_es.conjugate() * Vec3d::UnitZ();
@@ -95,9 +104,21 @@ UpdateStatus MahonyFilter::update(double t, const Vec3d& gyr, const Vec3d& acc) 
     state_.q_es = (state_.q_es * quat_exp(omega * dt)).normalized();
     state_.omega_corrected = omega;
     state_.t = t;
+    if (gyro_clipped || acc_clipped) {
+      if (gyro_clipped) ++state_.rotation_lost;
+      status = UpdateStatus::kSaturated;
+    }
   }
   stats_.add(status);
   return status;
+}
+
+bool MahonyFilter::stuck(const Vec3d& gyr, const Vec3d& acc) {
+  const bool same = gyr == state_.last_gyr && acc == state_.last_acc;
+  state_.last_gyr = gyr;
+  state_.last_acc = acc;
+  state_.same_count = same ? state_.same_count + 1 : 0;
+  return state_.same_count >= config_.stuck_samples;
 }
 
 void MahonyFilter::track_rest(double dt, const Vec3d& gyr, const Vec3d& acc) {

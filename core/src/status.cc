@@ -13,6 +13,8 @@ const char* status_name(UpdateStatus s) {
     case UpdateStatus::kSkippedNotInitialized: return "skipped_not_initialized";
     case UpdateStatus::kGapReinitialized: return "gap_reinitialized";
     case UpdateStatus::kGatedDisturbance: return "gated_disturbance";
+    case UpdateStatus::kSaturated: return "saturated";
+    case UpdateStatus::kSkippedStuck: return "skipped_stuck";
     case UpdateStatus::kSkippedImplausible: return "skipped_implausible_field";
     case UpdateStatus::kNumericalFailure: return "numerical_failure";
     case UpdateStatus::kAbsent: return "absent";
@@ -28,7 +30,8 @@ std::uint64_t StatusCounts::total() const {
 
 std::uint64_t StatusCounts::used() const {
   return (*this)[UpdateStatus::kUsed] + (*this)[UpdateStatus::kUsedGyroOnly] +
-         (*this)[UpdateStatus::kInitialized] + (*this)[UpdateStatus::kGapReinitialized];
+         (*this)[UpdateStatus::kInitialized] + (*this)[UpdateStatus::kGapReinitialized] +
+         (*this)[UpdateStatus::kSaturated];
 }
 
 }  // namespace ironcal

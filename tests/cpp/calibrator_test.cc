@@ -90,6 +90,44 @@ TEST(ChangeDetection, NoAlarmOnCleanDataAndATransientIsRolledBack) {
   EXPECT_EQ(r.decision, ChangeEvent::Kind::kRolledBack);
 }
 
+TEST(Calibrator, SaturatedOrStuckGyroReopensBc) {
+  SimConfig c;
+  c.duration = 30.0;
+  const SimLog s = simulate(c);
+  for (int mode = 0; mode < 2; ++mode) {
+    Calibrator cal;
+    std::size_t j = 0;
+    UpdateStatus after = UpdateStatus::kAbsent;
+    bool flagged = false, checked = false;
+    for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
+      Vec3d gyr = s.gyr[k], acc = s.acc[k];
+      const bool bad = k >= 2000 && k < 2060;  // 0.6 s at 100 Hz
+      if (bad && mode == 0) gyr.x() = 40.0;   // beyond the 34.9 rad/s range
+      if (bad && mode == 1) {                  // a dead IMU repeating one sample
+        gyr = s.gyr[2000];
+        acc = s.acc[2000];
+      }
+      const UpdateStatus si = cal.update_imu(s.t_imu[k], gyr, acc);
+      flagged = flagged || si == UpdateStatus::kSaturated || si == UpdateStatus::kSkippedStuck;
+      if (k == 2059) {
+        EXPECT_EQ(si, mode == 0 ? UpdateStatus::kSaturated : UpdateStatus::kSkippedStuck);
+      }
+      for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) {
+        const UpdateStatus sm = cal.update_mag(s.t_mag[j], s.mag[j]);
+        if (flagged && !checked) {
+          after = sm;
+          checked = true;
+        }
+      }
+    }
+    EXPECT_GT(cal.filter().state().rotation_lost, 0u);
+    // The first reading after the first flagged sample re-derived Bc instead of
+    // propagating it through a rotation the gyro did not measure.
+    EXPECT_EQ(after, UpdateStatus::kInitialized) << "mode " << mode;
+    EXPECT_GT(cal.filter().stats()[mode == 0 ? UpdateStatus::kSaturated : UpdateStatus::kSkippedStuck], 0u);
+  }
+}
+
 TEST(ChangeDetectionConfig, Validates) {
   CalibratorConfig c;
   c.change.hold = 0.0;

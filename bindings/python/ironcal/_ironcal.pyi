@@ -29,6 +29,10 @@ class UpdateStatus:
     
       GATED_DISTURBANCE
     
+      SATURATED
+    
+      SKIPPED_STUCK
+    
       SKIPPED_IMPLAUSIBLE
     
       NUMERICAL_FAILURE
@@ -40,10 +44,12 @@ class UpdateStatus:
     GATED_DISTURBANCE: typing.ClassVar[UpdateStatus]
     INITIALIZED: typing.ClassVar[UpdateStatus]
     NUMERICAL_FAILURE: typing.ClassVar[UpdateStatus]
+    SATURATED: typing.ClassVar[UpdateStatus]
     SKIPPED_IMPLAUSIBLE: typing.ClassVar[UpdateStatus]
     SKIPPED_NON_FINITE: typing.ClassVar[UpdateStatus]
     SKIPPED_NOT_INITIALIZED: typing.ClassVar[UpdateStatus]
     SKIPPED_REPEATED: typing.ClassVar[UpdateStatus]
+    SKIPPED_STUCK: typing.ClassVar[UpdateStatus]
     SKIPPED_TIME_NOT_INCREASING: typing.ClassVar[UpdateStatus]
     USED: typing.ClassVar[UpdateStatus]
     USED_GYRO_ONLY: typing.ClassVar[UpdateStatus]

@@ -26,6 +26,15 @@ struct MahonyConfig {
   double acc_min = 0.5 * kGravity; // m/s^2; below (free fall) or above acc_max: gyro only
   double acc_max = 3.0 * kGravity; // m/s^2
   double max_gap = 0.5;            // s; a longer IMU gap re-initialises the attitude
+  // Sensor limits. A gyro component at gyro_range (clipped: the rotation is
+  // larger than measured) or an accelerometer component at acc_range is
+  // kSaturated: the gyro is still integrated, the accelerometer not used,
+  // and a clipped gyro makes the EKF re-derive Bc at the next reading
+  // (rotation_lost). The same six IMU values stuck_samples times in a row
+  // are a dead sensor: kSkippedStuck, not integrated, rotation_lost too.
+  double gyro_range = 34.9;        // rad/s (2000 °/s)
+  double acc_range = 16.0 * kGravity;  // m/s² (16 g)
+  int stuck_samples = 50;
   // Rest detection and gyro bias (beyond the paper, after VQF): while the
   // low-passed gyro stays within rest_gyro of the bias estimate and the accelerometer
   // within rest_acc of its low-pass value for rest_time, the mean gyro is the
@@ -51,6 +60,9 @@ struct MahonyState {
   int init_count = 0;                     // accelerometer samples summed so far
   Vec3d acc_sum = Vec3d::Zero();
   std::uint64_t reinit_count = 0;         // gaps that re-initialised the attitude
+  std::uint64_t rotation_lost = 0;        // saturated or stuck samples: rotation not fully measured
+  Vec3d last_gyr = Vec3d::Zero(), last_acc = Vec3d::Zero();  // for the stuck test
+  int same_count = 0;                     // consecutive samples equal to the last
   // Σ (|Kp·e + Ki·∫e|·dt)² (rad²) since start: the rotation the filter added
   // that the gyro did not measure. It is right when it cancels gyro drift and
   // wrong under linear acceleration, so the EKF counts it as rotation noise.
@@ -94,6 +106,7 @@ class MahonyFilter {
  private:
   UpdateStatus accumulate_init(double t, const Vec3d& acc);
   void track_rest(double dt, const Vec3d& gyr, const Vec3d& acc);
+  bool stuck(const Vec3d& gyr, const Vec3d& acc);
   MahonyConfig config_;
   MahonyState state_;
   StatusCounts stats_;

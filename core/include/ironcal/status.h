@@ -19,10 +19,12 @@ enum class UpdateStatus : std::uint8_t {
   kGapReinitialized,           // IMU: gap > max_gap; attitude re-initialised from the accelerometer
   kGatedDisturbance,           // magnetometer: innovation failed the chi-square gate
   kNumericalFailure,           // innovation covariance not positive definite; state unchanged
+  kSaturated,                  // IMU: a gyro or accelerometer component at the sensor's range (clipped)
+  kSkippedStuck,               // IMU: the same six values as the last stuck_samples samples (not live)
   kSkippedImplausible,         // magnetometer: calibrated magnitude outside the earth-field range, or raw > 0.1 T
   kAbsent,                     // per-row results only: the row had no reading of this sensor
 };
-constexpr int kNumUpdateStatus = 12;
+constexpr int kNumUpdateStatus = 14;
 
 // Stable lower-case name, used in CSV and JSON output ("used", "skipped_repeated", ...).
 const char* status_name(UpdateStatus s);
@@ -33,7 +35,7 @@ struct StatusCounts {
   void add(UpdateStatus s) { ++n[static_cast<int>(s)]; }
   std::uint64_t operator[](UpdateStatus s) const { return n[static_cast<int>(s)]; }
   std::uint64_t total() const;
-  // Samples that entered the estimate: kUsed, kUsedGyroOnly, kInitialized, kGapReinitialized.
+  // Samples that entered the estimate: kUsed, kUsedGyroOnly, kInitialized, kGapReinitialized, kSaturated.
   std::uint64_t used() const;
   std::uint64_t skipped() const { return total() - used(); }
 };
