@@ -113,7 +113,13 @@ void Calibrator::record(ChangeEvent::Kind k, double t) {
 
 void Calibrator::watch_for_change(double t, const Vec3d& Bp, UpdateStatus s, double dt) {
   const ChangeDetectionConfig& c = config_.change;
-  auto ew = [&](double& mean, double x, double tau) { mean += (1.0 - std::exp(-dt / tau)) * (x - mean); };
+  // Exponentially weighted mean; 1 − e^(−u) by its series for the small u of
+  // one sample step (this runs for every reading).
+  auto ew = [&](double& mean, double x, double tau) {
+    const double u = dt / tau;
+    const double a = u < 0.05 ? u * (1.0 - u * (0.5 - u / 6.0)) : 1.0 - std::exp(-u);
+    mean += a * (x - mean);
+  };
   const EkfState& st = ekf_.state();
   const bool settled = st.initialized && !st.in_init_window && s != UpdateStatus::kInitialized;
   // While a rollback is possible: does the kept calibration explain the

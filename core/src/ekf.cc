@@ -192,16 +192,21 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     PHt.col(0) += Pw.col(0) * Bc.x() + Pw.col(3) * Bc.y() + Pw.col(4) * Bc.z();
     PHt.col(1) += Pw.col(1) * Bc.y() + Pw.col(3) * Bc.x() + Pw.col(5) * Bc.z();
     PHt.col(2) += Pw.col(2) * Bc.z() + Pw.col(4) * Bc.x() + Pw.col(5) * Bc.y();
-    const Mat3d S = H * PHt + r * Mat3d::Identity();
-    const Eigen::LLT<Mat3d> llt(S);
-    if (llt.info() != Eigen::Success) {
+    const Mat3d S = H.lazyProduct(PHt) + r * Mat3d::Identity();
+    // S positive definite by its leading minors (Sylvester), then its closed-
+    // form inverse: at 3×3 far cheaper than Eigen's LLT solve with 12
+    // right-hand sides, which takes its blocked triangular-solve path.
+    const double m2 = S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0);
+    const double det = S.determinant();
+    if (!(S(0, 0) > 0.0 && m2 > 0.0 && det > 0.0) || !std::isfinite(det)) {
       status = UpdateStatus::kNumericalFailure;
     } else {
-      state_.last_nis = y.dot(llt.solve(y));
+      const Mat3d S_inv = S.inverse();
+      state_.last_nis = y.dot(S_inv * y);
       if (config_.chi2_gate && state_.last_nis > *config_.chi2_gate) {
         status = UpdateStatus::kGatedDisturbance;
       } else {
-        const Eigen::Matrix<double, kStateDim, 3> K = llt.solve(PHt.transpose()).transpose();
+        const Eigen::Matrix<double, kStateDim, 3> K = PHt.lazyProduct(S_inv);
         const StateVec x_new = x + K * y;
         // With the optimal gain, (I − KH)P(I − KH)ᵀ + K·R·Kᵀ (Joseph) equals
         // P − K·S·Kᵀ = P − K·(PHᵀ)ᵀ exactly; this form costs 12·3·12 products
@@ -404,7 +409,7 @@ GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig
   J.diagonal().segment<3>(kIdxBc).array() += s;
   J.diagonal().segment<6>(kIdxW).array() += 1.0 / s;
   J.diagonal().segment<3>(kIdxV).array() += 1.0;
-  g.P = J * P * J.transpose();
+  g.P = J.lazyProduct(P).eval().lazyProduct(J.transpose());  // lazy: no GEMM packing at 12×12
   g.P = 0.5 * (g.P + g.P.transpose()).eval();
   return g;
 }
