@@ -109,12 +109,7 @@ std::vector<double> to_list(const std::string& key, const std::string& v, std::s
 }
 
 SensorLog slice(const SensorLog& log, double t0, double t1) {
-  SensorLog out;
-  for (std::size_t i = 0; i < log.size(); ++i) {
-    if (!(log.t[i] >= t0 && log.t[i] <= t1)) continue;
-    out.push_back(log.t[i], log.has_imu[i] ? &log.gyr[i] : nullptr, log.has_imu[i] ? &log.acc[i] : nullptr,
-                  log.has_mag[i] ? &log.mag[i] : nullptr, log.has_ref[i] ? &log.ref_q_es[i] : nullptr);
-  }
+  SensorLog out = log.slice(t0, t1);
   if (out.size() == 0) throw std::invalid_argument("no rows between --t-start and --t-end");
   return out;
 }

@@ -126,13 +126,7 @@ void experiment_convenience(const ReproduceOptions& o, std::ostream& out) {
       out << "  " << p.file << ": not found, skipped\n";
       continue;
     }
-    const SensorLog full = read_log_csv(path);
-    SensorLog log;
-    for (std::size_t i = 0; i < full.size(); ++i) {
-      if (full.t[i] < p.t0 || full.t[i] > p.t1) continue;
-      log.push_back(full.t[i], full.has_imu[i] ? &full.gyr[i] : nullptr, full.has_imu[i] ? &full.acc[i] : nullptr,
-                    full.has_mag[i] ? &full.mag[i] : nullptr, full.has_ref[i] ? &full.ref_q_es[i] : nullptr);
-    }
+    const SensorLog log = read_log_csv(path).slice(p.t0, p.t1);
     out << "  " << fmt("%-36s", p.file);
     bool raw_done = false;
     for (Method meth : {Method::kEllipsoid, Method::kEkf, Method::kBatch}) {
@@ -193,11 +187,7 @@ void experiment_accuracy(const ReproduceOptions& o, std::ostream& out) {
            fmt("%6.4f", (cal->W - s.W).norm()) + "]     ";
   };
   for (double T : {1.0, 2.0, 5.0, 10.0}) {
-    SensorLog head;
-    for (std::size_t i = 0; i < log.size() && log.t[i] <= T; ++i) {
-      head.push_back(log.t[i], log.has_imu[i] ? &log.gyr[i] : nullptr, log.has_imu[i] ? &log.acc[i] : nullptr,
-                     log.has_mag[i] ? &log.mag[i] : nullptr, nullptr);
-    }
+    const SensorLog head = log.slice(-INFINITY, T);
     std::optional<Cal> batch;
     try {
       const CalibrationResult rb = run(head, sim_options(Method::kBatch, F));

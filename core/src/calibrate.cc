@@ -129,6 +129,16 @@ void SensorLog::validate() const {
   }
 }
 
+SensorLog SensorLog::slice(double t0, double t1) const {
+  SensorLog out;
+  for (std::size_t i = 0; i < size(); ++i) {
+    if (!(t[i] >= t0 && t[i] <= t1)) continue;
+    out.push_back(t[i], has_imu[i] ? &gyr[i] : nullptr, has_imu[i] ? &acc[i] : nullptr, has_mag[i] ? &mag[i] : nullptr,
+                  has_ref[i] ? &ref_q_es[i] : nullptr);
+  }
+  return out;
+}
+
 SensorLog to_sensor_log(const SimLog& sim) {
   SensorLog log;
   log.reserve(sim.t_imu.size() + sim.t_mag.size());

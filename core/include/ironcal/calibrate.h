@@ -29,6 +29,8 @@ struct SensorLog {
                  const Eigen::Quaterniond* ref = nullptr);
   // Throws std::invalid_argument if the column lengths disagree.
   void validate() const;
+  // The rows with t0 <= t <= t1 (possibly none).
+  SensorLog slice(double t0, double t1) const;
 };
 
 // Rows of a simulated log, IMU and magnetometer samples merged by time (equal
