@@ -86,7 +86,7 @@ TEST(ChangeDetection, NoAlarmOnCleanDataAndATransientIsRolledBack) {
               (r.V_end - SimConfig().V).norm());
   EXPECT_LT((r.V_end - SimConfig().V).norm(), 0.3);
   EXPECT_GE(r.reopened, 1u);
-  EXPECT_GE(r.rolled_back, 1u);
+  EXPECT_EQ(r.rolled_back, 1u);
   EXPECT_EQ(r.decision, ChangeEvent::Kind::kRolledBack);
 }
 

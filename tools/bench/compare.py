@@ -157,11 +157,10 @@ def sim_log(minutes, seed=1):
     return ironcal.simulate("figure8", duration=60.0 * minutes, seed=seed)
 
 
-def keyframe_problem(log, rate=20.0):
-    """Keyframe indices (every n-th row at 100 Hz) and gyro preintegration between them."""
+def keyframe_rows(log, rate=20.0):
+    """Keyframe row indices: every n-th row, n = log rate / keyframe rate."""
     step = int(round(1.0 / (rate * float(np.median(np.diff(log.t))))))
-    kf = np.arange(0, len(log.t), step)
-    return kf, step
+    return np.arange(0, len(log.t), step)
 
 
 def gtsam_batch(log, kf, W0, V0, attitudes, F=52.6, sigma_m=0.83666, gyro_noise=0.001, floor=0.002,
@@ -313,7 +312,7 @@ def main():
     # The same batch problem in GTSAM: keyframe readings only, no bias, no time offset.
     g_minutes = 1.0 if a.quick else a.gtsam_minutes
     s = sim_log(g_minutes)
-    kf, _ = keyframe_problem(s)
+    kf = keyframe_rows(s)
     cfg = ironcal.SmootherConfig()
     cfg.attach_readings = False
     cfg.estimate_time_offset = False
