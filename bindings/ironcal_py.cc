@@ -212,6 +212,9 @@ py::dict result_dict(const CalibrationResult& r, const SensorLog& log) {
   d["world_rms_angle_raw"] = r.world_rms_angle_raw ? py::cast(*r.world_rms_angle_raw) : py::none();
   d["world_rms_angle_after"] = r.world_rms_angle_after ? py::cast(*r.world_rms_angle_after) : py::none();
   d["cov_wV"] = r.cov_wV ? py::cast(*r.cov_wV) : py::none();
+  d["sigma_inflation"] = r.sigma_inflation;
+  d["residual_variance_ratio"] = r.residual_variance.ratio;
+  d["residual_batch_size"] = r.residual_variance.batch_size;
   {
     py::list ev;
     for (const ChangeEvent& e : r.change_events) ev.append(py::make_tuple(e.t, change_event_name(e.kind)));
@@ -462,13 +465,14 @@ PYBIND11_MODULE(_ironcal, m) {
         [](const py::object& t, const py::object& gyr, const py::object& acc, const py::object& mag,
            const std::string& method, const CalibratorConfig& config, bool estimate_time_offset,
            const smoother::SmootherConfig& smoother_config, const py::object& ref_q, bool hold_reference,
-           bool history) {
+           bool history, bool inflate_sigma) {
           const SensorLog log = make_log(t, gyr, acc, mag, ref_q);
           CalibrationOptions o;
           o.method = method_from_name(method);
           o.config = config;
           o.estimate_time_offset = estimate_time_offset;
           o.record_history = history;
+          o.inflate_sigma = inflate_sigma;
           CalibrationResult r;
           std::optional<smoother::SmootherEstimate> est;
           {

@@ -45,6 +45,7 @@ const char* kUsage =
     "                    [--kp-scale K] [--sigma-m UT] [--keyframe-rate HZ] [--window S]\n"
     "                    [--change-detection on (default)|off]   (online methods: re-open on a persistent change)\n"
     "                    [--chi2-gate X|off (default)]   (EKF: skip readings whose NIS exceeds X, e.g. 16.3)\n"
+    "                    [--sigma-inflation on (default)|off]   (scale sigma for correlated residuals)\n"
     "                    [--reference-attitude hold]   (batch: attitudes held at the log's reference)\n"
     "                    [--columns t=NAME,gx=NAME,...] [--time-unit s|ms|us|ns] [--gyro-unit rad/s|deg/s]\n"
     "                    [--acc-unit m/s^2|g] [--mag-unit uT|nT|mG|G|T] [--unit-check on|off]\n"
@@ -170,6 +171,12 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
   if (r.gyro_bias) {
     std::cout << "\n  gyro bias [" << (*r.gyro_bias)[0] * 57.29578 << ", " << (*r.gyro_bias)[1] * 57.29578
               << ", " << (*r.gyro_bias)[2] * 57.29578 << "] deg/s";
+  }
+  if (r.sigma_V && r.residual_variance.batch_size > 0) {
+    std::cout << "\n  residuals come in runs: long-run variance " << r.residual_variance.ratio
+              << "x their variance (batches of " << r.residual_variance.batch_size << "); sigma "
+              << (r.sigma_inflation > 1.0 ? "scaled by " + std::to_string(r.sigma_inflation).substr(0, 5)
+                                          : std::string("not scaled"));
   }
   if (r.sigma_mag_time_offset) std::cout << "; time offset 1-sigma " << *r.sigma_mag_time_offset * 1000.0 << " ms";
   if (r.solver) {
@@ -393,7 +400,7 @@ int cmd_calibrate(int argc, char** argv) {
                             {"method", "field-strength", "json", "output", "mag-time-offset", "t-start", "t-end",
                              "kp-scale", "sigma-m", "keyframe-rate", "window", "reference-attitude", "columns",
                              "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check", "export", "plot",
-                             "change-detection", "chi2-gate", "stream"});
+                             "change-detection", "chi2-gate", "stream", "sigma-inflation"});
   if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
   CalibrationOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
@@ -420,6 +427,9 @@ int cmd_calibrate(int argc, char** argv) {
   const std::string cd = a.get("change-detection", "on");
   if (cd != "on" && cd != "off") throw UsageError("--change-detection takes on or off");
   opt.config.change.enabled = cd == "on";
+  const std::string si = a.get("sigma-inflation", "on");
+  if (si != "on" && si != "off") throw UsageError("--sigma-inflation takes on or off");
+  opt.inflate_sigma = si == "on";
   if (a.has("chi2-gate") && a.get("chi2-gate") != "off") opt.config.ekf.chi2_gate = to_double("chi2-gate", a.get("chi2-gate"));
   if (a.has("kp-scale")) opt.config.filter.kp_scale = to_double("kp-scale", a.get("kp-scale"));
   if (a.has("sigma-m")) opt.config.ekf.sigma_m = to_double("sigma-m", a.get("sigma-m"));

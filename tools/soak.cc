@@ -10,6 +10,8 @@
 //   ironcal_soak [--hours H (24)] [--motion figure8|walking|phone_call|shaking] [--report-hours R (1)]
 //                [--random-walk]   (W, V random walk in the EKF: a slowly changing environment)
 //                [--no-bias]       (no gyro bias)
+//                [--gauge field_strength (default)|unit_determinant]
+//                  (the truth's gauge: |Bc| = F, or det W = 1 with the truth scaled to det 1)
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -39,7 +41,7 @@ double rss_mb() {
 int main(int argc, char** argv) {
   double hours = 24.0, report_hours = 1.0;
   Motion motion = Motion::kFigure8;
-  bool random_walk = false, no_bias = false;
+  bool random_walk = false, no_bias = false, unit_det = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--hours" && i + 1 < argc) {
@@ -52,8 +54,15 @@ int main(int argc, char** argv) {
       random_walk = true;
     } else if (a == "--no-bias") {
       no_bias = true;
+    } else if (a == "--gauge" && i + 1 < argc) {
+      const std::string g = argv[++i];
+      if (g != "field_strength" && g != "unit_determinant") {
+        std::fprintf(stderr, "--gauge takes field_strength or unit_determinant\n");
+        return 2;
+      }
+      unit_det = g == "unit_determinant";
     } else {
-      std::fprintf(stderr, "usage: ironcal_soak [--hours H] [--motion NAME] [--report-hours R] [--random-walk] [--no-bias]\n");
+      std::fprintf(stderr, "usage: ironcal_soak [--hours H] [--motion NAME] [--report-hours R] [--random-walk] [--no-bias] [--gauge G]\n");
       return 2;
     }
   }
@@ -62,14 +71,15 @@ int main(int argc, char** argv) {
   const auto steps = static_cast<long long>(hours * 3600.0 * rate);
   const long long report_every = std::max<long long>(1, static_cast<long long>(report_hours * 3600.0 * rate));
   CalibratorConfig cfg;
-  cfg.ekf.field_strength = sim.field_strength;  // the truth's gauge
+  if (!unit_det) cfg.ekf.field_strength = sim.field_strength;  // the truth's gauge
   if (random_walk) {
     cfg.ekf.w_random_walk = 1e-5;
     cfg.ekf.V_random_walk = 1e-3;
   }
   Calibrator cal(cfg);
   const Vec3d m_e = sim.field_strength * Vec3d(0.0, std::cos(sim.dip), -std::sin(sim.dip));
-  const Vec6d w_true = soft_iron_params(sim.W);
+  const Mat3d W_true = unit_det ? Mat3d(sim.W / std::cbrt(sim.W.determinant())) : sim.W;
+  const Vec6d w_true = soft_iron_params(W_true);
   std::mt19937_64 rng(42);
   std::normal_distribution<double> N01(0.0, 1.0);
   auto noise3 = [&](double s) { return Vec3d(s * N01(rng), s * N01(rng), s * N01(rng)); };
@@ -82,8 +92,9 @@ int main(int argc, char** argv) {
   const double rss0 = rss_mb();
   double rss_max = rss0;
   Eigen::Quaterniond q_prev = attitude(0.0);
-  std::printf("soak: %.2f h at 100 Hz (%lld steps), motion %s, gyro bias [%.4f %.4f %.4f] rad/s%s\n", hours, steps,
-              motion_name(motion), bias.x(), bias.y(), bias.z(), random_walk ? ", W/V random walk" : "");
+  std::printf("soak: %.2f h at 100 Hz (%lld steps), motion %s, gyro bias [%.4f %.4f %.4f] rad/s%s%s\n", hours, steps,
+              motion_name(motion), bias.x(), bias.y(), bias.z(), random_walk ? ", W/V random walk" : "",
+              unit_det ? ", gauge det W = 1" : ", gauge |Bc| = F");
   std::printf("%8s %10s %10s %10s %10s %12s %12s %8s\n", "hours", "|dV| uT", "max dV/sd", "|dW|_F", "W scale-1",
               "P asym", "3sd frac", "RSS MB");
   for (long long k = 1; k <= steps; ++k) {
@@ -122,8 +133,8 @@ int main(int argc, char** argv) {
       rss_max = std::max(rss_max, rss);
       const Mat3d W = soft_iron_matrix(g.x.data() + kIdxW);
       std::printf("%8.2f %10.4f %10.2f %10.5f %10.5f %12.2e %12.3f %8.1f\n", t / 3600.0,
-                  (g.x.segment<3>(kIdxV) - sim.V).norm(), worst, (W - sim.W).norm(),
-                  std::cbrt(W.determinant() / sim.W.determinant()) - 1.0, max_asym, static_cast<double>(within_3sigma) / static_cast<double>(checks), rss);
+                  (g.x.segment<3>(kIdxV) - sim.V).norm(), worst, (W - W_true).norm(),
+                  std::cbrt(W.determinant() / W_true.determinant()) - 1.0, max_asym, static_cast<double>(within_3sigma) / static_cast<double>(checks), rss);
       std::fflush(stdout);
     }
   }

@@ -248,6 +248,20 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     }
   }
   const std::vector<Vec3d> Bc = apply_calibration(r.W, r.V, Bp);
+  {
+    std::vector<double> e(Bc.size());
+    for (std::size_t k = 0; k < Bc.size(); ++k) e[k] = Bc[k].norm() - r.field_strength;
+    r.residual_variance = long_run_variance_ratio(e);
+    const double ratio = r.residual_variance.ratio;
+    r.sigma_inflation = options.inflate_sigma && ratio > 1.0 ? std::sqrt(ratio) : 1.0;
+    const double k = r.sigma_inflation, k2 = k * k;
+    if (r.sigma_W) *r.sigma_W *= k;
+    if (r.sigma_V) *r.sigma_V *= k;
+    if (r.covariance) *r.covariance *= k2;
+    if (r.cov_wV) *r.cov_wV *= k2;
+    if (r.sigma_mag_time_offset) *r.sigma_mag_time_offset *= k;
+    if (r.sigma_gyro_bias) *r.sigma_gyro_bias *= k;
+  }
 
   std::vector<Vec3d> raw_ref, cal_ref;
   std::vector<Eigen::Quaterniond> q_ref;

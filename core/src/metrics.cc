@@ -1,5 +1,6 @@
 #include "ironcal/metrics.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -50,6 +51,47 @@ WorldFieldStats world_field_stats(const std::vector<Vec3d>& Bc,
   s.rms_angle = std::sqrt(sum2 / static_cast<double>(s.n));
   s.dip = std::atan2(-s.mean_field.z(), s.mean_field.head<2>().norm());
   return s;
+}
+
+VarianceRatio long_run_variance_ratio(const std::vector<double>& residuals) {
+  VarianceRatio out;
+  if (residuals.size() < 400) return out;
+  std::vector<double> sorted = residuals;
+  auto median = [](std::vector<double>& v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  const double med = median(sorted);
+  for (auto& x : sorted) x = std::abs(x - med);
+  const double robust_sigma = 1.4826 * median(sorted);
+  std::vector<double> e;
+  e.reserve(residuals.size());
+  for (double x : residuals) {
+    // All but a few alike (quantised readings): nothing to call an outlier by.
+    if (std::isfinite(x) && (robust_sigma == 0.0 || std::abs(x - med) <= 5.0 * robust_sigma)) e.push_back(x);
+  }
+  out.outliers = residuals.size() - e.size();
+  out.n = e.size();
+  const std::size_t b = static_cast<std::size_t>(std::sqrt(static_cast<double>(e.size())));
+  const std::size_t batches = b > 0 ? e.size() / b : 0;
+  if (batches < 20) return out;
+  out.batch_size = b;
+  const std::size_t used = batches * b;  // the incomplete last batch is left out
+  double mean = 0.0;
+  for (std::size_t i = 0; i < used; ++i) mean += e[i];
+  mean /= static_cast<double>(used);
+  double var = 0.0, var_batch = 0.0;
+  for (std::size_t i = 0; i < used; ++i) var += (e[i] - mean) * (e[i] - mean);
+  var /= static_cast<double>(used - 1);
+  for (std::size_t k = 0; k < batches; ++k) {
+    double m = 0.0;
+    for (std::size_t i = k * b; i < (k + 1) * b; ++i) m += e[i];
+    m = m / static_cast<double>(b) - mean;
+    var_batch += m * m;
+  }
+  var_batch /= static_cast<double>(batches - 1);
+  if (var > 0.0) out.ratio = static_cast<double>(b) * var_batch / var;
+  return out;
 }
 
 std::vector<Vec3d> apply_calibration(const Mat3d& W, const Vec3d& V, const std::vector<Vec3d>& Bp) {

@@ -139,6 +139,34 @@ TEST(CalibrateLog, DoesNoHarmOnTrial11WithLittleRotation) {
   EXPECT_GT(e.rms_after, 5.0 * r.rms_after);
 }
 
+TEST(CalibrateLog, SigmaCarriesTheInflationForCorrelatedResidualsOnRealDataOnly) {
+  // Simulated white noise: the residuals' long-run variance ratio is about 1
+  // and σ is left alone. Real readings (BROAD 02) come in runs: σ is scaled
+  // by √ratio, everything else unchanged.
+  SimConfig c;
+  c.duration = 60.0;
+  CalibrationOptions o;
+  o.config.ekf.field_strength = c.field_strength;
+  const CalibrationResult sim = calibrate_log(to_sensor_log(simulate(c)), o);
+  ASSERT_TRUE(sim.usable);
+  EXPECT_NEAR(sim.residual_variance.ratio, 1.0, 0.4);
+  EXPECT_LT(sim.sigma_inflation, 1.2);
+
+  o.config.ekf.field_strength = 44.3;
+  const SensorLog log = test::distort(broad02(), paper_table2_W(), paper_table2_V());
+  const CalibrationResult r = calibrate_log(log, o);
+  o.inflate_sigma = false;
+  const CalibrationResult plain = calibrate_log(log, o);
+  ASSERT_TRUE(r.usable && plain.usable);
+  EXPECT_GT(r.residual_variance.ratio, 4.0);
+  EXPECT_DOUBLE_EQ(r.sigma_inflation, std::sqrt(r.residual_variance.ratio));
+  EXPECT_DOUBLE_EQ(plain.sigma_inflation, 1.0);
+  EXPECT_EQ(r.V, plain.V);
+  EXPECT_THAT(*r.sigma_V, RelativelyNear(Vec3d(r.sigma_inflation * *plain.sigma_V), 1e-12));
+  EXPECT_NEAR((*r.cov_wV)(8, 8), r.sigma_inflation * r.sigma_inflation * (*plain.cov_wV)(8, 8),
+              1e-12 * (*r.cov_wV)(8, 8));
+}
+
 TEST(CalibrateLog, BadRowsAreCountedAndDoNotPoisonTheEstimate) {
   SimConfig c;
   c.duration = 30.0;

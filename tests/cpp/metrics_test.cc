@@ -1,5 +1,7 @@
 #include "ironcal/metrics.h"
 
+#include <random>
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -44,6 +46,42 @@ TEST(Metrics, ApplyCalibrationInvertsTheModel) {
   const Vec3d V(5, -10, 20), Bc(10, 20, -40);
   const auto out = apply_calibration(W, V, {W * Bc + V});
   EXPECT_THAT(out[0], test::RelativelyNear(Bc, 1e-13));
+}
+
+
+TEST(Metrics, LongRunVarianceRatioOfWhiteRunsAndAutoregressiveNoise) {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> N(0.0, 1.0);
+  const std::size_t n = 40000;  // 200 batches of 200: the ratio's own σ is about 0.1
+  std::vector<double> white(n), runs(n), ar(n);
+  for (auto& x : white) x = N(rng);
+  for (std::size_t i = 0; i < n; i += 8) {  // each value held for 8 readings
+    const double v = N(rng);
+    for (std::size_t k = i; k < i + 8; ++k) runs[k] = v;
+  }
+  const double phi = 0.8;  // AR(1): long-run ratio (1 + φ)/(1 − φ) = 9
+  double prev = 0.0;
+  for (auto& x : ar) x = prev = phi * prev + std::sqrt(1.0 - phi * phi) * N(rng);
+  const VarianceRatio w = long_run_variance_ratio(white);
+  EXPECT_EQ(w.batch_size, 200u);
+  EXPECT_EQ(w.outliers, 0u);
+  EXPECT_NEAR(w.ratio, 1.0, 0.35);
+  EXPECT_NEAR(long_run_variance_ratio(runs).ratio, 8.0, 2.5);
+  EXPECT_NEAR(long_run_variance_ratio(ar).ratio, 9.0, 2.5);
+}
+
+TEST(Metrics, LongRunVarianceRatioLeavesOutOutliersAndNeedsEnoughReadings) {
+  std::mt19937_64 rng(8);
+  std::normal_distribution<double> N(0.0, 1.0);
+  std::vector<double> e(10000);
+  for (auto& x : e) x = N(rng);
+  for (std::size_t i = 5000; i < 5030; ++i) e[i] = 200.0;  // a disturbance: 30 readings far off
+  const VarianceRatio r = long_run_variance_ratio(e);
+  EXPECT_EQ(r.outliers, 30u);
+  EXPECT_EQ(r.n, 9970u);
+  EXPECT_NEAR(r.ratio, 1.0, 0.5);
+  EXPECT_TRUE(std::isnan(long_run_variance_ratio(std::vector<double>(399, 1.0)).ratio));
+  EXPECT_TRUE(std::isnan(long_run_variance_ratio(std::vector<double>(1000, 1.0)).ratio));  // no spread
 }
 
 }  // namespace

@@ -41,7 +41,10 @@ def test_history_ends_at_the_result(broad02):
     assert h["w"].shape == (len(log.t), 6) and h["V"].shape == (len(log.t), 3)
     last = np.where(~np.isnan(h["V"][:, 0]))[0][-1]
     np.testing.assert_allclose(h["V"][last], r.V, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(h["sigma_V"][last], r.sigma_V, rtol=1e-12)
+    # The history holds the filter's own σ; the result's carries the inflation
+    # for correlated residuals, which real readings have.
+    assert r.sigma_inflation > 1.5
+    np.testing.assert_allclose(h["sigma_V"][last] * r.sigma_inflation, r.sigma_V, rtol=1e-12)
     # The σ of V shrinks as the motion reveals it.
     first = np.where(~np.isnan(h["V"][:, 0]))[0][0]
     assert (h["sigma_V"][last] < 0.1 * h["sigma_V"][first]).all()

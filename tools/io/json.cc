@@ -71,6 +71,9 @@ void write_result_json(std::ostream& out, const CalibrationResult& r, const std:
   out << "  \"gauge\": " << str(gauge_name(r.gauge)) << ",\n";
   out << "  \"sigma_W\": " << (r.sigma_W ? matrix(*r.sigma_W) : "null") << ",\n";
   out << "  \"sigma_V\": " << (r.sigma_V ? vec(*r.sigma_V) : "null") << ",\n";
+  out << "  \"sigma_inflation\": " << num(r.sigma_inflation) << ",\n";
+  out << "  \"residual_variance_ratio\": " << num(r.residual_variance.ratio) << ",\n";
+  out << "  \"residual_batch_size\": " << r.residual_variance.batch_size << ",\n";
   out << "  \"covariance\": " << (r.covariance ? matrix(*r.covariance) : "null") << ",\n";
   out << "  \"covariance_order\": [\"Bc_x\", \"Bc_y\", \"Bc_z\", \"W11\", \"W22\", \"W33\", \"W12\", "
          "\"W13\", \"W23\", \"V_x\", \"V_y\", \"V_z\"],\n";

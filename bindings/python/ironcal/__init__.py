@@ -68,6 +68,7 @@ class CalibrationResult:
     rms_after: float
     quality: dict                   # the quality report: verdict, reasons, residual, dip, coverage, heading σ
     cov_wV: Optional[np.ndarray]    # (9, 9) covariance of [W11 W22 W33 W12 W13 W23, V]
+    sigma_inflation: float = 1.0    # factor in every σ: √(long-run variance ratio) of the residuals
     extra: dict = field(default_factory=dict)  # counts, time offset, gyro bias, world angles, ...
 
 
@@ -87,7 +88,8 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
               field_strength: Optional[float] = None,
               mag_time_offset: Union[float, str, None] = None,
               smoother_config: Optional[SmootherConfig] = None, ref_q=None,
-              hold_reference_attitude: bool = False, history: bool = False) -> CalibrationResult:
+              hold_reference_attitude: bool = False, history: bool = False,
+              inflate_sigma: bool = True) -> CalibrationResult:
     """Calibrate a whole log; the per-sample loop runs in C++ with the GIL released.
 
     method: "ekf", "gyro-ekf", "ellipsoid", "smoother" (sliding window) or "batch".
@@ -104,6 +106,10 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
     history: online methods — also return the estimate after every row in
     ``extra["history"]``: ``w`` (N, 6) [W11 W22 W33 W12 W13 W23], ``V`` (N, 3)
     and their 1-σ, in the result's gauge, NaN before the EKF starts.
+    inflate_sigma: scale σ (and the covariances) by ``sigma_inflation``,
+    √max(1, long-run variance ratio of the final residuals |W⁻¹(Bp − V)| − F):
+    the estimators assume independent readings, real ones come in runs.
+    ``extra["residual_variance_ratio"]`` holds the ratio (NaN: too few readings).
     """
     if hold_reference_attitude and (method != "batch" or ref_q is None):
         raise ValueError("hold_reference_attitude needs method='batch' and ref_q")
@@ -123,7 +129,7 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
         cfg.mag_time_offset = float(mag_time_offset)
     sc = smoother_config if smoother_config is not None else SmootherConfig()
     d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, estimate, sc, ref_q, bool(hold_reference_attitude),
-                            bool(history))
+                            bool(history), bool(inflate_sigma))
     keys = {f for f in CalibrationResult.__dataclass_fields__ if f != "extra"}
     main = {k: d.pop(k) for k in list(d) if k in keys}
     return CalibrationResult(**main, extra=d)

@@ -13,6 +13,7 @@
 #include <Eigen/Geometry>
 
 #include "ironcal/calibrator.h"
+#include "ironcal/metrics.h"
 #include "ironcal/quality.h"
 #include "ironcal/simulator.h"
 
@@ -57,6 +58,12 @@ struct CalibrationOptions {
   // a progress display on long logs; the time-offset search counts each
   // candidate's pass. Empty: not called.
   std::function<void(double)> progress;
+  // Every method with an error model: scale its σ by √(long-run variance
+  // ratio) of the final calibration's residuals |W⁻¹(Bp − V)| − F (metrics.h;
+  // never below 1). The filters assume independent readings; real ones come
+  // in runs (BROAD: ratio 10–30), and the unscaled σ was then 2–4× too small
+  // (README, "Bad input, disturbances and changing surroundings").
+  bool inflate_sigma = true;
   std::vector<double> time_offset_candidates = {-0.005, -0.0025, 0.0,  0.0025, 0.005, 0.0075,
                                                 0.01,   0.0125,  0.015, 0.0175, 0.02,  0.025};
 };
@@ -76,6 +83,13 @@ struct CalibrationResult {
   std::optional<StateCov> covariance;
   std::optional<CovWV> cov_wV;  // [w, V] block, every method with an error model (EKF and smoother)
   std::vector<std::string> undetermined;  // parameters whose σ stayed above half the prior's
+                                          // (judged on the estimator's own σ, before inflation)
+  // The factor every σ above (and the covariances, squared) carries:
+  // √max(1, residual_variance.ratio) with CalibrationOptions::inflate_sigma,
+  // else 1; and the residuals' long-run variance ratio it came from (NaN
+  // when the log had too few readings to tell: no inflation).
+  double sigma_inflation = 1.0;
+  VarianceRatio residual_variance;
   // Do no harm (online methods; the ellipsoid baseline stays plain): when the
   // estimate makes |Bc| less constant than the prior
   // (W0, V0) does — RMS distance to the sphere above both 1.1× and 0.1 µT
