@@ -9,8 +9,8 @@ reference attitude) about its mean over the part, for
   - the online EKF's per-row (causal) output with change detection, and without;
   - the best calibration of each part on its own (batch smoother on that part);
   - one constant calibration of the whole moving part (batch smoother).
-Trial 30: the EKF's estimate from the whole log (chi-square gate on, and change
-detection) against the same log with the disturbed stretch cut out: |dV| / sigma.
+Trial 30: the estimate from the whole log against the same log with the disturbed
+stretches cut out, and against control cuts of clean stretches: |d| / sigma.
 """
 import argparse
 import json
@@ -94,32 +94,56 @@ def main():
                   f"{world_rms_deg(q[sel], rows['off'][0][sel]):18.2f}")
 
         # Trial 30: whole log against the log with the disturbed stretches cut out
-        # (| |m| - 44.3 | > 3 uT, the magnetometer being calibrated in this trial, +-0.5 s).
+        # (| |m| - 44.3 | > 3 uT, the magnetometer being calibrated in this trial, +-0.5 s),
+        # and, as a control, against the log with the same windows cut at other times
+        # (shifted; the disturbances stay in both): what removing clean data alone does.
         log30 = os.path.join(a.data, "30_disturbed_stationary_magnet_C.csv")
         with open(log30) as f:
             header = f.readline()
             lines = f.readlines()
         d30 = np.genfromtxt(log30, delimiter=",", names=True)
+        t30 = d30["t"]
         m = np.sqrt(d30["mx"] ** 2 + d30["my"] ** 2 + d30["mz"] ** 2)
-        bad_t = d30["t"][np.abs(m - 44.3) > 3.0]
-        keep = np.ones(len(lines), bool)
-        for tb in bad_t:
-            keep &= ~((d30["t"] >= tb - 0.5) & (d30["t"] <= tb + 0.5))
-        cut = os.path.join(tmp, "30_cut.csv")
-        with open(cut, "w") as f:
-            f.write(header)
-            f.writelines(l for l, k in zip(lines, keep) if k)
-        print(f"\ntrial 30: {len(lines) - keep.sum()} of {len(lines)} rows cut (disturbed stretches +- 0.5 s)")
-        print(f"{'EKF configuration':40s} {'max |dV|/sigma_cut':>19s} {'max |dW|/sigma_cut':>19s} {'gated':>7s}  events")
-        for label, extra in [("default (change detection, no gate)", []), ("chi2 gate 16.3 + change detection",
-                                                                             ["--chi2-gate", 16.3]),
-                             ("chi2 gate 16.3, no change detection", ["--chi2-gate", 16.3, "--change-detection", "off"])]:
-            rf = json.loads(open(_calib(a.cli, log30, tmp, extra, "full")).read())
-            rc = json.loads(open(_calib(a.cli, cut, tmp, extra, "cut")).read())
+        bad_t = t30[np.abs(m - 44.3) > 3.0]
+
+        def cut_log(shift):
+            keep = np.ones(len(lines), bool)
+            span = t30[-1] - t30[0]
+            for tb in bad_t:
+                tc = (tb + shift - t30[0]) % span + t30[0]
+                keep &= ~((t30 >= tc - 0.5) & (t30 <= tc + 0.5))
+            path = os.path.join(tmp, f"30_cut_{shift:g}.csv")
+            with open(path, "w") as f:
+                f.write(header)
+                f.writelines(l for l, k in zip(lines, keep) if k)
+            return path, int(len(lines) - keep.sum())
+
+        def worst(rf, rc):
             dv = np.max(np.abs(np.array(rf["V"]) - rc["V"]) / np.array(rc["sigma_V"]))
             dw = np.max(np.abs(np.array(rf["W"]) - rc["W"]) / np.array(rc["sigma_W"]))
+            return dv, dw
+
+        print(f"\ntrial 30: largest |full - cut| of V and of W in units of the cut log's sigma,"
+              f" sigma as reported (inflated for correlated residuals) and the filter's own (--sigma-inflation off)")
+        print(f"{'EKF configuration':40s} {'cut':>12s} {'rows cut':>8s} {'dV/sd':>6s} {'dW/sd':>6s} "
+              f"{'dV/sd0':>6s} {'dW/sd0':>6s} {'infl.':>5s} {'gated':>6s}  events")
+        configs = [("EKF default (change detection)", []),
+                   ("EKF, chi2 gate 16.3", ["--chi2-gate", 16.3]),
+                   ("batch smoother", ["--method", "batch"])]
+        for label, extra in configs:
+            rf = json.loads(open(_calib(a.cli, log30, tmp, extra, "full")).read())
+            rf0 = json.loads(open(_calib(a.cli, log30, tmp, extra + ["--sigma-inflation", "off"], "full0")).read())
             ev = ", ".join(f"{e['kind']} {e['t']:.1f}" for e in rf["change_events"]) or "none"
-            print(f"{label:40s} {dv:19.2f} {dw:19.2f} {rf['mag_status_counts'].get('gated_disturbance', 0):7d}  {ev}")
+            gated = rf["mag_status_counts"].get("gated_disturbance", 0)
+            for shift in ([0, 13, 29, 47, 71] if label.startswith("EKF default") or label == "batch smoother" else [0]):
+                path, ncut = cut_log(shift)
+                rc = json.loads(open(_calib(a.cli, path, tmp, extra, "cut")).read())
+                rc0 = json.loads(open(_calib(a.cli, path, tmp, extra + ["--sigma-inflation", "off"], "cut0")).read())
+                dv, dw = worst(rf, rc)
+                dv0, dw0 = worst(rf0, rc0)
+                what = "disturbed" if shift == 0 else f"shifted {shift} s"
+                print(f"{label:40s} {what:>12s} {ncut:8d} {dv:6.2f} {dw:6.2f} {dv0:6.2f} {dw0:6.2f} "
+                      f"{rc['sigma_inflation']:5.2f} {gated:6d}  {ev if shift == 0 else ''}")
 
 
 def _calib(cli, log, tmp, extra, tag="r30"):
