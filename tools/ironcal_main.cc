@@ -173,10 +173,13 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
               << ", " << (*r.gyro_bias)[2] * 57.29578 << "] deg/s";
   }
   if (r.sigma_V && r.residual_variance.batch_size > 0) {
-    std::cout << "\n  residuals come in runs: long-run variance " << r.residual_variance.ratio
-              << "x their variance (batches of " << r.residual_variance.batch_size << "); sigma "
-              << (r.sigma_inflation > 1.0 ? "scaled by " + std::to_string(r.sigma_inflation).substr(0, 5)
-                                          : std::string("not scaled"));
+    std::cout << "\n  residuals' long-run variance " << r.residual_variance.ratio << "x their variance (batches of "
+              << r.residual_variance.batch_size << "); sigma ";
+    if (r.sigma_inflation > 1.0) {
+      std::cout << "scaled by " << r.sigma_inflation << " for their correlation";
+    } else {
+      std::cout << "not scaled";
+    }
   }
   if (r.sigma_mag_time_offset) std::cout << "; time offset 1-sigma " << *r.sigma_mag_time_offset * 1000.0 << " ms";
   if (r.solver) {
