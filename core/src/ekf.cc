@@ -67,6 +67,9 @@ void EkfConfig::validate() const {
 
 MagEkf::MagEkf(const EkfConfig& config) : config_(config) {
   config_.validate();
+  const Mat3d W0 = soft_iron_matrix(config_.w0.data());
+  W0_ = config_.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
+  W0_inv_ = W0_.inverse();
 }
 
 void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
@@ -121,7 +124,7 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
   }
   if (state_.in_init_window) {
     window_.C_now = dR * window_.C_now;
-    window_.var_theta += rotation_variance(dR, dt) + extra_var_theta;
+    window_.var_pending += rotation_variance(dR, dt) + extra_var_theta;
     window_.duration += dt;
     state_.x.segment<3>(kIdxBc) = dR * state_.x.segment<3>(kIdxBc);
     return true;
@@ -166,10 +169,10 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
       state_.in_init_window = true;
       window_ = InitWindow();
       window_.theta = state_.x;
-      window_.add(Bp);
+      window_.add(Bp, window_var_ref());
     }
   } else if (state_.in_init_window) {
-    window_.add(Bp);
+    window_.add(Bp, window_var_ref());
     const bool last = window_.duration >= *config_.init_window;
     if ((window_.n % config_.init_solve_every == 0 || last) && !solve_init_window()) {
       status = UpdateStatus::kNumericalFailure;
@@ -232,7 +235,19 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
   return status;
 }
 
-void MagEkf::InitWindow::add(const Vec3d& Bp) {
+double MagEkf::window_var_ref() const {
+  const double sm2 = config_.sigma_m * config_.sigma_m;
+  const double F2 = std::max(state_.x.segment<3>(kIdxBc).squaredNorm(), sm2);
+  return sm2 / F2;
+}
+
+void MagEkf::InitWindow::add(const Vec3d& Bp, double var_ref) {
+  // Z = Σ a_k·z_k·z_kᵀ with a_k = exp(−σθ²(epoch k → now) / var_ref).
+  const double decay = std::exp(-var_pending / var_ref);
+  Z *= decay;
+  weighted_var = decay * (weighted_var + var_pending * weight_sum);
+  weight_sum = decay * weight_sum + 1.0;
+  var_pending = 0.0;
   Eigen::Matrix<double, 13, 1> z;
   for (int i = 0; i < 3; ++i) z.segment<3>(3 * i) = C_now.row(i).transpose();
   z.segment<3>(9) = Bp / kBpScale;
@@ -372,7 +387,7 @@ bool MagEkf::solve_init_window() {
   state_.x.segment<3>(kIdxBc) = Bc;
   state_.P = T * cov0 * T.transpose();
   state_.P.topLeftCorner<3, 3>() +=
-      window_.var_theta * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
+      (window_.var_theta() + window_.var_pending) * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
   symmetrize(state_.P);
   if (state_.P.diagonal().segment<3>(kIdxV).maxCoeff() < c.init_sigma_V * c.init_sigma_V) {
     state_.in_init_window = false;
@@ -444,7 +459,17 @@ Mat3d MagEkf::W() const { return soft_iron_matrix(state_.x.data() + kIdxW) / sca
 
 Vec3d MagEkf::Bc() const { return scale() * state_.x.segment<3>(kIdxBc); }
 
-Vec3d MagEkf::calibrate(const Vec3d& Bp) const { return W().inverse() * (Bp - V()); }
+bool MagEkf::determined() const {
+  if (!state_.initialized) return false;
+  const double var_V = state_.P.diagonal().segment<3>(kIdxV).maxCoeff();
+  const double moved = (V() - config_.V0).squaredNorm();
+  return var_V < std::max(config_.init_sigma_V * config_.init_sigma_V, moved / 9.0);
+}
+
+Vec3d MagEkf::calibrate(const Vec3d& Bp) const {
+  if (!determined()) return W0_inv_ * (Bp - config_.V0);
+  return W().inverse() * (Bp - V());
+}
 
 Mat3d MagEkf::sigma_W() const {
   const Vec6d s = estimate().P.diagonal().segment<6>(kIdxW).cwiseMax(0.0).cwiseSqrt();

@@ -96,6 +96,14 @@ void SlidingWindowSmoother::finish() {
 void SlidingWindowSmoother::add_keyframe(const Keyframe& kf) {
   Impl& m = *impl_;
   Eigen::Quaterniond q;
+  if (!m.started && !builder_.frontend().ekf().determined()) {
+    // The window starts from the frontend's estimate once that stands on the
+    // data: keyframes marginalised before then would fix W, V, m_e to a
+    // linearisation point tens of µT off (a rest before the motion, V
+    // undetermined), from which the robust loss cannot pull them back.
+    ++waiting_;
+    return;
+  }
   if (!m.started) {
     m.yaw = init_globals(config_, builder_.frontend(), kf, kf.q_init, &m.g);
     add_global_residuals(m.problem, config_, m.g, /*heading_gauge=*/true, config_.estimate_time_offset);
@@ -259,7 +267,10 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
   run.estimate = sw.estimate();
   const SmootherEstimate& e = run.estimate;
   if (!sw.has_estimate()) {
-    mark_not_usable(&r, "the window never solved (" + e.message + ")");
+    mark_not_usable(&r, sw.keyframes_waiting() > 0
+                            ? "the window never started: the frontend EKF never determined V (" +
+                                  std::to_string(sw.keyframes_waiting()) + " keyframes waited; too little rotation)"
+                            : "the window never solved (" + e.message + ")");
     return run;
   }
   copy_estimate(e, &r);

@@ -102,6 +102,65 @@ TEST(CalibrateLog, RealMagnetOnTheBoardTrial34) {
   EXPECT_NEAR(r.V.norm(), 14.0, 1.5);
 }
 
+TEST(CalibrateLog, NoFlagsOnDistortedBroad02TheRestKeepsThePriorAndTheMotionDeterminesV) {
+  // No field strength, 5 s of rest, then motion. At rest nothing about W, V
+  // is observable: the per-row output is the prior's (here the raw reading),
+  // never worse. The start-up window once read a 0.8° rotation of the
+  // converging attitude filter as information and moved V by tens of µT.
+  const Mat3d W = paper_table2_W();
+  const Vec3d V = paper_table2_V();
+  const SensorLog log = test::distort(broad02(), W, V);
+  for (Method m : {Method::kEkf, Method::kGyroEkf}) {
+    CalibrationOptions o;
+    o.method = m;
+    const CalibrationResult r = calibrate_log(log, o);
+    ASSERT_TRUE(r.usable) << method_name(m) << ": " << r.message;
+    EXPECT_LT((r.V - V).norm(), 1.5) << method_name(m);
+    EXPECT_NEAR(r.W.determinant(), 1.0, 1e-9);
+    std::size_t at_rest = 0, moving = 0;
+    double sq = 0.0;
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (!r.has_cal[i]) continue;
+      ASSERT_TRUE(r.cal[i].allFinite()) << "row " << i;
+      if (log.t[i] < 39.5) {
+        EXPECT_EQ(r.cal[i], log.mag[i]) << method_name(m) << " t = " << log.t[i];
+        ++at_rest;
+      } else if (log.t[i] > 50.0) {
+        sq += std::pow(r.cal[i].norm() - r.field_strength, 2);
+        ++moving;
+      }
+    }
+    EXPECT_GT(at_rest, 500u);
+    // Causal output 10 s into the motion: on the sphere to ~1.5 µT RMS.
+    EXPECT_LT(std::sqrt(sq / static_cast<double>(moving)), 1.5) << method_name(m);
+  }
+}
+
+TEST(CalibrateLog, WholeTrial34NoFlagsEveryOnlineMethodStaysFinite) {
+  // 45 s of rest, the magnet attached, motion, the magnet removed: the
+  // whole shared log, as a user's first run gives it. Once W reached
+  // entries of 1e199 here (the rest's bogus estimate drove det W through 0).
+  const std::string path = test::shared_data("broad/34_disturbed_attached_magnet_3cm.csv");
+  if (!test::exists(path)) GTEST_SKIP() << path << " not present";
+  const SensorLog log = read_log_csv(path);
+  for (Method m : {Method::kEkf, Method::kGyroEkf}) {
+    CalibrationOptions o;
+    o.method = m;
+    const CalibrationResult r = calibrate_log(log, o);
+    ASSERT_TRUE(r.usable) << method_name(m) << ": " << r.message;
+    EXPECT_TRUE(r.W.allFinite() && r.V.allFinite());
+    EXPECT_LT((r.W - Mat3d::Identity()).cwiseAbs().maxCoeff(), 0.2);
+    EXPECT_NEAR(r.field_strength, 44.3, 2.0);
+    // After the magnet is removed the log is clean: V back near 0.
+    EXPECT_LT(r.V.norm(), 3.0) << r.V.transpose();
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (r.has_cal[i]) {
+        ASSERT_TRUE(r.cal[i].allFinite()) << "row " << i;
+      }
+    }
+  }
+}
+
 TEST(CalibrateLog, EstimatesTheMagnetometerTimeOffset) {
   SimConfig c;
   c.duration = 40.0;

@@ -227,6 +227,28 @@ TEST(SmootherBatch, RecoversPaperDistortionOnRealBroad02) {
   EXPECT_NEAR(dist.estimate.time_offset, 0.012, 0.002);  // BROAD's lag, ~12 ms in every trial
 }
 
+TEST(SmootherBatchAndWindow, NoFieldStrengthOnDistortedBroad02WithARestFirst) {
+  // A user's first run: no field strength (det W = 1 gauge), the log starting
+  // with a 5 s rest. Both must recover V as well as with the field strength:
+  // the window starts only once the frontend EKF has determined V (before,
+  // it began from |m_e| ≈ 110 µT and V = 0, and ended 116 µT off).
+  const Mat3d W = paper_table2_W();
+  const Vec3d V = paper_table2_V();
+  const SensorLog log = test::distort(broad02(), W, V);
+  const SmootherRun clean = calibrate_log_batch(broad02(), options(44.3), SmootherConfig());
+  const Vec3d V_true = W * clean.estimate.V + V;
+  CalibrationOptions none;
+  const SmootherRun b = calibrate_log_batch(log, none, SmootherConfig());
+  const SmootherRun w = calibrate_log_window(log, none, SmootherConfig());
+  for (const SmootherRun* run : {&b, &w}) {
+    const CalibrationResult& r = run->result;
+    ASSERT_TRUE(r.usable) << r.message;
+    EXPECT_LT((r.V - V_true).norm(), 0.5) << method_name(r.method);
+    EXPECT_NEAR(r.field_strength, 44.3, 0.7);
+    EXPECT_NEAR(r.W.determinant(), 1.0, 1e-3);  // the det gauge is a residual, not a constraint
+  }
+}
+
 TEST(SmootherBatch, RobustLossIgnoresATransientDisturbance) {
   // A magnet passing by: +30 µT on x for 3 s in the middle of the motion.
   const SensorLog clean = test::distort(broad02(), paper_table2_W(), paper_table2_V());

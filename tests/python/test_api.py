@@ -119,9 +119,10 @@ def test_ceres_oracle_batch_agrees_with_scipy():
     x0 = np.r_[0.0, 30.0, -43.0, 1, 1, 1, 0, 0, 0, 0, 0, 0]
     s = least_squares(residuals, x0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
     # Both minimise the same cost to convergence: agreement to the solvers'
-    # tolerances (Ceres stops at relative function change 1e-10).
+    # tolerances (Ceres stops at relative function change 1e-10, which from the
+    # prior as start value is 1.2e-7 in W here).
     np.testing.assert_allclose(r.V, s.x[9:], atol=1e-5)
-    np.testing.assert_allclose(r.W, W_of(s.x[3:9]), atol=1e-7)
+    np.testing.assert_allclose(r.W, W_of(s.x[3:9]), atol=2e-7)
 
 
 def test_ellipsoid_fit_apply_and_loader(broad02):

@@ -241,7 +241,7 @@ class MagEkf:
             return False
         if self.in_window:
             self.C = dR @ self.C
-            self.var_theta += self._rot_var(dR, dt) + extra
+            self.var_pending += self._rot_var(dR, dt) + extra
             self.duration += dt
             self.x[:3] = dR @ self.x[:3]
             return True
@@ -279,7 +279,8 @@ class MagEkf:
         C = np.asarray(self.win_C)              # (n, 3, 3): Bc_k = C_k·Bc_0
         u = C @ Bc0                             # (n, 3)
         r = Bp - (u @ W.T + V)                  # r_k = Bp_k − (W·C_k·Bc_0 + V)
-        cost += ir * float(np.sum(r * r))
+        a = np.asarray(self.win_a)              # (n,) epoch weights (decayed)
+        cost += ir * float(np.sum(a[:, None] * r * r))
         if not jac:
             return cost, None, None
         n = len(Bp)
@@ -290,8 +291,8 @@ class MagEkf:
         J[:, 1, 4], J[:, 1, 6], J[:, 1, 8] = y, x, z
         J[:, 2, 5], J[:, 2, 7], J[:, 2, 8] = z, x, y
         J[:, :, 9:] = np.eye(3)
-        L = np.diag(info) + ir * np.einsum("nki,nkj->ij", J, J)
-        b = info * dp + ir * np.einsum("nki,nk->i", J, r)
+        L = np.diag(info) + ir * np.einsum("n,nki,nkj->ij", a, J, J)
+        b = info * dp + ir * np.einsum("n,nki,nk->i", a, J, r)
         return cost, L, b
 
     def _gauss_newton(self, theta):
@@ -333,7 +334,9 @@ class MagEkf:
         Bc = self.C @ theta[:3]
         self.x[:3] = Bc
         self.P = T @ cov0 @ T.T
-        self.P[:3, :3] += self.var_theta * (Bc @ Bc * np.eye(3) - np.outer(Bc, Bc))
+        a, v = np.asarray(self.win_a), np.asarray(self.win_var)
+        var_theta = float(a @ v / a.sum()) + self.var_pending   # rotation variance to the weighted epochs
+        self.P[:3, :3] += var_theta * (Bc @ Bc * np.eye(3) - np.outer(Bc, Bc))
         self.P = 0.5 * (self.P + self.P.T)
         if np.max(np.diag(self.P)[IV:]) < self.c.init_sigma_V ** 2:
             self.in_window = False
@@ -349,11 +352,17 @@ class MagEkf:
                 self.in_window = True
                 self.theta = self.x.copy()
                 self.C = np.eye(3)
-                self.var_theta = 0.0
+                self.var_pending = 0.0
                 self.duration = 0.0
-                self.win_Bp, self.win_C = [Bp], [np.eye(3)]
+                self.win_Bp, self.win_C, self.win_a, self.win_var = [Bp], [np.eye(3)], [1.0], [0.0]
             return "initialized"
         if self.in_window:
+            # Each epoch's weight decays by exp(−σθ² since it / (σm/|Bc|)²) (see ekf.h).
+            var_ref = self.c.sigma_m ** 2 / max(float(self.x[:3] @ self.x[:3]), self.c.sigma_m ** 2)
+            decay = np.exp(-self.var_pending / var_ref)
+            self.win_a = [a * decay for a in self.win_a] + [1.0]
+            self.win_var = [v + self.var_pending for v in self.win_var] + [0.0]
+            self.var_pending = 0.0
             self.win_Bp.append(Bp)
             self.win_C.append(self.C.copy())
             last = self.duration >= self.c.init_window

@@ -25,9 +25,18 @@
 // So the first epochs are solved jointly — a Gauss-Newton MAP on the same
 // residual with the same prior, re-solved every init_solve_every epochs —
 // until every σ of V is below init_sigma_V (the state is then close enough
-// to linearise) or init_window seconds have passed (attitude drift would
-// then bias the window); the recursion starts from that solution and its
-// covariance. During the window, outputs come from the latest solve.
+// to linearise) or init_window seconds have passed; the recursion starts
+// from that solution and its covariance. During the window, outputs come
+// from the latest solve.
+// The window holds the filter's rotations C_k as exact, but they are not:
+// the gyro's noise and the filter's corrections (a filter converging from
+// its first tilt turns by a degree while the sensor lies still) accumulate
+// the same σθ² the recursion adds as process noise. So each epoch's weight
+// decays as exp(−σθ²(since the epoch) / (σm/|Bc|)²): an epoch counts fully
+// while its rotation to the newest is known to better than the measurement
+// noise, and fades once it is not (at rest, after ~4 s with the defaults).
+// Without the decay, a board at rest for 45 s (BROAD 34) had V pulled
+// 100 µT off by a 0.8° rotation that never happened, with σ 15 µT.
 //
 // Gauge. W·Bc = (W/s)·(s·Bc): the scale is not observable. Internally it is
 // held by the W prior (no measurement moves it); every output — W(), Bc(),
@@ -134,7 +143,19 @@ class MagEkf {
 
   // Gauged outputs (see Gauge above).
   GaugedEstimate estimate() const { return apply_gauge(state_.x, state_.P, config_); }
-  Vec3d calibrate(const Vec3d& Bp) const;  // W⁻¹(Bp − V), |result| ≈ field strength
+  // Whether the estimate stands on the data rather than on the prior: its
+  // largest σ of V is below init_sigma_V or below a third of the distance
+  // of V from the prior mean V0 (the prior is then off by more than 3σ). Not
+  // so at rest, in pure translation or early in the start-up window, where
+  // V can wander tens of µT within a σ close to the prior's.
+  bool determined() const;
+  // The calibrated reading (µT, |result| ≈ field strength): W⁻¹(Bp − V)
+  // with the estimate where determined(), else with the prior W0, V0 (in
+  // the output gauge), so that an undetermined estimate never makes the
+  // output worse than the raw reading.
+  Vec3d calibrate(const Vec3d& Bp) const;
+  // The prior W0 in the output gauge (det W0 = 1 without a field strength).
+  const Mat3d& W0() const { return W0_; }
   Mat3d W() const;
   Vec3d V() const { return state_.x.segment<3>(kIdxV); }
   Vec3d Bc() const;
@@ -151,6 +172,7 @@ class MagEkf {
  private:
   void initialize_from(const Vec3d& Bp, bool keep_wV);
   bool solve_init_window();
+  double window_var_ref() const;  // rad², (σm/|Bc|)²: the window's decay scale
   double rotation_variance(const Mat3d& dR, double dt) const;
   double scale() const;
 
@@ -159,13 +181,20 @@ class MagEkf {
     static constexpr double kBpScale = 100.0;  // µT; keeps Z's entries of similar size
     Eigen::Matrix<double, 13, 13> Z = Eigen::Matrix<double, 13, 13>::Zero();  // Σ z zᵀ (lower)
     Mat3d C_now = Mat3d::Identity();  // rotation from the first epoch: Bc_k = C_k·Bc_0
-    double var_theta = 0.0;           // rad², rotation noise accumulated over the window
+    double var_pending = 0.0;         // rad², rotation noise since the last epoch was added
+    // Σ of the epochs' weights and Σ weight·(rotation variance since the
+    // epoch): their ratio is the rotation variance between the weighted
+    // epochs and now, which Bc at the latest epoch inherits.
+    double weight_sum = 0.0, weighted_var = 0.0;
     double duration = 0.0;            // s
     long n = 0;                       // epochs
     StateVec theta = StateVec::Zero();  // last solution, at the first epoch
-    void add(const Vec3d& Bp);
+    // Adds an epoch; older ones are down-weighted by exp(−var_pending / var_ref).
+    void add(const Vec3d& Bp, double var_ref);
+    double var_theta() const { return weight_sum > 0.0 ? weighted_var / weight_sum : 0.0; }
   };
   EkfConfig config_;
+  Mat3d W0_, W0_inv_;  // the prior W0 in the output gauge, and inverted
   EkfState state_;
   InitWindow window_;
   StatusCounts stats_;

@@ -195,6 +195,9 @@ class SlidingWindowSmoother {
   // Readings the frontend used but the window left out (attach_readings off).
   std::uint64_t decimated() const { return builder_.decimated(); }
   std::size_t window_size() const { return kf_.size(); }
+  // Keyframes that came before the frontend EKF had determined V
+  // (MagEkf::determined) and so never entered the window.
+  std::uint64_t keyframes_waiting() const { return waiting_; }
 
  private:
   struct Impl;
@@ -206,6 +209,7 @@ class SlidingWindowSmoother {
   std::unique_ptr<Impl> impl_;
   std::deque<Keyframe> kf_;
   long solves_ = 0;
+  std::uint64_t waiting_ = 0;
   double last_solve_s_ = 0.0;
   SolverReport last_report_;
 };
