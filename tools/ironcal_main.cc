@@ -53,6 +53,7 @@ const char* kUsage =
     "                    [--json OUT.json] [--output CALIBRATED.csv] [--plot DIR]\n"
     "                    [--stream on|off (default)]   (online methods, plain CSV or - for stdin: bounded memory)\n"
     "                    [--export fusion=F.h,matlab=F.m,ardupilot=F.parm,px4=F.params]\n"
+    "                    [--export-unusable on|off (default)]   (write the exports even for an unusable result)\n"
     "  ironcal distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]\n"
     "  ironcal simulate OUT.csv [--motion figure8|phone_call|walking|shaking|static]\n"
     "                    [--duration S] [--rest S (static afterwards)] [--seed N] [--imu-rate HZ] [--mag-rate HZ]\n"
@@ -295,6 +296,11 @@ void write_exports(const std::string& spec, const CalibrationResult& r) {
     }
     std::ofstream out(item.substr(eq + 1));
     if (!out) throw std::invalid_argument(item.substr(eq + 1) + ": cannot write");
+    if (!r.usable) {  // forced (--export-unusable on): say so in the file itself
+      const char* c = f == ExportFormat::kFusion ? "//" : f == ExportFormat::kMatlab ? "%" : "#";
+      out << c << " NOT USABLE: " << r.message << "\n" << c
+          << " These are the prior's parameters (W0, V0), not a calibration; do not load them onto a vehicle.\n";
+    }
     write_export(out, r, f);
   }
 }
@@ -403,7 +409,7 @@ int cmd_calibrate(int argc, char** argv) {
                             {"method", "field-strength", "json", "output", "mag-time-offset", "t-start", "t-end",
                              "kp-scale", "sigma-m", "keyframe-rate", "window", "reference-attitude", "columns",
                              "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check", "export", "plot",
-                             "change-detection", "chi2-gate", "stream", "sigma-inflation"});
+                             "change-detection", "chi2-gate", "stream", "sigma-inflation", "export-unusable"});
   if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
   CalibrationOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
@@ -527,7 +533,14 @@ int cmd_calibrate(int argc, char** argv) {
     write_result_json(out, r, a.pos[0]);
   }
   if (a.has("output")) write_output_csv(a.get("output"), log, r);
-  if (a.has("export")) write_exports(a.get("export"), r);
+  if (a.has("export")) {
+    if (r.usable || a.get("export-unusable", "off") == "on") {
+      write_exports(a.get("export"), r);
+    } else {
+      std::cerr << "ironcal: export files not written: the calibration is not usable (" << r.message
+                << "); --export-unusable on writes the prior's parameters, marked as such\n";
+    }
+  }
   if (a.has("plot")) {
     const std::string dir = a.get("plot");
     write_plot_data(dir, a.pos[0], log, r);

@@ -199,22 +199,48 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
   const std::optional<double> F_given = options.config.ekf.field_strength;
   // Distinct readings (screened) used for the metrics, with their row.
   // acc, gyr: the latest IMU sample at or before the row.
+  // The rows come from the same screen for every method (not from the
+  // method's own statuses), so the raw figures are the log's, whatever the
+  // method and the estimate.
   std::vector<std::size_t> rows;
   std::vector<Vec3d> Bp, acc, gyr;
   Vec3d last_acc = Vec3d::Constant(std::numeric_limits<double>::quiet_NaN()), last_gyr = last_acc;
+  MagScreen screen(options.config.skip_repeated_mag);
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (log.has_imu[i]) {
       last_acc = log.acc[i];
       last_gyr = log.gyr[i];
     }
-    const UpdateStatus s = r.mag_status[i];
-    if (log.has_mag[i] && s != UpdateStatus::kAbsent && s != UpdateStatus::kSkippedNonFinite &&
-        s != UpdateStatus::kSkippedTimeNotIncreasing && s != UpdateStatus::kSkippedRepeated) {
+    if (log.has_mag[i] && screen.screen(log.t[i], log.mag[i]) == UpdateStatus::kUsed) {
       rows.push_back(i);
       Bp.push_back(log.mag[i]);
       acc.push_back(last_acc);
       gyr.push_back(last_gyr);
     }
+  }
+  // Raw: against the given field strength, else the mean raw |Bp|, over the whole log.
+  {
+    double F_raw = F_given ? *F_given : 0.0;
+    if (!F_given && !Bp.empty()) {
+      for (const auto& b : Bp) F_raw += b.norm();
+      F_raw /= static_cast<double>(Bp.size());
+    }
+    r.rms_before = distance_stats(Bp, F_raw).rms;
+  }
+  // After a persistent change (the online methods re-open on one), the final
+  // calibration describes the surroundings since the last re-opening: it is
+  // judged on those readings.
+  for (auto ev = r.change_events.rbegin(); ev != r.change_events.rend(); ++ev) {
+    if (ev->kind != ChangeEvent::Kind::kReopened) continue;
+    std::size_t k = 0;
+    while (k < rows.size() && log.t[rows[k]] < ev->t) ++k;
+    if (rows.size() - k >= 100) {
+      rows.erase(rows.begin(), rows.begin() + static_cast<long>(k));
+      Bp.erase(Bp.begin(), Bp.begin() + static_cast<long>(k));
+      acc.erase(acc.begin(), acc.begin() + static_cast<long>(k));
+      gyr.erase(gyr.begin(), gyr.begin() + static_cast<long>(k));
+    }
+    break;
   }
   // Field strength of a calibration: given, or the mean |Bc| (det W = 1 gauge).
   auto sphere_rms = [&](const Mat3d& W, const Vec3d& V, double* F_out) {
@@ -227,25 +253,61 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     if (F_out) *F_out = F;
     return distance_stats(Bc, F).rms;
   };
-  r.rms_after = sphere_rms(r.W, r.V, &r.field_strength);
-  r.rms_before = distance_stats(Bp, r.field_strength).rms;
-  {
-    const EkfConfig& e = options.config.ekf;
-    const Mat3d W0 = soft_iron_matrix(e.w0.data());
-    const bool online = r.method != Method::kEllipsoid;
-    // The prior in the result's gauge: det W = 1, or scaled to the given field.
-    double F0;
-    const Mat3d W0g = F_given ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
-    r.rms_prior = sphere_rms(W0g, e.V0, &F0);
-    if (online && r.rms_after > 1.1 * r.rms_prior && r.rms_after > r.rms_prior + 0.1) {
-      r.fell_back_to_prior = true;
-      r.rejected_W = r.W;
-      r.rejected_V = r.V;
-      r.W = W0g;
-      r.V = e.V0;
-      r.field_strength = F0;
-      r.rms_after = r.rms_prior;
+  const EkfConfig& e = options.config.ekf;
+  const Mat3d W0 = soft_iron_matrix(e.w0.data());
+  // The prior in the result's gauge: det W = 1, or scaled to the given field.
+  double F0;
+  const Mat3d W0g = F_given ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
+  r.rms_prior = sphere_rms(W0g, e.V0, &F0);
+  // One output invariant for every method: an estimate that is not finite,
+  // not a plausible soft-iron matrix, not an earth field, or whose residual
+  // exceeds 10 % of the field is never reported as the calibration. The
+  // prior takes its place with the prior's own σ; the estimate is kept
+  // under rejected_W / rejected_V.
+  std::string rejected_why;
+  r.rms_after = plausible_W(r.W, &rejected_why) && r.V.allFinite() ? sphere_rms(r.W, r.V, &r.field_strength) : NAN;
+  if (rejected_why.empty()) {
+    const double fmin = options.config.field_min, fmax = options.config.field_max;
+    if (!r.V.allFinite() || r.V.cwiseAbs().maxCoeff() > kMaxRawField) {
+      rejected_why = "V is not finite or beyond 0.1 T";
+    } else if (!(r.field_strength >= fmin && r.field_strength <= fmax)) {
+      rejected_why = "the field strength " + std::to_string(r.field_strength) + " uT is no earth field (outside " +
+                     std::to_string(fmin) + "-" + std::to_string(fmax) + " uT)";
+    } else if (!(r.rms_after <= 0.1 * r.field_strength)) {
+      rejected_why = "the RMS residual " + std::to_string(r.rms_after) + " uT is beyond 10 % of the field (" +
+                     std::to_string(r.field_strength) + " uT)";
     }
+  }
+  const bool online = r.method != Method::kEllipsoid;
+  const bool harm = rejected_why.empty() && online && r.rms_after > 1.1 * r.rms_prior &&
+                    r.rms_after > r.rms_prior + 0.1;
+  if (!rejected_why.empty() || harm) {
+    r.fell_back_to_prior = harm;
+    r.rejected_W = r.W;
+    r.rejected_V = r.V;
+    r.W = W0g;
+    r.V = e.V0;
+    r.field_strength = F0;
+    r.rms_after = r.rms_prior;
+    // The prior's own σ (an ellipsoid fit, which has none, reports none).
+    if (online) {
+      Vec6d sw;
+      sw << Vec3d::Constant(e.sigma_w0_diag), Vec3d::Constant(e.sigma_w0_offdiag);
+      r.sigma_W = soft_iron_matrix(sw.data());
+      r.sigma_V = Vec3d::Constant(e.sigma_V0);
+      CovWV cov = CovWV::Zero();
+      for (int i = 0; i < 6; ++i) cov(i, i) = sw[i] * sw[i];
+      for (int i = 6; i < 9; ++i) cov(i, i) = e.sigma_V0 * e.sigma_V0;
+      r.cov_wV = cov;
+      r.covariance.reset();
+    } else {
+      r.sigma_W.reset();
+      r.sigma_V.reset();
+      r.cov_wV.reset();
+      r.covariance.reset();
+    }
+    r.sigma_mag_time_offset.reset();
+    r.undetermined.clear();
   }
   const std::vector<Vec3d> Bc = apply_calibration(r.W, r.V, Bp);
   {
@@ -253,7 +315,8 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     for (std::size_t k = 0; k < Bc.size(); ++k) e[k] = Bc[k].norm() - r.field_strength;
     r.residual_variance = long_run_variance_ratio(e);
     const double ratio = r.residual_variance.ratio;
-    r.sigma_inflation = options.inflate_sigma && ratio > 1.0 ? std::sqrt(ratio) : 1.0;
+    // The prior's σ, where it replaced the estimate, is not the data's: not scaled.
+    r.sigma_inflation = options.inflate_sigma && ratio > 1.0 && !r.rejected_W ? std::sqrt(ratio) : 1.0;
     const double k = r.sigma_inflation, k2 = k * k;
     if (r.sigma_W) *r.sigma_W *= k;
     if (r.sigma_V) *r.sigma_V *= k;
@@ -276,10 +339,9 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     r.world_rms_angle_after = world_field_stats(cal_ref, q_ref).rms_angle;
   }
 
-  std::string why;
-  r.usable = plausible_W(r.W, &why) && r.V.allFinite();
+  r.usable = rejected_why.empty();
   if (!r.usable) {
-    r.message = why;
+    r.message = "the estimate is not usable: " + rejected_why + "; the prior W0, V0 is returned";
   } else if (r.fell_back_to_prior) {
     r.message = "the estimate made |Bc| less constant than the prior (RMS " +
                 std::to_string(distance_stats(apply_calibration(*r.rejected_W, *r.rejected_V, Bp),
@@ -295,7 +357,7 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
   // The quality report: the covariance describes the estimate, so it is left
   // out when the prior replaced it.
   r.quality = assess_quality(Bc, acc, gyr, r.field_strength, r.W,
-                             r.fell_back_to_prior ? std::nullopt : r.cov_wV);
+                             r.rejected_W ? std::nullopt : r.cov_wV);
   auto& reasons = r.quality.reasons;
   if (!r.message.empty() && (r.fell_back_to_prior || !r.undetermined.empty())) {
     reasons.insert(reasons.begin(), r.message);
@@ -368,6 +430,14 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
         if (options.progress) pass_progress = [&](double f) { options.progress((done + f) / passes); };
         std::optional<MagEkf> e = online_pass(log, cfg, options.record_history, &trial, &score, pass_progress);
         r.time_offset_scores.emplace_back(offset, score);
+        if (!e && !ekf) {
+          // No candidate has started the EKF yet: keep this pass's per-row
+          // statuses and counts, so that every row is accounted for if none does.
+          r.mag_status = trial.mag_status;
+          r.imu_status = trial.imu_status;
+          r.mag_counts = trial.mag_counts;
+          r.imu_counts = trial.imu_counts;
+        }
         if (e && score < best) {
           best = score;
           const auto scores = r.time_offset_scores;

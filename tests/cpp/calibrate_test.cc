@@ -193,9 +193,15 @@ TEST(CalibrateLog, DoesNoHarmOnTrial11WithLittleRotation) {
   EXPECT_LE(*r.world_rms_angle_after, *r.world_rms_angle_raw + 0.5 * kDeg);
   EXPECT_LE(r.rms_after, r.rms_before + 0.1);
   o.method = Method::kEllipsoid;
+  // The ellipsoid fit fails badly here (field strength 4.3 µT on the whole
+  // trial): the output invariant returns the prior, not usable, with the
+  // fit kept under rejected_W / rejected_V.
   const CalibrationResult e = calibrate_log(log, o);
   EXPECT_FALSE(e.fell_back_to_prior);
-  EXPECT_GT(e.rms_after, 5.0 * r.rms_after);
+  EXPECT_FALSE(e.usable);
+  ASSERT_TRUE(e.rejected_W.has_value());
+  EXPECT_EQ(e.W, Mat3d::Identity());
+  EXPECT_THAT(e.message, ::testing::HasSubstr("not usable"));
 }
 
 TEST(CalibrateLog, SigmaCarriesTheInflationForCorrelatedResidualsOnRealDataOnly) {

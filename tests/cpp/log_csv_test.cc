@@ -141,6 +141,13 @@ TEST(LogCsv, PlausibilityCatchesLikelyUnitMistakes) {
   const SensorLog d = read(std::string(kHeader) + "0,90,0,0,0,0,9.8,20,0,-40\n");
   EXPECT_THAT(unit_problems(d), ::testing::ElementsAre(HasSubstr("deg/s")));
   EXPECT_TRUE(unit_problems(read_log_csv(test::test_data("broad02_slow_rotation_35-85s.csv"))).empty());
+  // Time in µs read as seconds (3500 s between samples), in s read as ms.
+  SensorLog us = read_log_csv(test::test_data("broad02_slow_rotation_35-85s.csv"));
+  SensorLog ms = us;
+  for (double& t : us.t) t *= 1e6;
+  for (double& t : ms.t) t *= 1e-3;
+  EXPECT_THAT(unit_problems(us), ::testing::ElementsAre(HasSubstr("time given in us or ns")));
+  EXPECT_THAT(unit_problems(ms), ::testing::ElementsAre(HasSubstr("read as ms or us")));
 }
 
 TEST(LogCsv, GzipCompressedFilesAreRead) {

@@ -154,6 +154,23 @@ std::vector<std::string> unit_problems(const SensorLog& log) {
   };
   std::vector<std::string> out;
   char buf[256];
+  // Time: the median interval between IMU rows (any IMU runs at 1 Hz-10 kHz).
+  std::vector<double> dt;
+  double t_prev = NAN;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (!log.has_imu[i] || !std::isfinite(log.t[i])) continue;
+    if (std::isfinite(t_prev) && log.t[i] > t_prev) dt.push_back(log.t[i] - t_prev);
+    t_prev = log.t[i];
+  }
+  if (!dt.empty()) {
+    const double md = median(dt);
+    if (md < 1e-4 || md > 1.0) {
+      std::snprintf(buf, sizeof buf, "median IMU interval %.3g s: outside 0.1 ms-1 s; %s", md,
+                    md > 1.0 ? (md > 100.0 ? "time given in us or ns (--time-unit us|ns)?" : "time given in ms (--time-unit ms)?")
+                             : "time given in s but read as ms or us (--time-unit s)?");
+      out.push_back(buf);
+    }
+  }
   if (!a.empty()) {
     const double ma = median(a);
     if (ma > 0.5 && ma < 2.0) {
