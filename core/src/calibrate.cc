@@ -266,6 +266,11 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
   // under rejected_W / rejected_V.
   std::string rejected_why;
   r.rms_after = plausible_W(r.W, &rejected_why) && r.V.allFinite() ? sphere_rms(r.W, r.V, &r.field_strength) : NAN;
+  for (const auto& name : r.undetermined) {
+    if (rejected_why.empty() && name.rfind("V_", 0) == 0) {
+      rejected_why = "the data did not determine V (too little rotation for it)";
+    }
+  }
   if (rejected_why.empty()) {
     const double fmin = options.config.field_min, fmax = options.config.field_max;
     if (!r.V.allFinite() || r.V.cwiseAbs().maxCoeff() > kMaxRawField) {
@@ -438,7 +443,10 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
           r.mag_counts = trial.mag_counts;
           r.imu_counts = trial.imu_counts;
         }
-        if (e && score < best) {
+        // Ties (no recursive update in any pass: the start-up window never
+        // closed) go to the candidate nearest 0.
+        if (e && (!ekf || score < best ||
+                  (score == best && std::abs(offset) < std::abs(r.mag_time_offset)))) {
           best = score;
           const auto scores = r.time_offset_scores;
           r = std::move(trial);
@@ -466,7 +474,8 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
     const EkfConfig& e = cfg.ekf;
     for (int k = kIdxW; k < kStateDim; ++k) {
       const double prior = k >= kIdxV ? e.sigma_V0 : (k < kIdxW + 3 ? e.sigma_w0_diag : e.sigma_w0_offdiag);
-      if (std::sqrt(std::max(0.0, (*r.covariance)(k, k))) > 0.5 * prior) {
+      // V also when the EKF does not stand on the data (MagEkf::determined).
+      if (std::sqrt(std::max(0.0, (*r.covariance)(k, k))) > 0.5 * prior || (k >= kIdxV && !ekf->determined())) {
         r.undetermined.push_back(kStateNames[k]);
       }
     }

@@ -236,9 +236,12 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
 }
 
 double MagEkf::window_var_ref() const {
-  const double sm2 = config_.sigma_m * config_.sigma_m;
-  const double F2 = std::max(state_.x.segment<3>(kIdxBc).squaredNorm(), sm2);
-  return sm2 / F2;
+  // F = 50 µT, the middle of the earth's range, in every gauge (a given
+  // field strength fixes the gauge, it must not change the estimate). Not
+  // the state's |Bc|: in the internal scale, and with V undetermined, that
+  // can be anything (10 µT at rest: the decay then took a minute).
+  constexpr double kF = 50.0;
+  return config_.sigma_m * config_.sigma_m / (kF * kF);
 }
 
 void MagEkf::InitWindow::add(const Vec3d& Bp, double var_ref) {

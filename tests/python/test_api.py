@@ -73,7 +73,7 @@ def test_result_fields_and_methods(broad02):
 def test_configs_mirror_cpp_defaults():
     e = ironcal.EkfConfig()
     assert e.sigma_m == pytest.approx(np.sqrt(0.7), rel=1e-5)
-    assert e.field_strength is None and e.init_window == 60.0
+    assert e.field_strength is None and e.init_window == 600.0
     assert ironcal.MahonyConfig().kp_scale == 0.1 and ironcal.MahonyConfig().ki == 0.0
     c = ironcal.EkfConfig(sigma_m=1.5, field_strength=44.3)
     assert c.sigma_m == 1.5 and c.field_strength == 44.3

@@ -357,8 +357,8 @@ class MagEkf:
                 self.win_Bp, self.win_C, self.win_a, self.win_var = [Bp], [np.eye(3)], [1.0], [0.0]
             return "initialized"
         if self.in_window:
-            # Each epoch's weight decays by exp(−σθ² since it / (σm/|Bc|)²) (see ekf.h).
-            var_ref = self.c.sigma_m ** 2 / max(float(self.x[:3] @ self.x[:3]), self.c.sigma_m ** 2)
+            # Each epoch's weight decays by exp(−σθ² since it / (σm/F)²) (see ekf.h).
+            var_ref = (self.c.sigma_m / 50.0) ** 2
             decay = np.exp(-self.var_pending / var_ref)
             self.win_a = [a * decay for a in self.win_a] + [1.0]
             self.win_var = [v + self.var_pending for v in self.win_var] + [0.0]

@@ -83,7 +83,9 @@ struct CalibrationResult {
   std::optional<StateCov> covariance;
   std::optional<CovWV> cov_wV;  // [w, V] block, every method with an error model (EKF and smoother)
   std::vector<std::string> undetermined;  // parameters whose σ stayed above half the prior's
-                                          // (judged on the estimator's own σ, before inflation)
+                                          // (judged on the estimator's own σ, before inflation);
+                                          // V too where the EKF is not determined() (ekf.h).
+                                          // Undetermined V: not usable, the prior is returned.
   // The factor every σ above (and the covariances, squared) carries:
   // √max(1, residual_variance.ratio) with CalibrationOptions::inflate_sigma,
   // else 1; and the residuals' long-run variance ratio it came from (NaN

@@ -25,14 +25,15 @@
 // So the first epochs are solved jointly — a Gauss-Newton MAP on the same
 // residual with the same prior, re-solved every init_solve_every epochs —
 // until every σ of V is below init_sigma_V (the state is then close enough
-// to linearise) or init_window seconds have passed; the recursion starts
+// to linearise) or init_window seconds (600) have passed; the recursion starts
 // from that solution and its covariance. During the window, outputs come
 // from the latest solve.
 // The window holds the filter's rotations C_k as exact, but they are not:
 // the gyro's noise and the filter's corrections (a filter converging from
 // its first tilt turns by a degree while the sensor lies still) accumulate
 // the same σθ² the recursion adds as process noise. So each epoch's weight
-// decays as exp(−σθ²(since the epoch) / (σm/|Bc|)²): an epoch counts fully
+// decays as exp(−σθ²(since the epoch) / (σm/F)²) (F = 50 µT, mid-range of
+// the earth's field, whatever the gauge): an epoch counts fully
 // while its rotation to the newest is known to better than the measurement
 // noise, and fades once it is not (at rest, after ~4 s with the defaults).
 // Without the decay, a board at rest for 45 s (BROAD 34) had V pulled
@@ -78,7 +79,13 @@ struct EkfConfig {
   std::optional<double> w_random_walk;  // 1/√s; set: W drifts (slowly changing iron)
   std::optional<double> V_random_walk;  // µT/√s; set: V drifts
   std::optional<double> chi2_gate;    // set: reject updates whose NIS (3 dof) exceeds it
-  std::optional<double> init_window = 60.0;  // s, longest start-up window; unset: plain EKF
+  // s, longest start-up window; unset: plain EKF. Long by default: the
+  // window's decay makes its length harmless, while a recursion started
+  // before V is determined (at rest) gains spurious information — the
+  // EKF's Jacobians, taken at a wandering estimate, make the unobservable
+  // trade between V and W·Bc look observable (simulated 90 s rest: V 23 µT
+  // off with σ 2.4 µT when the window closed after 60 s).
+  std::optional<double> init_window = 600.0;
   int init_solve_every = 20;          // epochs between window solves
   double init_sigma_V = 2.0;          // µT; the window closes once every σ of V is below
   Gauge gauge() const {
@@ -172,7 +179,7 @@ class MagEkf {
  private:
   void initialize_from(const Vec3d& Bp, bool keep_wV);
   bool solve_init_window();
-  double window_var_ref() const;  // rad², (σm/|Bc|)²: the window's decay scale
+  double window_var_ref() const;  // rad², (σm/F)²: the window's decay scale
   double rotation_variance(const Mat3d& dR, double dt) const;
   double scale() const;
 
