@@ -465,9 +465,10 @@ PYBIND11_MODULE(_ironcal, m) {
         [](const py::object& t, const py::object& gyr, const py::object& acc, const py::object& mag,
            const std::string& method, const CalibratorConfig& config, bool estimate_time_offset,
            const smoother::SmootherConfig& smoother_config, const py::object& ref_q, bool hold_reference,
-           bool history, bool inflate_sigma) {
+           bool history, bool inflate_sigma, bool unit_check) {
           const SensorLog log = make_log(t, gyr, acc, mag, ref_q);
           CalibrationOptions o;
+          o.unit_check = unit_check;
           o.method = method_from_name(method);
           o.config = config;
           o.estimate_time_offset = estimate_time_offset;

@@ -336,7 +336,32 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
   double sum_cal = 0.0, sum_raw = 0.0, sum_norm = 0.0;
   std::vector<ChangeEvent> events;
   const std::optional<double> F = cfg.ekf.field_strength;
-  while (reader.next(&row)) {
+  // The unit check of the whole-log path, on the first rows (up to 20 000:
+  // about a minute at 300 Hz), which are held back until it has passed.
+  std::vector<LogRow> head;
+  if (opt.unit_check) {
+    SensorLog first;
+    while (head.size() < 20000 && reader.next(&row)) {
+      head.push_back(row);
+      first.push_back(row.t, row.has_imu ? &row.gyr : nullptr, row.has_imu ? &row.acc : nullptr,
+                      row.has_mag ? &row.mag : nullptr);
+    }
+    try {
+      check_log(first, opt);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(path + ": " + e.what() +
+                                  " (--time-unit, --gyro-unit, --acc-unit, --mag-unit; --unit-check off)");
+    }
+  }
+  std::size_t next_head = 0;
+  auto next_row = [&](LogRow* r) {
+    if (next_head < head.size()) {
+      *r = head[next_head++];
+      return true;
+    }
+    return reader.next(r);
+  };
+  while (next_row(&row)) {
     ++rows;
     if (!(row.t >= t0 && row.t <= t1)) continue;
     UpdateStatus si = UpdateStatus::kAbsent, sm = UpdateStatus::kAbsent;
@@ -348,7 +373,7 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
         events.push_back(*cal.last_change());
       }
       if (cal.ekf().initialized() && row.mag.allFinite()) c = cal.ekf().calibrate(row.mag);
-      if (sm == UpdateStatus::kUsed && !cal.ekf().state().in_init_window) {
+      if (sm == UpdateStatus::kUsed && cal.ekf().determined()) {
         const double f = F ? *F : cal.ekf().Bc().norm();
         sum_cal += (c.norm() - f) * (c.norm() - f);
         sum_raw += (row.mag.norm() - f) * (row.mag.norm() - f);
@@ -376,24 +401,39 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
   r.change_events = events;
   r.mag_time_offset = cfg.mag_time_offset;
   r.gauge = F ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
-  r.usable = cal.ekf().initialized() && !cal.ekf().state().in_init_window;
+  // The output invariant of the whole-log path (estimate_problem), on the
+  // causal figures; the do-no-harm comparison needs the whole log.
+  const MagEkf& ekf = cal.ekf();
+  const double F_est = F ? *F : (n_cal ? sum_norm / static_cast<double>(n_cal) : NAN);
+  const double rms = n_cal ? std::sqrt(sum_cal / static_cast<double>(n_cal)) : NAN;
+  const std::string problem =
+      !ekf.initialized() ? "no magnetometer sample entered the EKF"
+                         : estimate_problem(ekf.W(), ekf.V(), F_est, rms, ekf.determined(), cfg);
+  r.usable = problem.empty();
+  r.rms_before = n_raw ? std::sqrt(sum_raw / static_cast<double>(n_raw)) : 0.0;
   if (r.usable) {
-    r.W = cal.ekf().W();
-    r.V = cal.ekf().V();
-    r.sigma_W = cal.ekf().sigma_W();
-    r.sigma_V = cal.ekf().sigma_V();
-    r.covariance = cal.ekf().P();
+    r.W = ekf.W();
+    r.V = ekf.V();
+    r.sigma_W = ekf.sigma_W();
+    r.sigma_V = ekf.sigma_V();
+    r.covariance = ekf.P();
     r.cov_wV = r.covariance->bottomRightCorner<9, 9>();
-    r.field_strength = F ? *F : (n_cal ? sum_norm / static_cast<double>(n_cal) : 0.0);
-    r.rms_after = n_cal ? std::sqrt(sum_cal / static_cast<double>(n_cal)) : 0.0;
-    r.rms_before = n_raw ? std::sqrt(sum_raw / static_cast<double>(n_raw)) : 0.0;
+    r.field_strength = F_est;
+    r.rms_after = rms;
     r.message = "streamed: rms_before/rms_after are causal (each reading with the estimate at its row); "
                 "no quality report or time-offset search (they need the whole log)";
     r.quality.verdict = "not assessed (streamed)";
   } else {
-    mark_not_usable(&r, "the EKF did not get past its start-up window");
+    if (ekf.initialized()) {
+      r.rejected_W = ekf.W();
+      r.rejected_V = ekf.V();
+    }
+    r.W = ekf.W0();
+    r.V = cfg.ekf.V0;
+    mark_not_usable(&r, "the estimate is not usable: " + problem + "; the prior W0, V0 is returned");
   }
-  std::cerr << "ironcal: streamed " << rows << " rows (" << rows_out << " in the time range, each written to the output)"
+  std::cerr << "ironcal: streamed " << rows << " rows (" << rows_out << " in the time range"
+            << (out.is_open() ? ", each written to the output)" : ")")
             << (reader.report().truncated_last_line ? "; truncated last line dropped" : "") << "\n";
   print_summary(r, path);
   if (a.has("json")) {
@@ -456,6 +496,9 @@ int cmd_calibrate(int argc, char** argv) {
   if (a.has("gyro-unit")) layout.gyro_unit = a.get("gyro-unit");
   if (a.has("acc-unit")) layout.acc_unit = a.get("acc-unit");
   if (a.has("mag-unit")) layout.mag_unit = a.get("mag-unit");
+  const std::string check = a.get("unit-check", "on");
+  if (check != "on" && check != "off") throw UsageError("--unit-check takes on or off");
+  opt.unit_check = check == "on";
   const std::string stream = a.get("stream", "off");
   if (stream != "on" && stream != "off") throw UsageError("--stream takes on or off");
   if (stream == "on") {
@@ -477,16 +520,15 @@ int cmd_calibrate(int argc, char** argv) {
     std::cerr << "ironcal: units read as time " << rep.time_unit << ", gyro " << rep.gyro_unit << ", accelerometer "
               << rep.acc_unit << ", magnetometer " << rep.mag_unit << " (converted to s, rad/s, m/s^2, uT)\n";
   }
-  const std::string check = a.get("unit-check", "on");
-  if (check != "on" && check != "off") throw UsageError("--unit-check takes on or off");
-  if (check == "on") {
-    const std::vector<std::string> problems = unit_problems(log);
-    if (!problems.empty()) {
-      std::string msg = a.pos[0] + ": likely unit mistake:";
-      for (const auto& p : problems) msg += " " + p + ";";
-      throw std::invalid_argument(msg + " set the unit (--gyro-unit, --acc-unit, --mag-unit) or --unit-check off");
-    }
+  // The core's checks (units included), here with the file's name and this
+  // command's options in the message.
+  try {
+    check_log(log, opt);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(a.pos[0] + ": " + e.what() +
+                                " (--time-unit, --gyro-unit, --acc-unit, --mag-unit; --unit-check off)");
   }
+  opt.unit_check = false;  // checked above, on the whole log
   if (a.has("t-start") || a.has("t-end")) {
     log = slice(log, a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY,
                 a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <stdexcept>
 
@@ -264,25 +265,13 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
   // exceeds 10 % of the field is never reported as the calibration. The
   // prior takes its place with the prior's own σ; the estimate is kept
   // under rejected_W / rejected_V.
-  std::string rejected_why;
-  r.rms_after = plausible_W(r.W, &rejected_why) && r.V.allFinite() ? sphere_rms(r.W, r.V, &r.field_strength) : NAN;
-  for (const auto& name : r.undetermined) {
-    if (rejected_why.empty() && name.rfind("V_", 0) == 0) {
-      rejected_why = "the data did not determine V (too little rotation for it)";
-    }
-  }
-  if (rejected_why.empty()) {
-    const double fmin = options.config.field_min, fmax = options.config.field_max;
-    if (!r.V.allFinite() || r.V.cwiseAbs().maxCoeff() > kMaxRawField) {
-      rejected_why = "V is not finite or beyond 0.1 T";
-    } else if (!(r.field_strength >= fmin && r.field_strength <= fmax)) {
-      rejected_why = "the field strength " + std::to_string(r.field_strength) + " uT is no earth field (outside " +
-                     std::to_string(fmin) + "-" + std::to_string(fmax) + " uT)";
-    } else if (!(r.rms_after <= 0.1 * r.field_strength)) {
-      rejected_why = "the RMS residual " + std::to_string(r.rms_after) + " uT is beyond 10 % of the field (" +
-                     std::to_string(r.field_strength) + " uT)";
-    }
-  }
+  std::string why_W;
+  const bool finite = plausible_W(r.W, &why_W) && r.V.allFinite();
+  r.rms_after = finite ? sphere_rms(r.W, r.V, &r.field_strength) : NAN;
+  const bool V_undetermined = std::any_of(r.undetermined.begin(), r.undetermined.end(),
+                                          [](const std::string& n) { return n.rfind("V_", 0) == 0; });
+  const std::string rejected_why =
+      estimate_problem(r.W, r.V, r.field_strength, r.rms_after, !V_undetermined, options.config);
   const bool online = r.method != Method::kEllipsoid;
   const bool harm = rejected_why.empty() && online && r.rms_after > 1.1 * r.rms_prior &&
                     r.rms_after > r.rms_prior + 0.1;
@@ -344,8 +333,10 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     r.world_rms_angle_after = world_field_stats(cal_ref, q_ref).rms_angle;
   }
 
-  r.usable = rejected_why.empty();
-  if (!r.usable) {
+  // A rejected estimate, for whatever reason, is not a usable calibration:
+  // the prior that stands in its place is no calibration either.
+  r.usable = rejected_why.empty() && !r.fell_back_to_prior;
+  if (!rejected_why.empty()) {
     r.message = "the estimate is not usable: " + rejected_why + "; the prior W0, V0 is returned";
   } else if (r.fell_back_to_prior) {
     r.message = "the estimate made |Bc| less constant than the prior (RMS " +
@@ -364,7 +355,7 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
   r.quality = assess_quality(Bc, acc, gyr, r.field_strength, r.W,
                              r.rejected_W ? std::nullopt : r.cov_wV);
   auto& reasons = r.quality.reasons;
-  if (!r.message.empty() && (r.fell_back_to_prior || !r.undetermined.empty())) {
+  if (r.usable && !r.message.empty() && !r.undetermined.empty()) {
     reasons.insert(reasons.begin(), r.message);
   }
   if (!r.usable) {
@@ -375,6 +366,93 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
   }
 }
 
+std::string estimate_problem(const Mat3d& W, const Vec3d& V, double field_strength, double rms_residual,
+                             bool V_determined, const CalibratorConfig& config) {
+  std::string why;
+  if (!plausible_W(W, &why)) return why;
+  if (!V.allFinite() || V.cwiseAbs().maxCoeff() > kMaxRawField) return "V is not finite or beyond 0.1 T";
+  if (!V_determined) return "the data did not determine V (too little rotation for it)";
+  if (!(field_strength >= config.field_min && field_strength <= config.field_max)) {
+    return "the field strength " + std::to_string(field_strength) + " uT is no earth field (outside " +
+           std::to_string(config.field_min) + "-" + std::to_string(config.field_max) + " uT)";
+  }
+  if (!(rms_residual <= 0.1 * field_strength)) {
+    return "the RMS residual " + std::to_string(rms_residual) + " uT is beyond 10 % of the field (" +
+           std::to_string(field_strength) + " uT)";
+  }
+  return "";
+}
+
+std::vector<std::string> unit_problems(const SensorLog& log) {
+  std::vector<double> a, m, g;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i] && log.acc[i].allFinite()) a.push_back(log.acc[i].norm());
+    if (log.has_imu[i] && log.gyr[i].allFinite()) g.push_back(log.gyr[i].norm());
+    if (log.has_mag[i] && log.mag[i].allFinite()) m.push_back(log.mag[i].norm());
+  }
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  std::vector<std::string> out;
+  char buf[256];
+  // Time: the median interval between IMU rows (any IMU runs at 1 Hz-10 kHz).
+  std::vector<double> dt;
+  double t_prev = NAN;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (!log.has_imu[i] || !std::isfinite(log.t[i])) continue;
+    if (std::isfinite(t_prev) && log.t[i] > t_prev) dt.push_back(log.t[i] - t_prev);
+    t_prev = log.t[i];
+  }
+  if (!dt.empty()) {
+    const double md = median(dt);
+    if (md < 1e-4 || md > 1.0) {
+      std::snprintf(buf, sizeof buf, "median IMU interval %.3g s: outside 0.1 ms-1 s; %s", md,
+                    md > 1.0 ? (md > 100.0 ? "time given in us or ns?" : "time given in ms?")
+                             : "time given in s but read as ms or us?");
+      out.push_back(buf);
+    }
+  }
+  if (!a.empty()) {
+    const double ma = median(a);
+    if (ma > 0.5 && ma < 2.0) {
+      std::snprintf(buf, sizeof buf, "accelerometer median |a| = %.3g m/s^2: looks like g (give the unit g)", ma);
+      out.push_back(buf);
+    } else if (ma < 2.0 || ma > 50.0) {
+      std::snprintf(buf, sizeof buf, "accelerometer median |a| = %.3g m/s^2: implausible (expected ~9.8)", ma);
+      out.push_back(buf);
+    }
+  }
+  if (!m.empty()) {
+    const double mm = median(m);
+    if (mm < 5.0 || mm > 500.0) {
+      std::snprintf(buf, sizeof buf,
+                    "magnetometer median |m| = %.3g uT: outside 5-500 uT (earth field 25-65 uT); "
+                    "%s", mm, mm < 5.0 ? "given in gauss (G)?" : "given in nT or mG?");
+      out.push_back(buf);
+    }
+  }
+  if (!g.empty()) {
+    const double mx = *std::max_element(g.begin(), g.end());
+    if (mx > 50.0) {
+      std::snprintf(buf, sizeof buf, "gyro peaks at %.3g rad/s: given in deg/s?", mx);
+      out.push_back(buf);
+    }
+  }
+  return out;
+}
+
+void check_log(const SensorLog& log, const CalibrationOptions& options) {
+  log.validate();
+  options.config.validate();
+  if (!options.unit_check) return;
+  const std::vector<std::string> problems = unit_problems(log);
+  if (problems.empty()) return;
+  std::string msg = "likely unit mistake:";
+  for (const auto& p : problems) msg += " " + p + ";";
+  throw std::invalid_argument(msg + " give the units, or turn the unit check off");
+}
+
 void mark_not_usable(CalibrationResult* r, const std::string& why) {
   r->usable = false;
   r->message = why;
@@ -383,8 +461,7 @@ void mark_not_usable(CalibrationResult* r, const std::string& why) {
 }
 
 CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options) {
-  log.validate();
-  options.config.validate();
+  check_log(log, options);
   if (options.method == Method::kSmoother || options.method == Method::kBatch) {
     throw std::invalid_argument(std::string("method '") + method_name(options.method) +
                                 "' is in ironcal::smoother (smoother::calibrate_log_batch / _window)");

@@ -121,7 +121,7 @@ SmootherEstimate solve_batch(const SensorLog& log, const SmootherConfig& config,
 
 SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& options,
                                 const SmootherConfig& config_in, bool fix_attitude_to_reference) {
-  log.validate();
+  check_log(log, options);
   SmootherConfig config = config_in;
   config.frontend = options.config;
   SmootherRun run;

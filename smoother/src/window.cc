@@ -245,7 +245,7 @@ void SlidingWindowSmoother::hand_back() {
 
 SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions& options,
                                  const SmootherConfig& config_in) {
-  log.validate();
+  check_log(log, options);
   SmootherConfig config = config_in;
   config.frontend = options.config;
   SmootherRun run;

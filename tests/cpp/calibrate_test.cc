@@ -192,6 +192,7 @@ TEST(CalibrateLog, DoesNoHarmOnTrial11WithLittleRotation) {
   o.config.ekf.field_strength = 44.3;
   const CalibrationResult r = calibrate_log(log, o);
   EXPECT_TRUE(r.fell_back_to_prior);
+  EXPECT_FALSE(r.usable);  // the prior in its place is no calibration: exit 3
   EXPECT_THAT(r.message, ::testing::HasSubstr("do not support it"));
   ASSERT_TRUE(r.world_rms_angle_after && r.world_rms_angle_raw);
   EXPECT_LE(*r.world_rms_angle_after, *r.world_rms_angle_raw + 0.5 * kDeg);

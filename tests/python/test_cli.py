@@ -246,3 +246,48 @@ def test_stream_gives_the_in_memory_per_row_output_in_bounded_memory(tmp_path):
 def test_stream_refuses_what_needs_the_whole_log():
     assert "time-offset search" in run("calibrate", LOG, "--stream", "on", rc=1).stderr
     assert "online methods" in run("calibrate", LOG, "--stream", "on", "--method", "batch", rc=1).stderr
+
+
+def test_time_in_the_wrong_unit_names_the_unit_on_every_path(tmp_path, native):
+    header, data = native
+    us = data.copy()
+    us[:, 0] *= 1e6  # µs in a column read as seconds
+    write(tmp_path / "us.csv", header, us)
+    for extra in ([], ["--stream", "on", "--mag-time-offset", "0"]):
+        p = run("calibrate", tmp_path / "us.csv", *extra, rc=2)
+        assert "time given in us or ns" in p.stderr, p.stderr
+    # Forced through: every row still has a status, and the run is refused.
+    p = run("calibrate", tmp_path / "us.csv", "--unit-check", "off", "--output", tmp_path / "rows.csv", rc=3)
+    with open(tmp_path / "rows.csv") as f:
+        rows = list(csv_rows(f))
+    assert len(rows) == len(us)
+    assert all(r["status"] and r["imu_status"] for r in rows)
+    assert not any(r["status"] == "no_mag" and r["imu_status"] == "no_imu" for r in rows)
+
+
+def csv_rows(f):
+    import csv
+    return csv.DictReader(f)
+
+
+def test_no_export_for_an_unusable_result_unless_forced(tmp_path):
+    # BROAD 11 piece: slow translation, too little rotation to determine V.
+    log = ROOT / "tests" / "data" / "broad11_slow_translation_40-70s.csv"
+    out = tmp_path / "x.params"
+    p = run("calibrate", log, "--export", f"px4={out}", "--json", tmp_path / "r.json", rc=3)
+    assert not out.exists()
+    assert "export files not written" in p.stderr
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert not r["usable"] and r["W"] == [[1, 0, 0], [0, 1, 0], [0, 0, 1]] and r["V"] == [0, 0, 0]
+    assert r["sigma_V"] == [100, 100, 100]  # the prior's own σ, not the rejected estimate's
+    run("calibrate", log, "--export", f"px4={out}", "--export-unusable", "on", rc=3)
+    assert out.read_text().startswith("# NOT USABLE:")
+
+
+def test_raw_figures_do_not_depend_on_the_method(tmp_path):
+    raw = set()
+    for m in ("ekf", "gyro-ekf", "ellipsoid", "batch"):
+        run("calibrate", LOG, "--method", m, "--json", tmp_path / f"{m}.json", rc=None)
+        r = json.loads((tmp_path / f"{m}.json").read_text())
+        raw.add((round(r["rms_before"], 9), round(r["world_rms_angle_deg_raw"], 9)))
+    assert len(raw) == 1, raw

@@ -89,7 +89,8 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
               mag_time_offset: Union[float, str, None] = None,
               smoother_config: Optional[SmootherConfig] = None, ref_q=None,
               hold_reference_attitude: bool = False, history: bool = False,
-              inflate_sigma: bool = True) -> CalibrationResult:
+              inflate_sigma: bool = True, unit_check: bool = True,
+              t_start: Optional[float] = None, t_end: Optional[float] = None) -> CalibrationResult:
     """Calibrate a whole log; the per-sample loop runs in C++ with the GIL released.
 
     method: "ekf", "gyro-ekf", "ellipsoid", "smoother" (sliding window) or "batch".
@@ -110,11 +111,23 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
     √max(1, long-run variance ratio of the final residuals |W⁻¹(Bp − V)| − F):
     the estimators assume independent readings, real ones come in runs.
     ``extra["residual_variance_ratio"]`` holds the ratio (NaN: too few readings).
+    unit_check: refuse values that look like a unit mistake (ValueError naming
+    each: time, accelerometer, magnetometer, gyro), as the command does.
+    t_start, t_end (s): calibrate only the rows with t_start <= t <= t_end
+    (the per-row arrays of the result are those rows').
     """
     if hold_reference_attitude and (method != "batch" or ref_q is None):
         raise ValueError("hold_reference_attitude needs method='batch' and ref_q")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS} (got {method!r})")
+    if t_start is not None or t_end is not None:
+        tt = np.asarray(t, dtype=float)
+        keep = (tt >= (-np.inf if t_start is None else t_start)) & (tt <= (np.inf if t_end is None else t_end))
+        if not keep.any():
+            raise ValueError(f"no rows in [{t_start}, {t_end}] s: the log spans {np.nanmin(tt):.6g} to {np.nanmax(tt):.6g} s")
+        t, gyr, acc, mag = tt[keep], np.asarray(gyr)[keep], np.asarray(acc)[keep], np.asarray(mag)[keep]
+        if ref_q is not None:
+            ref_q = np.asarray(ref_q)[keep]
     cfg = config if config is not None else CalibratorConfig()
     if field_strength is not None:
         cfg.ekf.field_strength = float(field_strength)
@@ -129,7 +142,7 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
         cfg.mag_time_offset = float(mag_time_offset)
     sc = smoother_config if smoother_config is not None else SmootherConfig()
     d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, estimate, sc, ref_q, bool(hold_reference_attitude),
-                            bool(history), bool(inflate_sigma))
+                            bool(history), bool(inflate_sigma), bool(unit_check))
     keys = {f for f in CalibrationResult.__dataclass_fields__ if f != "extra"}
     main = {k: d.pop(k) for k in list(d) if k in keys}
     return CalibrationResult(**main, extra=d)

@@ -64,6 +64,9 @@ struct CalibrationOptions {
   // in runs (BROAD: ratio 10–30), and the unscaled σ was then 2–4× too small
   // (README, "Bad input, disturbances and changing surroundings").
   bool inflate_sigma = true;
+  // Refuse logs whose values look like a unit mistake (unit_problems):
+  // std::invalid_argument naming each.
+  bool unit_check = true;
   std::vector<double> time_offset_candidates = {-0.005, -0.0025, 0.0,  0.0025, 0.005, 0.0075,
                                                 0.01,   0.0125,  0.015, 0.0175, 0.02,  0.025};
 };
@@ -155,5 +158,26 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
 // Ends a result that has no estimate: usable = false, the reason as message
 // and as the quality report's verdict.
 void mark_not_usable(CalibrationResult* r, const std::string& why);
+
+// The output invariant, one rule for every method and path (whole-log,
+// streamed, Python): why an estimate must not be reported as a calibration
+// — W not finite, not positive definite or condition > 10; V not finite or
+// beyond 0.1 T; V not determined by the data; a field strength outside
+// config.field_min..field_max (no earth field); an RMS residual
+// | |Bc| − F | beyond 10 % of F — or "" when it may.
+std::string estimate_problem(const Mat3d& W, const Vec3d& V, double field_strength, double rms_residual,
+                             bool V_determined, const CalibratorConfig& config);
+
+// Values that look like a unit mistake, one message each: a median IMU
+// interval outside 0.1 ms–1 s (time in ms, µs or ns read as s, or the
+// reverse), an accelerometer whose median magnitude is ~1 (g given as
+// m/s²), a magnetometer far outside 5–500 µT (G, nT or mG given as µT), a
+// gyro whose peaks exceed 50 rad/s (deg/s given as rad/s).
+std::vector<std::string> unit_problems(const SensorLog& log);
+
+// What every whole-log entry point checks first (calibrate_log and the
+// smoother's): lengths, config, and with options.unit_check the units.
+// Throws std::invalid_argument.
+void check_log(const SensorLog& log, const CalibrationOptions& options);
 
 }  // namespace ironcal

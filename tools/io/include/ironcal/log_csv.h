@@ -47,12 +47,6 @@ struct CsvReadReport {
 // accepted units.
 double unit_factor(const std::string& quantity, const std::string& unit);
 
-// Likely unit mistakes in a log already in library units, one message each:
-// an accelerometer whose median magnitude is ~1 (g given as m/s²), a
-// magnetometer far outside 5–500 µT (G, nT or mG given as µT), a gyro whose
-// peaks exceed 50 rad/s (deg/s given as rad/s).
-std::vector<std::string> unit_problems(const SensorLog& log);
-
 // Throws std::invalid_argument with file, line and column for: no header,
 // missing required columns, a cell that is not a number, a row with too few
 // or too many cells (other than a truncated last line, which is dropped and
