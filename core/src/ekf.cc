@@ -462,11 +462,16 @@ Mat3d MagEkf::W() const { return soft_iron_matrix(state_.x.data() + kIdxW) / sca
 
 Vec3d MagEkf::Bc() const { return scale() * state_.x.segment<3>(kIdxBc); }
 
+bool MagEkf::converged() const {
+  return state_.initialized &&
+         state_.P.diagonal().segment<3>(kIdxV).maxCoeff() < config_.init_sigma_V * config_.init_sigma_V;
+}
+
 bool MagEkf::determined() const {
+  if (converged()) return true;
   if (!state_.initialized) return false;
   const double var_V = state_.P.diagonal().segment<3>(kIdxV).maxCoeff();
-  const double moved = (V() - config_.V0).squaredNorm();
-  return var_V < std::max(config_.init_sigma_V * config_.init_sigma_V, moved / 9.0);
+  return var_V < (V() - config_.V0).squaredNorm() / 9.0;
 }
 
 Vec3d MagEkf::calibrate(const Vec3d& Bp) const {

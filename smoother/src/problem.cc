@@ -35,11 +35,11 @@ std::array<double, 4> from_quat(const Eigen::Quaterniond& q) { return {q.w(), q.
 
 double init_globals(const SmootherConfig& c, const Calibrator& frontend, const Keyframe& kf,
                     const Eigen::Quaterniond& q, Globals* g) {
-  // The frontend's estimate where it stands on the data, else its prior
-  // (MagEkf::determined): a start from an undetermined estimate (V tens of
-  // µT off, |m_e| twice the field) leaves the robust loss nothing to pull on.
+  // The frontend's estimate where V is known to 2 µT (MagEkf::converged),
+  // else its prior: a start from an estimate tens of µT off (|m_e| twice
+  // the field) leaves the robust loss nothing to pull on.
   const MagEkf& ekf = frontend.ekf();
-  const bool determined = ekf.determined();
+  const bool determined = ekf.converged();
   const Vec6d w = soft_iron_params(determined ? ekf.W() : ekf.W0());
   const Vec3d V = determined ? ekf.V() : c.frontend.ekf.V0;
   for (int i = 0; i < 6; ++i) g->w[i] = w[i];

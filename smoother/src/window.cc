@@ -96,9 +96,9 @@ void SlidingWindowSmoother::finish() {
 void SlidingWindowSmoother::add_keyframe(const Keyframe& kf) {
   Impl& m = *impl_;
   Eigen::Quaterniond q;
-  if (!m.started && !builder_.frontend().ekf().determined()) {
-    // The window starts from the frontend's estimate once that stands on the
-    // data: keyframes marginalised before then would fix W, V, m_e to a
+  if (!m.started && !builder_.frontend().ekf().converged()) {
+    // The window starts from the frontend's estimate once V is known to
+    // 2 µT: keyframes marginalised before then would fix W, V, m_e to a
     // linearisation point tens of µT off (a rest before the motion, V
     // undetermined), from which the robust loss cannot pull them back.
     ++waiting_;
@@ -268,7 +268,7 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
   const SmootherEstimate& e = run.estimate;
   if (!sw.has_estimate()) {
     mark_not_usable(&r, sw.keyframes_waiting() > 0
-                            ? "the window never started: the frontend EKF never determined V (" +
+                            ? "the window never started: the frontend EKF never knew V to 2 uT (" +
                                   std::to_string(sw.keyframes_waiting()) + " keyframes waited; too little rotation)"
                             : "the window never solved (" + e.message + ")");
     return run;

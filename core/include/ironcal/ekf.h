@@ -156,6 +156,9 @@ class MagEkf {
   // so at rest, in pure translation or early in the start-up window, where
   // V can wander tens of µT within a σ close to the prior's.
   bool determined() const;
+  // Whether V is known to init_sigma_V (the start-up window's closing test):
+  // close enough to linearise at, e.g. as a solver's starting point.
+  bool converged() const;
   // The calibrated reading (µT, |result| ≈ field strength): W⁻¹(Bp − V)
   // with the estimate where determined(), else with the prior W0, V0 (in
   // the output gauge), so that an undetermined estimate never makes the

@@ -195,8 +195,8 @@ class SlidingWindowSmoother {
   // Readings the frontend used but the window left out (attach_readings off).
   std::uint64_t decimated() const { return builder_.decimated(); }
   std::size_t window_size() const { return kf_.size(); }
-  // Keyframes that came before the frontend EKF had determined V
-  // (MagEkf::determined) and so never entered the window.
+  // Keyframes that came before the frontend EKF knew V to 2 µT
+  // (MagEkf::converged) and so never entered the window.
   std::uint64_t keyframes_waiting() const { return waiting_; }
 
  private:
