@@ -96,6 +96,46 @@ def per_row_direction(log, rows_csv):
     return rms_angle_deg(quat_rot(q, np.array(cal))), rms_angle_deg(quat_rot(q, np.array(raw)))
 
 
+def trial34_parts(cli, log, ekf_rows, tmp):
+    """Whole trial 34, EKF with no flags: per-row world direction over the moving phase against the
+    best calibration of each part (batch given F, magnet on 46-99.5 s, off 100.5 s-end) on its part."""
+    parts = [(46.0, 99.5), (100.5, 1e9)]
+    best = {}
+    for k, (t0, t1) in enumerate(parts):
+        rows = os.path.join(tmp, f"34_part{k}.rows.csv")
+        subprocess.run([cli, "calibrate", log, "--method", "batch", "--field-strength", str(F_LAB), "--t-start",
+                        str(t0), "--t-end", str(t1), "--output", rows], capture_output=True)
+        for r in csv.DictReader(open(rows)):
+            if r["fin_mx"]:
+                best[f"{float(r['t']):.6f}"] = [float(r[c]) for c in ("fin_mx", "fin_my", "fin_mz")]
+    ref, ekf = {}, {}
+    for r in csv.DictReader(open(log)):
+        if r.get("ref_qw") and r.get("moving") == "1" and r.get("mx"):
+            ref[f"{float(r['t']):.6f}"] = [float(r[c]) for c in ("ref_qw", "ref_qx", "ref_qy", "ref_qz")]
+    for r in csv.DictReader(open(ekf_rows)):
+        if r["cal_mx"] and r["status"] in ("used", "initialized"):
+            ekf[f"{float(r['t']):.6f}"] = [float(r[c]) for c in ("cal_mx", "cal_my", "cal_mz")]
+    keys = [k for k in ref if k in best and k in ekf]
+    q = np.array([ref[k] for k in keys])
+    # Each part's own world field: the direction RMS is taken per part, then pooled.
+    sq_best, sq_ekf, n = 0.0, 0.0, 0
+    for t0, t1 in parts:
+        sel = [i for i, k in enumerate(keys) if t0 <= float(k) <= t1]
+        for table, acc in ((best, "b"), (ekf, "e")):
+            v = quat_rot(q[sel], np.array([table[keys[i]] for i in sel]))
+            d = rms_angle_deg(v) ** 2 * len(sel)
+            if acc == "b":
+                sq_best += d
+            else:
+                sq_ekf += d
+        n += len(sel)
+    rb, re_ = math.sqrt(sq_best / n), math.sqrt(sq_ekf / n)
+    ok = re_ <= 1.5 * rb
+    print(f"\ntrial 34, moving phase, per part: EKF per-row (no flags) {re_:.2f} deg, best calibration of each part "
+          f"{rb:.2f} deg, ratio {re_ / rb:.2f} (target <= 1.5){'' if ok else '  NOT MET'}")
+    return 0 if ok else 1
+
+
 def bad_values(js):
     """Non-finite or absurd numbers reported as an estimate."""
     bad = []
@@ -197,6 +237,8 @@ def main():
             print(f"{name:9} {m:9} {rc:>4} {str(usable):>6} {fmt(f, 1):>7} {fmt(d):>6} {fmt(ref_dir):>6} "
                   f"{fmt(delta):>6} {fmt(row_dir):>6} {fmt(raw_dir):>6} {fmt(dV):>7}  {'; '.join(notes)}"
                   + ("" if usable or not js else f"  [{(js.get('message') or '')[:70]}]"))
+    if "34" in logs and "ekf" in methods:
+        failures += trial34_parts(a.cli, logs["34"], res[("34", "ekf")][2], tmp)
     print(f"\n{failures} runs break the invariant (tmp: {tmp})")
     return 1 if failures else 0
 

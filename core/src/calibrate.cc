@@ -94,6 +94,38 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
   return cal.ekf();
 }
 
+// The |Bc| = F gauge of a whole-log EKF result, held over the readings the
+// EKF used (since its last re-opening) rather than at the last epoch: the
+// EKF's additive updates lengthen Bc a little with every tangential
+// correction, so |Bc| at the end runs 0.3 % long (10 simulated minutes),
+// and W, scaled by it, as much. W ← c·W with c = mean |W⁻¹(Bp − V)| / F,
+// σ and covariance mapped alike (Bc by 1/c). V is unchanged.
+void apply_field_strength_over_readings(const SensorLog& log, double F, CalibrationResult* r) {
+  double t_from = -INFINITY;
+  for (const ChangeEvent& ev : r->change_events) {
+    if (ev.kind == ChangeEvent::Kind::kReopened) t_from = ev.t;
+  }
+  const Mat3d Winv = r->W.inverse();
+  double sum = 0.0;
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (r->mag_status[i] != UpdateStatus::kUsed || log.t[i] < t_from) continue;
+    sum += (Winv * (log.mag[i] - r->V)).norm();
+    ++n;
+  }
+  if (n < 100 || !std::isfinite(sum)) return;
+  const double c = sum / static_cast<double>(n) / F;
+  if (!(c > 0.5 && c < 2.0)) return;  // implausible: the invariant will judge the estimate as it is
+  r->W *= c;
+  if (r->sigma_W) *r->sigma_W *= c;
+  if (r->covariance) {
+    StateVec d = StateVec::Ones();
+    d.segment<3>(kIdxBc).setConstant(1.0 / c);
+    d.segment<6>(kIdxW).setConstant(c);
+    *r->covariance = d.asDiagonal() * *r->covariance * d.asDiagonal();
+  }
+}
+
 }  // namespace
 
 void SensorLog::reserve(std::size_t n) {
@@ -547,6 +579,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
     r.sigma_W = ekf->sigma_W();
     r.sigma_V = ekf->sigma_V();
     r.covariance = ekf->P();
+    if (F_given) apply_field_strength_over_readings(log, *F_given, &r);
     r.cov_wV = r.covariance->bottomRightCorner<9, 9>();
     const EkfConfig& e = cfg.ekf;
     for (int k = kIdxW; k < kStateDim; ++k) {

@@ -165,6 +165,24 @@ TEST(CalibrateLog, WholeTrial34NoFlagsEveryOnlineMethodStaysFinite) {
   }
 }
 
+TEST(CalibrateLog, FieldStrengthGaugeHasNoScaleBias) {
+  // 10 simulated minutes of figure-8 motion (gyro noise, the filter's own
+  // attitude errors), the field strength given: W's scale within 0.05 %
+  // (at the last epoch's |Bc| it ran 0.32-0.35 % long over seeds 2-4).
+  for (std::uint32_t seed : {2u, 3u}) {
+    SimConfig c;
+    c.duration = 600.0;
+    c.seed = seed;
+    const SimLog s = simulate(c);
+    CalibrationOptions o;
+    o.config.ekf.field_strength = c.field_strength;
+    const CalibrationResult r = calibrate_log(to_sensor_log(s), o);
+    ASSERT_TRUE(r.usable) << r.message;
+    const double scale = std::cbrt(r.W.determinant() / s.W.determinant());
+    EXPECT_LT(std::abs(scale - 1.0), 5e-4) << "seed " << seed;
+  }
+}
+
 TEST(CalibrateLog, EstimatesTheMagnetometerTimeOffset) {
   SimConfig c;
   c.duration = 40.0;
