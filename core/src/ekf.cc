@@ -467,9 +467,22 @@ bool MagEkf::converged() const {
          state_.P.diagonal().segment<3>(kIdxV).maxCoeff() < config_.init_sigma_V * config_.init_sigma_V;
 }
 
+double MagEkf::InitWindow::rotation_spread() const {
+  const double w = Z(12, 12);
+  if (!(w > 0.0)) return 0.0;
+  double second = 0.0, mean_sq = 0.0;
+  for (int i = 0; i < 9; ++i) {
+    second += Z(i, i) / w;
+    const double m = Z(12, i) / w;
+    mean_sq += m * m;
+  }
+  return std::sqrt(std::max(0.0, second - mean_sq) / 2.0);
+}
+
 bool MagEkf::determined() const {
   if (converged()) return true;
   if (!state_.initialized) return false;
+  if (state_.in_init_window && window_.rotation_spread() < 10.0 * config_.sigma_m / 50.0) return false;
   const double var_V = state_.P.diagonal().segment<3>(kIdxV).maxCoeff();
   return var_V < (V() - config_.V0).squaredNorm() / 9.0;
 }

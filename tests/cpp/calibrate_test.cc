@@ -208,10 +208,14 @@ TEST(CalibrateLog, DoesNoHarmOnTrial11WithLittleRotation) {
   const SensorLog log = read_log_csv(test::test_data("broad11_slow_translation_40-70s.csv"));
   CalibrationOptions o;
   o.config.ekf.field_strength = 44.3;
+  // The start-up window never sees rotation beyond its own noise here, so V
+  // is not determined: not usable, the prior returned (exit 3).
   const CalibrationResult r = calibrate_log(log, o);
-  EXPECT_TRUE(r.fell_back_to_prior);
-  EXPECT_FALSE(r.usable);  // the prior in its place is no calibration: exit 3
-  EXPECT_THAT(r.message, ::testing::HasSubstr("do not support it"));
+  EXPECT_FALSE(r.usable);
+  ASSERT_TRUE(r.rejected_W.has_value());
+  EXPECT_EQ(r.W, Mat3d::Identity());
+  EXPECT_EQ(r.V, Vec3d::Zero());
+  EXPECT_THAT(r.message, ::testing::HasSubstr("did not determine V"));
   ASSERT_TRUE(r.world_rms_angle_after && r.world_rms_angle_raw);
   EXPECT_LE(*r.world_rms_angle_after, *r.world_rms_angle_raw + 0.5 * kDeg);
   EXPECT_LE(r.rms_after, r.rms_before + 0.1);

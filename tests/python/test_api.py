@@ -27,9 +27,13 @@ def test_streaming_and_batch_give_identical_results(broad02):
     cfg.ekf.field_strength = 44.3
     r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, config=cfg, mag_time_offset=0.0)
     cal, out = stream(log, cfg)
-    # The same C++ loop, called row by row from Python: bit-identical.
+    # The same C++ loop, called row by row from Python: bit-identical, except
+    # that the whole-log result holds |Bc| = F over all the readings it used
+    # (the streaming EKF at its last epoch): W differs by a scale only.
     np.testing.assert_array_equal(r.V, cal.V)
-    np.testing.assert_array_equal(r.W, cal.W)
+    np.testing.assert_allclose(r.W / np.cbrt(np.linalg.det(r.W)), cal.W / np.cbrt(np.linalg.det(cal.W)),
+                               rtol=1e-12, atol=1e-12)
+    assert abs(np.cbrt(np.linalg.det(r.W) / np.linalg.det(cal.W)) - 1) < 0.01
     np.testing.assert_array_equal(r.cal, out)
     assert r.usable
 

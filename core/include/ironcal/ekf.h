@@ -151,10 +151,13 @@ class MagEkf {
   // Gauged outputs (see Gauge above).
   GaugedEstimate estimate() const { return apply_gauge(state_.x, state_.P, config_); }
   // Whether the estimate stands on the data rather than on the prior: its
-  // largest σ of V is below init_sigma_V or below a third of the distance
-  // of V from the prior mean V0 (the prior is then off by more than 3σ). Not
-  // so at rest, in pure translation or early in the start-up window, where
-  // V can wander tens of µT within a σ close to the prior's.
+  // largest σ of V is below init_sigma_V, or below a third of the distance
+  // of V from the prior mean V0 (the prior is then off by more than 3σ)
+  // while the start-up window holds rotation well beyond its own noise (an
+  // RMS spread of 10·σm/50 µT, ~10°). Not so at rest, in pure translation
+  // or early in the window, where V can wander tens of µT: the window
+  // holds rotations within ~1° as exact, and at rest those are the
+  // filter's noise (a simulated rest: V 3σ off for 6 s of 90).
   bool determined() const;
   // Whether V is known to init_sigma_V (the start-up window's closing test):
   // close enough to linearise at, e.g. as a solver's starting point.
@@ -202,6 +205,9 @@ class MagEkf {
     // Adds an epoch; older ones are down-weighted by exp(−var_pending / var_ref).
     void add(const Vec3d& Bp, double var_ref);
     double var_theta() const { return weight_sum > 0.0 ? weighted_var / weight_sum : 0.0; }
+    // rad: RMS angle of the weighted epochs' rotations C_k about their mean
+    // (from Z's moments; |C_k − C̄|²_F ≈ 2θ² for small angles).
+    double rotation_spread() const;
   };
   EkfConfig config_;
   Mat3d W0_, W0_inv_;  // the prior W0 in the output gauge, and inverted
