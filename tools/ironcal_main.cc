@@ -55,8 +55,9 @@ const char* kUsage =
     "                    [--export fusion=F.h,matlab=F.m,ardupilot=F.parm,px4=F.params]\n"
     "                    [--export-unusable on|off (default)]   (write the exports even for an unusable result)\n"
     "  ironcal distort IN.csv OUT.csv [--W w11,w22,w33,w12,w13,w23] [--V vx,vy,vz]\n"
-    "  ironcal simulate OUT.csv [--motion figure8|phone_call|walking|shaking|static]\n"
-    "                    [--duration S] [--rest S (static afterwards)] [--seed N] [--imu-rate HZ] [--mag-rate HZ]\n"
+    "  ironcal simulate OUT.csv [--motion figure8|phone_call|walking|shaking|static|vibration]\n"
+    "                    [--duration S] [--rest S (static afterwards)] [--rest-before S (static first)]\n"
+    "                    [--attach-at S (V = 0 until then: a magnet attached)] [--seed N] [--imu-rate HZ] [--mag-rate HZ]\n"
     "                    [--gyro-bias-dps X]\n"
     "  ironcal reproduce [--experiment convenience|accuracy|stability|all] [--short on|off]\n"
     "                    [--data DIR (default tests/data; real logs, skipped if absent)] [--seed N]\n";
@@ -636,12 +637,15 @@ int cmd_reproduce(int argc, char** argv) {
 }
 
 int cmd_simulate(int argc, char** argv) {
-  const Args a = parse_args(argc, argv, 2, {"motion", "duration", "rest", "seed", "imu-rate", "mag-rate", "gyro-bias-dps"});
+  const Args a = parse_args(argc, argv, 2, {"motion", "duration", "rest", "rest-before", "attach-at", "seed", "imu-rate", "mag-rate",
+                                             "gyro-bias-dps"});
   if (a.pos.size() != 1) throw UsageError("simulate needs OUT.csv");
   SimConfig c;
   c.motion = motion_from_name(a.get("motion", "figure8"));
   if (a.has("duration")) c.duration = to_double("duration", a.get("duration"));
   if (a.has("rest")) c.rest_after = to_double("rest", a.get("rest"));
+  if (a.has("rest-before")) c.rest_before = to_double("rest-before", a.get("rest-before"));
+  if (a.has("attach-at")) c.attach_time = to_double("attach-at", a.get("attach-at"));  // no hard iron before
   if (a.has("seed")) c.seed = static_cast<std::uint32_t>(to_double("seed", a.get("seed")));
   if (a.has("imu-rate")) c.imu_rate = to_double("imu-rate", a.get("imu-rate"));
   if (a.has("mag-rate")) c.mag_rate = to_double("mag-rate", a.get("mag-rate"));

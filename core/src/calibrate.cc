@@ -48,6 +48,7 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
                                   const std::function<void(double)>& progress) {
   Calibrator cal(cfg);
   r->change_events.clear();
+  r->t_judged_from = INFINITY;  // until the estimate first stands on the data
   if (record) {
     CalibrationResult::History h;
     const Vec6d nan6 = Vec6d::Constant(std::numeric_limits<double>::quiet_NaN());
@@ -70,7 +71,9 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
     if (cal.last_change() && (r->change_events.empty() || r->change_events.back().t != cal.last_change()->t ||
                               r->change_events.back().kind != cal.last_change()->kind)) {
       r->change_events.push_back(*cal.last_change());
+      if (cal.last_change()->kind == ChangeEvent::Kind::kReopened) r->t_judged_from = INFINITY;  // a new estimate
     }
+    if (!std::isfinite(r->t_judged_from) && cal.ekf().determined()) r->t_judged_from = log.t[i];
     if (s == UpdateStatus::kUsed && !cal.ekf().state().in_init_window) {
       nis_sum += std::min(25.0, cal.ekf().state().last_nis);
       ++nis_n;
@@ -95,16 +98,13 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
 }
 
 // The |Bc| = F gauge of a whole-log EKF result, held over the readings the
-// EKF used (since its last re-opening) rather than at the last epoch: the
+// EKF used (from t_judged_from) rather than at the last epoch: the
 // EKF's additive updates lengthen Bc a little with every tangential
 // correction, so |Bc| at the end runs 0.3 % long (10 simulated minutes),
 // and W, scaled by it, as much. W ← c·W with c = mean |W⁻¹(Bp − V)| / F,
 // σ and covariance mapped alike (Bc by 1/c). V is unchanged.
 void apply_field_strength_over_readings(const SensorLog& log, double F, CalibrationResult* r) {
-  double t_from = -INFINITY;
-  for (const ChangeEvent& ev : r->change_events) {
-    if (ev.kind == ChangeEvent::Kind::kReopened) t_from = ev.t;
-  }
+  const double t_from = r->t_judged_from;
   const Mat3d Winv = r->W.inverse();
   double sum = 0.0;
   std::size_t n = 0;
@@ -260,20 +260,28 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     }
     r.rms_before = distance_stats(Bp, F_raw).rms;
   }
-  // After a persistent change (the online methods re-open on one), the final
-  // calibration describes the surroundings since the last re-opening: it is
-  // judged on those readings.
-  for (auto ev = r.change_events.rbegin(); ev != r.change_events.rend(); ++ev) {
-    if (ev->kind != ChangeEvent::Kind::kReopened) continue;
+  {
+    std::vector<Vec3d> raw_ref;
+    std::vector<Eigen::Quaterniond> q_ref;
+    for (std::size_t k = 0; k < rows.size(); ++k) {
+      if (!log.has_ref[rows[k]]) continue;
+      raw_ref.push_back(Bp[k]);
+      q_ref.push_back(log.ref_q_es[rows[k]]);
+    }
+    if (!q_ref.empty()) r.world_rms_angle_raw = world_field_stats(raw_ref, q_ref).rms_angle;
+  }
+  // The final calibration is judged on the readings it describes
+  // (t_judged_from: online methods, since it first stood on the data after
+  // the last re-opening), when there are enough of them.
+  {
     std::size_t k = 0;
-    while (k < rows.size() && log.t[rows[k]] < ev->t) ++k;
+    while (k < rows.size() && log.t[rows[k]] < r.t_judged_from) ++k;
     if (rows.size() - k >= 100) {
       rows.erase(rows.begin(), rows.begin() + static_cast<long>(k));
       Bp.erase(Bp.begin(), Bp.begin() + static_cast<long>(k));
       acc.erase(acc.begin(), acc.begin() + static_cast<long>(k));
       gyr.erase(gyr.begin(), gyr.begin() + static_cast<long>(k));
     }
-    break;
   }
   // Field strength of a calibration: given, or the mean |Bc| (det W = 1 gauge).
   auto sphere_rms = [&](const Mat3d& W, const Vec3d& V, double* F_out) {
@@ -334,6 +342,13 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     }
     r.sigma_mag_time_offset.reset();
     r.undetermined.clear();
+    // Methods whose per-row output is the final estimate's: the prior's now.
+    if (r.method == Method::kEllipsoid || r.method == Method::kBatch) {
+      const Mat3d W0inv = W0g.inverse();
+      for (std::size_t i = 0; i < log.size(); ++i) {
+        if (r.has_cal[i]) r.cal[i] = W0inv * (log.mag[i] - e.V0);
+      }
+    }
   }
   const std::vector<Vec3d> Bc = apply_calibration(r.W, r.V, Bp);
   {
@@ -352,18 +367,14 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     if (r.sigma_gyro_bias) *r.sigma_gyro_bias *= k;
   }
 
-  std::vector<Vec3d> raw_ref, cal_ref;
+  std::vector<Vec3d> cal_ref;
   std::vector<Eigen::Quaterniond> q_ref;
   for (std::size_t k = 0; k < rows.size(); ++k) {
     if (!log.has_ref[rows[k]]) continue;
-    raw_ref.push_back(Bp[k]);
     cal_ref.push_back(Bc[k]);
     q_ref.push_back(log.ref_q_es[rows[k]]);
   }
-  if (!q_ref.empty()) {
-    r.world_rms_angle_raw = world_field_stats(raw_ref, q_ref).rms_angle;
-    r.world_rms_angle_after = world_field_stats(cal_ref, q_ref).rms_angle;
-  }
+  if (!q_ref.empty()) r.world_rms_angle_after = world_field_stats(cal_ref, q_ref).rms_angle;
 
   // A rejected estimate, for whatever reason, is not a usable calibration:
   // the prior that stands in its place is no calibration either.

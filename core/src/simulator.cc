@@ -42,6 +42,9 @@ Vec3d motion_position(Motion m, double t) {
                    0.02 * std::sin(kTwoPi * 3.5 * t + 2.0));
     case Motion::kStatic:
       return Vec3d::Zero();
+    case Motion::kVibration:
+      return 5e-4 * Vec3d(std::sin(kTwoPi * 20.0 * t), std::sin(kTwoPi * 23.0 * t + 1.0),
+                          std::sin(kTwoPi * 27.0 * t + 2.0));
   }
   return Vec3d::Zero();
 }
@@ -55,17 +58,18 @@ const char* motion_name(Motion m) {
     case Motion::kWalking: return "walking";
     case Motion::kShaking: return "shaking";
     case Motion::kStatic: return "static";
+    case Motion::kVibration: return "vibration";
   }
   return "unknown";
 }
 
 Motion motion_from_name(const std::string& name) {
   for (Motion m : {Motion::kFigure8, Motion::kPhoneCall, Motion::kWalking, Motion::kShaking,
-                   Motion::kStatic}) {
+                   Motion::kStatic, Motion::kVibration}) {
     if (name == motion_name(m)) return m;
   }
   throw std::invalid_argument("unknown motion '" + name +
-                              "' (expected figure8, phone_call, walking, shaking or static)");
+                              "' (expected figure8, phone_call, walking, shaking, static or vibration)");
 }
 
 Mat3d paper_table2_W() {
@@ -103,6 +107,9 @@ Eigen::Quaterniond motion_attitude(Motion m, double t_in, double t_stop) {
                  0.5 * std::sin(kTwoPi * 3.0 * t));
     case Motion::kStatic:
       return ypr(0.7, -0.2, 0.1);
+    case Motion::kVibration:
+      return ypr(0.7 + 0.004 * std::sin(kTwoPi * 13.0 * t), -0.2 + 0.003 * std::sin(kTwoPi * 17.0 * t + 1.0),
+                 0.1 + 0.005 * std::sin(kTwoPi * 11.0 * t + 2.0));
   }
   return Eigen::Quaterniond::Identity();
 }
@@ -123,10 +130,12 @@ void SimConfig::validate() const {
   };
   req(std::isfinite(duration) && duration > 0.0, "duration must be > 0");
   req(std::isfinite(rest_after) && rest_after >= 0.0, "rest_after must be >= 0");
+  req(std::isfinite(rest_before) && rest_before >= 0.0, "rest_before must be >= 0");
+  req(std::isfinite(attach_time) && V_before_attach.allFinite(), "attach_time and V_before_attach must be finite");
   req(std::isfinite(imu_rate) && imu_rate > 0.0, "imu_rate must be > 0");
   req(std::isfinite(mag_rate) && mag_rate > 0.0, "mag_rate must be > 0");
   req(std::isfinite(mag_delay) && std::abs(mag_delay) < 1.0, "mag_delay must be within ±1 s");
-  req((duration + rest_after) * (imu_rate + mag_rate) < 5e8, "duration × rates is too large (> 5e8 samples)");
+  req((rest_before + duration + rest_after) * (imu_rate + mag_rate) < 5e8, "duration × rates is too large (> 5e8 samples)");
   req(std::isfinite(gyro_noise) && gyro_noise >= 0.0, "gyro_noise must be >= 0");
   req(gyro_bias.allFinite(), "gyro_bias must be finite");
   req(std::isfinite(gyro_bias_walk) && gyro_bias_walk >= 0.0, "gyro_bias_walk must be >= 0");
@@ -150,34 +159,39 @@ SimLog simulate(const SimConfig& c) {
   log.m_e = c.field_strength * Vec3d(0.0, std::cos(c.dip), -std::sin(c.dip));
 
   const double dt = 1.0 / c.imu_rate;
-  const double T = c.duration + c.rest_after;
+  const double T = c.rest_before + c.duration + c.rest_after;
+  // Motion time: held at 0 through the rest before, at duration after.
+  auto attitude = [&](double t) { return motion_attitude(c.motion, std::max(0.0, t - c.rest_before), c.duration); };
   const auto n_imu = static_cast<std::size_t>(std::floor(T * c.imu_rate)) + 1;
   log.t_imu.reserve(n_imu);
   const double gyro_sigma = c.gyro_noise * std::sqrt(c.imu_rate);
   Vec3d bias = c.gyro_bias;
-  Eigen::Quaterniond q_prev = motion_attitude(c.motion, -dt, c.duration);
+  Eigen::Quaterniond q_prev = c.rest_before > 0.0 ? attitude(0.0) : motion_attitude(c.motion, -dt, c.duration);
   for (std::size_t k = 0; k < n_imu; ++k) {
     const double t = static_cast<double>(k) * dt;
-    const Eigen::Quaterniond q = motion_attitude(c.motion, t, c.duration);
+    const Eigen::Quaterniond q = attitude(t);
     if (k > 0) bias += noise3(c.gyro_bias_walk * std::sqrt(dt));
     const Vec3d rate = quat_log(q_prev.conjugate() * q) / dt;  // mean over (t − dt, t]
     log.t_imu.push_back(t);
     log.q_es_imu.push_back(q);
     log.gyro_bias.push_back(bias);
     log.gyr.push_back(rate + bias + noise3(gyro_sigma));
-    const Vec3d f_e = motion_linear_acceleration(c.motion, t, c.duration) + kGravity * Vec3d::UnitZ();
+    const Vec3d a_e = t < c.rest_before ? Vec3d::Zero()
+                                        : motion_linear_acceleration(c.motion, t - c.rest_before, c.duration);
+    const Vec3d f_e = a_e + kGravity * Vec3d::UnitZ();
     log.acc.push_back(q.conjugate() * f_e + noise3(c.acc_noise));
     q_prev = q;
   }
   const auto n_mag = static_cast<std::size_t>(std::floor(T * c.mag_rate)) + 1;
   for (std::size_t j = 0; j < n_mag; ++j) {
     const double t = static_cast<double>(j) / c.mag_rate;
-    const Eigen::Quaterniond q = motion_attitude(c.motion, t - c.mag_delay, c.duration);
+    const Eigen::Quaterniond q = attitude(t - c.mag_delay);
     const Vec3d Bc = q.conjugate() * log.m_e;
     log.t_mag.push_back(t);
     log.q_es_mag.push_back(q);
     log.Bc.push_back(Bc);
-    log.mag.push_back(c.W * Bc + c.V + noise3(c.sigma_m));
+    const Vec3d& V = c.attach_time >= 0.0 && t < c.attach_time ? c.V_before_attach : c.V;
+    log.mag.push_back(c.W * Bc + V + noise3(c.sigma_m));
   }
   return log;
 }

@@ -183,6 +183,61 @@ TEST(CalibrateLog, FieldStrengthGaugeHasNoScaleBias) {
   }
 }
 
+// Simulated: 30 s of rest with a magnet attached at 20 s (no hard iron
+// before), then a minute of figure-8 motion; and a minute of vibration with
+// hardly any rotation. Every method, no flags.
+SensorLog rest_then_motion_with_a_magnet(SimLog* truth) {
+  SimConfig c;
+  c.duration = 60.0;
+  c.rest_before = 30.0;
+  c.attach_time = 20.0;
+  *truth = simulate(c);
+  return to_sensor_log(*truth);
+}
+
+TEST(CalibrateLog, SimulatedMagnetAttachedDuringARestBeforeTheMotion) {
+  SimLog s;
+  const SensorLog log = rest_then_motion_with_a_magnet(&s);
+  for (Method m : {Method::kEkf, Method::kGyroEkf}) {
+    CalibrationOptions o;
+    o.method = m;
+    o.estimate_time_offset = true;  // as the command does
+    const CalibrationResult r = calibrate_log(log, o);
+    ASSERT_TRUE(r.usable) << method_name(m) << ": " << r.message;
+    EXPECT_LT((r.V - s.V).norm(), 0.5) << method_name(m);
+    EXPECT_GE(r.t_judged_from, 30.0);  // judged on the motion, not on the rest before the magnet
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (!r.has_cal[i]) continue;
+      ASSERT_TRUE(r.cal[i].allFinite());
+      if (log.t[i] < 29.0) {
+        ASSERT_EQ(r.cal[i], log.mag[i]) << method_name(m) << " t = " << log.t[i];  // the prior's
+      }
+    }
+  }
+}
+
+TEST(CalibrateLog, SimulatedVibrationWithLittleRotationReturnsThePrior) {
+  SimConfig c;
+  c.motion = Motion::kVibration;
+  c.duration = 60.0;
+  const SensorLog log = to_sensor_log(simulate(c));
+  for (Method m : {Method::kEkf, Method::kGyroEkf, Method::kEllipsoid}) {
+    CalibrationOptions o;
+    o.method = m;
+    const CalibrationResult r = calibrate_log(log, o);
+    EXPECT_FALSE(r.usable) << method_name(m);
+    EXPECT_EQ(r.V, Vec3d::Zero());
+    EXPECT_TRUE(r.rejected_W.has_value());
+    ASSERT_TRUE(r.world_rms_angle_after && r.world_rms_angle_raw);
+    EXPECT_LE(*r.world_rms_angle_after, *r.world_rms_angle_raw + 0.3 * kDeg);
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (r.has_cal[i]) {
+        ASSERT_EQ(r.cal[i], log.mag[i]) << method_name(m);
+      }
+    }
+  }
+}
+
 TEST(CalibrateLog, EstimatesTheMagnetometerTimeOffset) {
   SimConfig c;
   c.duration = 40.0;

@@ -109,6 +109,7 @@ void write_result_json(std::ostream& out, const CalibrationResult& r, const std:
   } else {
     out << "  \"solver\": null,\n";
   }
+  out << "  \"judged_from_s\": " << (std::isfinite(r.t_judged_from) ? num(r.t_judged_from) : "null") << ",\n";
   out << "  \"rms_before\": " << num(r.rms_before) << ",\n";
   out << "  \"rms_after\": " << num(r.rms_after) << ",\n";
   out << "  \"world_rms_angle_deg_raw\": "

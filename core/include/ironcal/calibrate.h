@@ -3,6 +3,7 @@
 // magnetometer sample, or both, and optionally a reference attitude.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <functional>
 #include <optional>
@@ -122,6 +123,12 @@ struct CalibrationResult {
   StatusCounts mag_counts, imu_counts;
   // Online methods: what the change detector did (calibrator.h), in order.
   std::vector<ChangeEvent> change_events;
+  // s: the calibrated figures, the quality report and the output invariant
+  // cover the readings from here (online methods: since the final estimate
+  // first stood on the data, MagEkf::determined, after the last re-opening;
+  // a rest before it, or other surroundings, are not its to explain);
+  // −∞: the whole log. The raw figures always cover the whole log.
+  double t_judged_from = -INFINITY;
   double rms_before = 0.0;     // µT, RMS distance of raw |Bp| to field_strength
   double rms_after = 0.0;      // µT, RMS distance of |W⁻¹(Bp − V)| to field_strength
   std::optional<double> world_rms_angle_raw, world_rms_angle_after;  // rad, with a reference

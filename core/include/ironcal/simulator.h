@@ -24,8 +24,9 @@ enum class Motion {
   kWalking,    // phone in hand: small sway at step rate, 90° turns, bobbing
   kShaking,    // fast oscillation about all axes with strong linear acceleration
   kStatic,     // not moving, tilted
+  kVibration,  // tilted as kStatic, vibrating (±0.5 mm at 20-27 Hz, ~1 g peaks), rotating < 0.5°
 };
-const char* motion_name(Motion m);  // "figure8", "phone_call", "walking", "shaking", "static"
+const char* motion_name(Motion m);  // "figure8", "phone_call", "walking", "shaking", "static", "vibration"
 // Parses motion_name(); throws std::invalid_argument listing the valid names.
 Motion motion_from_name(const std::string& name);
 
@@ -37,6 +38,11 @@ struct SimConfig {
   Motion motion = Motion::kFigure8;
   double duration = 60.0;        // s of motion
   double rest_after = 0.0;       // s at rest afterwards, at the motion's last attitude
+  double rest_before = 0.0;      // s at rest first, at the motion's first attitude
+  // A magnet attached at attach_time (s; negative: none): the hard iron is
+  // V_before_attach until then, V afterwards.
+  double attach_time = -1.0;
+  Vec3d V_before_attach = Vec3d::Zero();
   double imu_rate = 100.0;       // Hz (paper: 100 Hz)
   double mag_rate = 100.0;       // Hz
   double mag_delay = 0.0;        // s; the reading stamped t was taken at t − mag_delay
