@@ -61,6 +61,7 @@ void csv_reader(const std::uint8_t* data, std::size_t size) {
   }
   log.validate();
   CalibrationOptions o;
+  o.unit_check = false;  // the estimators themselves, on whatever the reader let through
   CalibrationResult r;
   try {
     r = calibrate_log(log, o);
@@ -70,7 +71,11 @@ void csv_reader(const std::uint8_t* data, std::size_t size) {
   std::uint64_t mag_rows = 0;
   for (std::size_t i = 0; i < log.size(); ++i) mag_rows += log.has_mag[i];
   require(r.mag_counts.total() == mag_rows, "every magnetometer row is counted");
-  require(!r.usable || (r.W.allFinite() && r.V.allFinite()), "a usable result is finite");
+  // The output invariant: usable or not, nothing non-finite is reported.
+  require(r.W.allFinite() && r.V.allFinite() && std::isfinite(r.field_strength), "the result is finite");
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    require(!r.has_cal[i] || r.cal[i].allFinite(), "every per-row output is finite");
+  }
 }
 
 void update_api(const std::uint8_t* data, std::size_t size) {
