@@ -260,16 +260,20 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     }
     r.rms_before = distance_stats(Bp, F_raw).rms;
   }
-  {
-    std::vector<Vec3d> raw_ref;
+  // RMS angle of the world-frame field (reference attitude) of readings
+  // v[k] taken at rows[k]; unset without a reference.
+  auto world_rms = [&](const std::vector<Vec3d>& v) -> std::optional<double> {
+    std::vector<Vec3d> with_ref;
     std::vector<Eigen::Quaterniond> q_ref;
     for (std::size_t k = 0; k < rows.size(); ++k) {
       if (!log.has_ref[rows[k]]) continue;
-      raw_ref.push_back(Bp[k]);
+      with_ref.push_back(v[k]);
       q_ref.push_back(log.ref_q_es[rows[k]]);
     }
-    if (!q_ref.empty()) r.world_rms_angle_raw = world_field_stats(raw_ref, q_ref).rms_angle;
-  }
+    if (q_ref.empty()) return std::nullopt;
+    return world_field_stats(with_ref, q_ref).rms_angle;
+  };
+  r.world_rms_angle_raw = world_rms(Bp);
   // The final calibration is judged on the readings it describes
   // (t_judged_from: online methods, since it first stood on the data after
   // the last re-opening), when there are enough of them.
@@ -367,14 +371,7 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     if (r.sigma_gyro_bias) *r.sigma_gyro_bias *= k;
   }
 
-  std::vector<Vec3d> cal_ref;
-  std::vector<Eigen::Quaterniond> q_ref;
-  for (std::size_t k = 0; k < rows.size(); ++k) {
-    if (!log.has_ref[rows[k]]) continue;
-    cal_ref.push_back(Bc[k]);
-    q_ref.push_back(log.ref_q_es[rows[k]]);
-  }
-  if (!q_ref.empty()) r.world_rms_angle_after = world_field_stats(cal_ref, q_ref).rms_angle;
+  r.world_rms_angle_after = world_rms(Bc);
 
   // A rejected estimate, for whatever reason, is not a usable calibration:
   // the prior that stands in its place is no calibration either.
