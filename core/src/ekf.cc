@@ -217,6 +217,13 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
         // symmetric.
         // K and x finite ⇒ the product is (P and PHᵀ are finite already).
         if (K.allFinite() && x_new.allFinite()) {
+          if (config_.field_strength) {  // only that gauge needs it
+            // As a ratio to |Bc|: the internal scale drifts (held by the prior
+            // alone), the ratio does not.
+            const double m = (W.inverse() * (Bp - x.segment<3>(kIdxV))).norm() / std::max(Bc.norm(), 1e-12);
+            state_.field_n = std::min<long>(state_.field_n + 1, 3000);
+            state_.field_mean += (m - state_.field_mean) / static_cast<double>(state_.field_n);
+          }
           x = x_new;
           // P −= K·PHᵀᵀ on the lower triangle, mirrored: P stays exactly symmetric.
           for (int j = 0; j < kStateDim; ++j) {
@@ -398,7 +405,7 @@ bool MagEkf::solve_init_window() {
   return true;
 }
 
-GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig& config) {
+GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig& config, double field_norm) {
   // x' = g(x): Bc' = s·Bc, w' = w/s, V' = V, with s(x) from the gauge.
   // J = ∂x'/∂x = D + [Bc; −w/s²; 0]·(∂s/∂x), D = diag(s·I3, I6/s, I3).
   const Vec3d Bc = x.segment<3>(kIdxBc);
@@ -406,10 +413,12 @@ GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig
   double s;
   StateVec ds = StateVec::Zero();  // ∂s/∂x
   if (config.field_strength) {
-    const double F = *config.field_strength;
+    // s = F / field_norm, field_norm taken proportional to |Bc| for the
+    // Jacobian (so the scale direction stays the null direction of P).
     const double n = std::max(Bc.norm(), 1e-12);
-    s = F / n;
-    ds.segment<3>(kIdxBc) = -F / (n * n * n) * Bc;
+    const double f = std::isfinite(field_norm) && field_norm > 0.0 ? field_norm : n;
+    s = *config.field_strength / f;
+    ds.segment<3>(kIdxBc) = -s / (n * n) * Bc;
   } else {
     const double d = std::max(det_w(w), 1e-300);
     s = std::cbrt(d);
@@ -432,9 +441,16 @@ GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig
   return g;
 }
 
+double MagEkf::field_norm() const {
+  // Enough recursive updates for the mean (a few seconds): else |Bc| itself.
+  return state_.field_n >= 200 ? state_.field_mean * state_.x.segment<3>(kIdxBc).norm()
+                               : std::numeric_limits<double>::quiet_NaN();
+}
+
 double MagEkf::scale() const {
   if (config_.field_strength) {
-    return *config_.field_strength / std::max(state_.x.segment<3>(kIdxBc).norm(), 1e-12);
+    const double f = field_norm();
+    return *config_.field_strength / (std::isfinite(f) ? f : std::max(state_.x.segment<3>(kIdxBc).norm(), 1e-12));
   }
   return std::cbrt(std::max(det_w(state_.x.segment<6>(kIdxW)), 1e-300));
 }
@@ -455,6 +471,7 @@ bool MagEkf::set_calibration(const Mat3d& W, const Vec3d& V, const Eigen::Matrix
   state_.P.bottomRightCorner<9, 9>() = 0.5 * (cov_wV + cov_wV.transpose());
   state_.in_init_window = false;
   state_.reopen_Bc = false;
+  state_.field_n = 0;  // another W, V: the mean of the readings' field starts again
   return true;
 }
 

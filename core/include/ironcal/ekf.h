@@ -50,6 +50,7 @@
 // V is the same in every gauge.
 #pragma once
 
+#include <limits>
 #include <optional>
 
 #include <Eigen/Core>
@@ -103,6 +104,11 @@ struct EkfState {
   bool reopen_Bc = false;       // next update re-initialises Bc from the measurement
   bool in_init_window = false;  // collecting the start-up window
   double last_nis = 0.0;        // normalised innovation squared of the last update
+  // Mean of |W⁻¹(Bp − V)| / |Bc| over the recent recursive updates (the
+  // last ~3000) and their number: the |Bc| = F gauge's scale (a ratio, so
+  // that the drift of the internal scale does not enter).
+  double field_mean = 0.0;
+  long field_n = 0;
 };
 
 // The estimate expressed in a gauge.
@@ -112,8 +118,13 @@ struct GaugedEstimate {
   double scale; // s: x.Bc = s·Bc_internal, x.w = w_internal / s
 };
 // Rescales x (internal) into the gauge of `config`, mapping P through the
-// Jacobian of the rescaling. Exposed for tests.
-GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig& config);
+// Jacobian of the rescaling. Exposed for tests. field_norm (|Bc| = F gauge):
+// the internal field magnitude to scale to F; NaN: |Bc| itself. MagEkf
+// passes the readings' recent mean |W⁻¹(Bp − V)|: the EKF's additive
+// updates lengthen Bc a little with every tangential correction, and the
+// last epoch's |Bc| ran 0.3 % long over 10 simulated minutes.
+GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig& config,
+                           double field_norm = std::numeric_limits<double>::quiet_NaN());
 
 // µT; a raw reading with a component beyond this (0.1 T, twenty times a
 // magnetometer's usual range) is garbage or in the wrong unit: the EKF
@@ -149,7 +160,7 @@ class MagEkf {
   void reopen_Bc() { state_.reopen_Bc = true; }
 
   // Gauged outputs (see Gauge above).
-  GaugedEstimate estimate() const { return apply_gauge(state_.x, state_.P, config_); }
+  GaugedEstimate estimate() const { return apply_gauge(state_.x, state_.P, config_, field_norm()); }
   // Whether the estimate stands on the data rather than on the prior: its
   // largest σ of V is below init_sigma_V, or below a third of the distance
   // of V from the prior mean V0 (the prior is then off by more than 3σ)
@@ -185,7 +196,8 @@ class MagEkf {
  private:
   void initialize_from(const Vec3d& Bp, bool keep_wV);
   bool solve_init_window();
-  double window_var_ref() const;  // rad², (σm/F)²: the window's decay scale
+  double window_var_ref() const;
+  double field_norm() const;  // the F gauge's internal field magnitude (see apply_gauge)  // rad², (σm/F)²: the window's decay scale
   double rotation_variance(const Mat3d& dR, double dt) const;
   double scale() const;
 
