@@ -6,8 +6,9 @@ distorted with the paper's Table 2 and with a stronger W, V) and each method, ru
 no options but --json and --output, and checks what a user would see:
 
 - every number of the estimate finite and plausible (W, V, field strength, σ, exports);
-- usable runs: world-direction RMS (reference attitude) within 0.2° of the batch run given
-  --field-strength 44.3; unusable runs: the prior returned, with a reason, exit 3;
+- usable runs: world-direction RMS (reference attitude) of the final calibration within 0.2° of the
+  batch run given --field-strength 44.3, both over the same readings (trial 34, which holds two
+  calibrations, is judged per part instead); unusable runs: the prior returned, with a reason, exit 3;
 - distorted logs, smoother and batch: |V − (W·V0 + V_true)| (V0: the undistorted log's own offset,
   from the batch given the field strength);
 - the per-row (causal) output's world-direction RMS over the moving phase.
@@ -136,6 +137,30 @@ def trial34_parts(cli, log, ekf_rows, tmp):
     return 0 if ok else 1
 
 
+def final_directions(log, rows_a, rows_b):
+    """World-direction RMS (°) of the final calibrations (fin_* columns) of two runs, over the rows
+    both calibrated and the log's reference covers: the same readings for both."""
+    ref = {}
+    with open(log) as f:
+        for r in csv.DictReader(f):
+            if r.get("ref_qw") and r.get("mx"):
+                ref[f"{float(r['t']):.6f}"] = [float(r[k]) for k in ("ref_qw", "ref_qx", "ref_qy", "ref_qz")]
+    def fin(path):
+        out = {}
+        with open(path) as f:
+            for r in csv.DictReader(f):
+                k = f"{float(r['t']):.6f}"
+                if k in ref and r["fin_mx"]:
+                    out[k] = [float(r[c]) for c in ("fin_mx", "fin_my", "fin_mz")]
+        return out
+    a, b = fin(rows_a), fin(rows_b)
+    keys = [k for k in a if k in b]
+    if not keys:
+        return None, None
+    q = np.array([ref[k] for k in keys])
+    return tuple(rms_angle_deg(quat_rot(q, np.array([t[k] for k in keys]))) for t in (a, b))
+
+
 def bad_values(js):
     """Non-finite or absurd numbers reported as an estimate."""
     bad = []
@@ -205,15 +230,20 @@ def main():
           f"{'row°':>6} {'raw°':>6} {'|dV|':>7}  notes")
     for name, path in logs.items():
         ref = res[(name, "ref")][1]
-        ref_dir = ref.get("world_rms_angle_deg_after") if ref else None
         for m in methods:
             rc, js, rows, text = res[(name, m)]
             bad = bad_values(js)
             notes = list(bad)
             usable = bool(js and js.get("usable"))
-            d = js.get("world_rms_angle_deg_after") if js else None
+            # Final calibrations compared on the same readings (the JSON figures of an online method
+            # cover only the readings from judged_from_s).
+            d, ref_dir = (None, None)
+            if js and ref and os.path.exists(rows) and "ref_q" in open(path).readline():
+                d, ref_dir = final_directions(path, rows, res[(name, "ref")][2])
             delta = d - ref_dir if (usable and d is not None and ref_dir is not None) else None
-            if usable and delta is not None and delta > 0.2:
+            # Trial 34 holds two calibrations (magnet on, then off): one final calibration over the
+            # whole log says little; it is judged per part below.
+            if usable and delta is not None and delta > 0.2 and name != "34":
                 notes.append("direction > ref + 0.2°")
             if js and not usable and (rc != 3 or not js.get("message")):
                 notes.append(f"not usable but exit {rc} / no reason")
