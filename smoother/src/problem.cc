@@ -39,9 +39,9 @@ double init_globals(const SmootherConfig& c, const Calibrator& frontend, const K
   // else its prior: a start from an estimate tens of µT off (|m_e| twice
   // the field) leaves the robust loss nothing to pull on.
   const MagEkf& ekf = frontend.ekf();
-  const bool determined = ekf.converged();
-  const Vec6d w = soft_iron_params(determined ? ekf.W() : ekf.W0());
-  const Vec3d V = determined ? ekf.V() : c.frontend.ekf.V0;
+  const bool converged = ekf.converged();
+  const Vec6d w = soft_iron_params(converged ? ekf.W() : ekf.W0());
+  const Vec3d V = converged ? ekf.V() : c.frontend.ekf.V0;
   for (int i = 0; i < 6; ++i) g->w[i] = w[i];
   for (int i = 0; i < 3; ++i) g->V[i] = V[i];
   const Vec3d b = frontend.filter().state().gyro_bias;
