@@ -34,6 +34,7 @@ add_library(ironcal_core
   core/src/quality.cc
   core/src/residuals.cc
   core/src/rotation.cc
+  core/src/sensor_log.cc
   core/src/simulator.cc
   core/src/status.cc
 )
@@ -62,18 +63,18 @@ target_include_directories(ironcal_smoother PUBLIC
 target_link_libraries(ironcal_smoother PUBLIC ironcal_core Ceres::ceres)
 target_compile_options(ironcal_smoother PRIVATE ${IRONCAL_WARNINGS})
 
-# ---- tools: log I/O library and the ironcal command ------------------------
-if(IRONCAL_BUILD_TOOLS OR IRONCAL_BUILD_TESTS OR IRONCAL_BUILD_PYTHON)
-  add_library(ironcal_io tools/io/log_csv.cc tools/io/json.cc tools/io/export.cc)
-  add_library(ironcal::io ALIAS ironcal_io)
-  set_target_properties(ironcal_io PROPERTIES EXPORT_NAME io OUTPUT_NAME ironcal_io)
-  target_include_directories(ironcal_io PUBLIC
-    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/tools/io/include>
-    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-  find_package(ZLIB REQUIRED)
-  target_link_libraries(ironcal_io PUBLIC ironcal_core PRIVATE ZLIB::ZLIB)
-  target_compile_options(ironcal_io PRIVATE ${IRONCAL_WARNINGS})
-endif()
+# ---- ironcal::io: log readers, JSON, exports (zlib) ---------------------------
+find_package(ZLIB REQUIRED)
+add_library(ironcal_io io/src/log_csv.cc io/src/json.cc io/src/export.cc)
+add_library(ironcal::io ALIAS ironcal_io)
+set_target_properties(ironcal_io PROPERTIES EXPORT_NAME io OUTPUT_NAME ironcal_io)
+target_include_directories(ironcal_io PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/io/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(ironcal_io PUBLIC ironcal_core PRIVATE ZLIB::ZLIB)
+target_compile_options(ironcal_io PRIVATE ${IRONCAL_WARNINGS})
+
+# ---- tools: the ironcal command ----------------------------------------------
 if(IRONCAL_BUILD_TOOLS)
   add_executable(ironcal tools/ironcal_main.cc tools/reproduce.cc)
   target_link_libraries(ironcal PRIVATE ironcal_io ironcal_smoother)
@@ -93,21 +94,27 @@ if(IRONCAL_BUILD_PYTHON)
   endif()
 endif()
 
-# ---- install and export: find_package(ironcal) -> ironcal::core -------------
+# ---- install and export: find_package(ironcal [COMPONENTS core smoother io]) --
 if(NOT SKBUILD)
 include(CMakePackageConfigHelpers)
-install(TARGETS ironcal_core ironcal_smoother EXPORT ironcalTargets
+# One export set per component, so that a core-only consumer needs Eigen only.
+install(TARGETS ironcal_core EXPORT ironcal_coreTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS ironcal_smoother EXPORT ironcal_smootherTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY core/include/ironcal smoother/include/ironcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(EXPORT ironcal_coreTargets NAMESPACE ironcal:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
+install(EXPORT ironcal_smootherTargets NAMESPACE ironcal:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
+install(TARGETS ironcal_io EXPORT ironcal_ioTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY io/include/ironcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(EXPORT ironcal_ioTargets NAMESPACE ironcal:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
 if(IRONCAL_BUILD_TOOLS)
-  install(TARGETS ironcal_io EXPORT ironcalTargets
-    ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
-    LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
-  install(DIRECTORY tools/io/include/ironcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
   install(TARGETS ironcal RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()
-install(EXPORT ironcalTargets NAMESPACE ironcal:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
 configure_package_config_file(cmake/ironcalConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/ironcalConfig.cmake
   INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)

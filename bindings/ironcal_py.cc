@@ -607,17 +607,15 @@ PYBIND11_MODULE(_ironcal, m) {
   m.def(
       "export_parameters",
       [](const Mat3d& W, const Vec3d& V, double field_strength, const std::string& format) {
-        CalibrationResult r;
-        r.W = W;
-        r.V = V;
-        r.field_strength = field_strength;
         py::dict d;
-        for (const auto& [name, v] : export_parameters(r, export_format_from_name(format))) d[name.c_str()] = v;
+        for (const auto& [name, v] : export_parameters(W, V, field_strength, export_format_from_name(format))) {
+          d[name.c_str()] = v;
+        }
         return d;
       },
       py::arg("W"), py::arg("V"), py::arg("field_strength"), py::arg("format"),
       "The calibration as another tool's parameters (format: fusion, matlab, ardupilot, px4), in its\n"
-      "names and units; conventions in the README and tools/io/include/ironcal/export.h.");
+      "names and units; conventions in the README and io/include/ironcal/export.h.");
   m.def("status_name", [](UpdateStatus s) { return std::string(status_name(s)); });
   py::register_exception_translator([](std::exception_ptr p) {
     try {

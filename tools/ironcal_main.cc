@@ -302,7 +302,7 @@ void write_exports(const std::string& spec, const CalibrationResult& r) {
       out << c << " NOT USABLE: " << r.message << "\n" << c
           << " These are the prior's parameters (W0, V0), not a calibration; do not load them onto a vehicle.\n";
     }
-    write_export(out, r, f);
+    write_export(out, r.W, r.V, r.field_strength, f);
   }
 }
 

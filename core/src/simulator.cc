@@ -196,4 +196,27 @@ SimLog simulate(const SimConfig& c) {
   return log;
 }
 
+SensorLog to_sensor_log(const SimLog& sim) {
+  SensorLog log;
+  log.reserve(sim.t_imu.size() + sim.t_mag.size());
+  std::size_t i = 0, j = 0;
+  while (i < sim.t_imu.size() || j < sim.t_mag.size()) {
+    const double ti = i < sim.t_imu.size() ? sim.t_imu[i] : INFINITY;
+    const double tj = j < sim.t_mag.size() ? sim.t_mag[j] : INFINITY;
+    // Stamps within 1 ns are one row (rates that divide evenly give equal stamps).
+    if (std::abs(ti - tj) < 1e-9) {
+      log.push_back(ti, &sim.gyr[i], &sim.acc[i], &sim.mag[j], &sim.q_es_imu[i]);
+      ++i;
+      ++j;
+    } else if (ti < tj) {
+      log.push_back(ti, &sim.gyr[i], &sim.acc[i], nullptr, &sim.q_es_imu[i]);
+      ++i;
+    } else {
+      log.push_back(tj, nullptr, nullptr, &sim.mag[j], &sim.q_es_mag[j]);
+      ++j;
+    }
+  }
+  return log;
+}
+
 }  // namespace ironcal

@@ -1,7 +1,22 @@
 # A navigation stack's view of ironcal: find_package + link, nothing else.
+# IRONCAL_CORE_ONLY: asks for the core component alone (configured in the
+# test with Ceres and zlib made unfindable: core must not need them).
 cmake_minimum_required(VERSION 3.16)
 project(ironcal_consumer LANGUAGES CXX)
 set(CMAKE_CXX_STANDARD 17)
-find_package(ironcal REQUIRED)
+option(IRONCAL_CORE_ONLY "find_package(ironcal COMPONENTS core)" OFF)
+if(IRONCAL_CORE_ONLY)
+  find_package(ironcal REQUIRED COMPONENTS core)
+  if(TARGET ironcal::smoother OR TARGET ironcal::io)
+    message(FATAL_ERROR "COMPONENTS core loaded more than core")
+  endif()
+else()
+  find_package(ironcal REQUIRED)
+  foreach(t ironcal::core ironcal::smoother ironcal::io)
+    if(NOT TARGET ${t})
+      message(FATAL_ERROR "${t} missing")
+    endif()
+  endforeach()
+endif()
 add_executable(consumer main.cc)
 target_link_libraries(consumer PRIVATE ironcal::core)

@@ -14,30 +14,13 @@
 #include <Eigen/Geometry>
 
 #include "ironcal/calibrator.h"
+#include "ironcal/sensor_log.h"
 #include "ironcal/metrics.h"
 #include "ironcal/quality.h"
 #include "ironcal/simulator.h"
 
 namespace ironcal {
 
-struct SensorLog {
-  std::vector<double> t;                  // s
-  std::vector<Vec3d> gyr, acc, mag;       // rad/s, m/s², µT (unset parts are ignored)
-  std::vector<std::uint8_t> has_imu, has_mag, has_ref;
-  std::vector<Eigen::Quaterniond> ref_q_es;  // reference attitude, where has_ref
-  std::size_t size() const { return t.size(); }
-  void reserve(std::size_t n);
-  void push_back(double t, const Vec3d* gyr, const Vec3d* acc, const Vec3d* mag,
-                 const Eigen::Quaterniond* ref = nullptr);
-  // Throws std::invalid_argument if the column lengths disagree.
-  void validate() const;
-  // The rows with t0 <= t <= t1 (possibly none).
-  SensorLog slice(double t0, double t1) const;
-};
-
-// Rows of a simulated log, IMU and magnetometer samples merged by time (equal
-// stamps share a row); the truth attitude becomes the reference.
-SensorLog to_sensor_log(const SimLog& sim);
 
 // kSmoother (sliding window) and kBatch live in ironcal::smoother.
 enum class Method { kEkf, kGyroEkf, kEllipsoid, kSmoother, kBatch };

@@ -15,6 +15,7 @@
 #include <Eigen/Geometry>
 
 #include "ironcal/conventions.h"
+#include "ironcal/sensor_log.h"
 
 namespace ironcal {
 
@@ -74,6 +75,10 @@ struct SimLog {
 };
 
 SimLog simulate(const SimConfig& config);
+
+// Rows of a simulated log, IMU and magnetometer samples merged by time (equal
+// stamps share a row); the truth attitude becomes the reference.
+SensorLog to_sensor_log(const SimLog& sim);
 
 // True attitude R_es and linear acceleration (ENU, m/s²) of a motion at t;
 // after t_stop the device rests at its attitude of t_stop.

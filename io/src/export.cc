@@ -15,7 +15,7 @@ struct Inverse {
   Mat3d S;  // W⁻¹
   Vec3d h;  // V, µT
 };
-Inverse inverse_form(const CalibrationResult& r) { return {r.W.inverse(), r.V}; }
+Inverse inverse_form(const Mat3d& W, const Vec3d& V) { return {W.inverse(), V}; }
 
 const char* const kXyz[3] = {"X", "Y", "Z"};
 
@@ -42,8 +42,9 @@ ExportFormat export_format_from_name(const std::string& name) {
   throw std::invalid_argument("unknown export format '" + name + "' (expected fusion, matlab, ardupilot or px4)");
 }
 
-std::vector<std::pair<std::string, double>> export_parameters(const CalibrationResult& r, ExportFormat f) {
-  const Inverse x = inverse_form(r);
+std::vector<std::pair<std::string, double>> export_parameters(const Mat3d& W, const Vec3d& V, double field_strength,
+                                                              ExportFormat f) {
+  const Inverse x = inverse_form(W, V);
   std::vector<std::pair<std::string, double>> p;
   switch (f) {
     case ExportFormat::kFusion:
@@ -56,7 +57,7 @@ std::vector<std::pair<std::string, double>> export_parameters(const CalibrationR
       for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j) p.emplace_back("A" + std::to_string(i + 1) + std::to_string(j + 1), A(i, j));
       for (int i = 0; i < 3; ++i) p.emplace_back("b" + std::to_string(i + 1), x.h[i]);
-      p.emplace_back("expmfs", r.field_strength);
+      p.emplace_back("expmfs", field_strength);
       break;
     }
     case ExportFormat::kArduPilot:
@@ -77,16 +78,16 @@ std::vector<std::pair<std::string, double>> export_parameters(const CalibrationR
   return p;
 }
 
-void write_export(std::ostream& out, const CalibrationResult& r, ExportFormat f) {
-  const Inverse x = inverse_form(r);
+void write_export(std::ostream& out, const Mat3d& W, const Vec3d& V, double field_strength, ExportFormat f) {
+  const Inverse x = inverse_form(W, V);
   out << std::setprecision(10);
-  const auto params = export_parameters(r, f);
+  const auto params = export_parameters(W, V, field_strength, f);
   switch (f) {
     case ExportFormat::kFusion:
       out << "// ironcal calibration for x-io Fusion (FusionCalibrationMagnetic):\n"
              "//   calibrated = softIronMatrix * (uncalibrated - hardIronOffset)\n"
              "// uT, frame of the logged magnetometer; calibrated field strength "
-          << r.field_strength << " uT\n";
+          << field_strength << " uT\n";
       out << "const FusionMatrix softIronMatrix = {";
       for (int k = 0; k < 9; ++k) out << (k ? ", " : "") << x.S(k / 3, k % 3);
       out << "};\nconst FusionVector hardIronOffset = {" << x.h[0] << ", " << x.h[1] << ", " << x.h[2] << "};\n";
@@ -99,7 +100,7 @@ void write_export(std::ostream& out, const CalibrationResult& r, ExportFormat f)
         for (int j = 0; j < 3; ++j) out << (j ? " " : "") << x.S(j, i);
         out << (i < 2 ? "; " : "");
       }
-      out << "];\nb = [" << x.h[0] << " " << x.h[1] << " " << x.h[2] << "];\nexpmfs = " << r.field_strength << ";\n";
+      out << "];\nb = [" << x.h[0] << " " << x.h[1] << " " << x.h[2] << "];\nexpmfs = " << field_strength << ";\n";
       break;
     case ExportFormat::kArduPilot:
       out << "# ironcal calibration as ArduPilot compass parameters (Mission Planner .parm)\n"

@@ -18,7 +18,7 @@
 #include <string>
 #include <vector>
 
-#include "ironcal/calibrate.h"
+#include "ironcal/sensor_log.h"
 
 namespace ironcal {
 

@@ -24,7 +24,7 @@
 #include <string>
 #include <vector>
 
-#include "ironcal/calibrate.h"
+#include "ironcal/conventions.h"
 
 namespace ironcal {
 
@@ -37,10 +37,12 @@ std::vector<ExportFormat> all_export_formats();
 // (fusion), a MATLAB script (matlab), a Mission Planner .parm file
 // (ardupilot) or a QGroundControl parameter file (px4). Every file starts
 // with comments stating the convention and the field strength.
-void write_export(std::ostream& out, const CalibrationResult& r, ExportFormat f);
+// W, V as estimated (µT), field_strength the calibrated |Bc| (µT).
+void write_export(std::ostream& out, const Mat3d& W, const Vec3d& V, double field_strength, ExportFormat f);
 
 // Named parameter values of the format, in its units (for the JSON report):
 // e.g. {"COMPASS_OFS_X", -123.4}, or {"A11", ...} for MATLAB.
-std::vector<std::pair<std::string, double>> export_parameters(const CalibrationResult& r, ExportFormat f);
+std::vector<std::pair<std::string, double>> export_parameters(const Mat3d& W, const Vec3d& V, double field_strength,
+                                                              ExportFormat f);
 
 }  // namespace ironcal

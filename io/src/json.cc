@@ -144,7 +144,7 @@ void write_result_json(std::ostream& out, const CalibrationResult& r, const std:
     out << (first_format ? "\n" : ",\n") << "    " << str(export_format_name(f)) << ": {";
     first_format = false;
     bool first = true;
-    for (const auto& [name, v] : export_parameters(r, f)) {
+    for (const auto& [name, v] : export_parameters(r.W, r.V, r.field_strength, f)) {
       out << (first ? "" : ", ") << str(name) << ": " << num(v);
       first = false;
     }
