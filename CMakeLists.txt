@@ -30,6 +30,7 @@ add_library(ironcal_core
   core/src/ekf.cc
   core/src/ellipsoid_fit.cc
   core/src/mahony.cc
+  core/src/online_run.cc
   core/src/metrics.cc
   core/src/quality.cc
   core/src/residuals.cc

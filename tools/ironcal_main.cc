@@ -24,6 +24,7 @@
 #include "ironcal/export.h"
 #include "ironcal/json.h"
 #include "ironcal/log_csv.h"
+#include "ironcal/online_run.h"
 #include "ironcal/simulator.h"
 #include "ironcal/smoother/smoother.h"
 #include "reproduce.h"
@@ -321,9 +322,7 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
     in = &file;
   }
   CsvLogReader reader(*in, path, layout);
-  CalibratorConfig cfg = opt.config;
-  if (opt.method == Method::kGyroEkf) cfg.filter.use_accelerometer = false;
-  Calibrator cal(cfg);
+  OnlineRun run(opt);
   std::ofstream out;
   if (a.has("output")) {
     out.open(a.get("output"));
@@ -333,10 +332,7 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
   const double t0 = a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY;
   const double t1 = a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY;
   LogRow row;
-  std::uint64_t rows = 0, rows_out = 0, n_cal = 0, n_raw = 0;
-  double sum_cal = 0.0, sum_raw = 0.0, sum_norm = 0.0;
-  std::vector<ChangeEvent> events;
-  const std::optional<double> F = cfg.ekf.field_strength;
+  std::uint64_t rows = 0, rows_out = 0;
   // The unit check of the whole-log path, on the first rows (up to 20 000:
   // about a minute at 300 Hz), which are held back until it has passed.
   std::vector<LogRow> head;
@@ -365,74 +361,21 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
   while (next_row(&row)) {
     ++rows;
     if (!(row.t >= t0 && row.t <= t1)) continue;
-    UpdateStatus si = UpdateStatus::kAbsent, sm = UpdateStatus::kAbsent;
-    if (row.has_imu) si = cal.update_imu(row.t, row.gyr, row.acc);
-    Vec3d c = Vec3d::Constant(NAN);
-    if (row.has_mag) {
-      sm = cal.update_mag(row.t, row.mag);
-      if (cal.last_change() && (events.empty() || events.back().t != cal.last_change()->t)) {
-        events.push_back(*cal.last_change());
-      }
-      if (cal.ekf().initialized() && row.mag.allFinite()) c = cal.ekf().calibrate(row.mag);
-      if (sm == UpdateStatus::kUsed && cal.ekf().determined()) {
-        const double f = F ? *F : cal.ekf().Bc().norm();
-        sum_cal += (c.norm() - f) * (c.norm() - f);
-        sum_raw += (row.mag.norm() - f) * (row.mag.norm() - f);
-        sum_norm += c.norm();
-        ++n_cal;
-        ++n_raw;
-      }
-    }
+    const OnlineRun::Row o = run.add(row.t, row.has_imu ? &row.gyr : nullptr, row.has_imu ? &row.acc : nullptr,
+                                     row.has_mag ? &row.mag : nullptr);
     if (out.is_open()) {
       out << row.t;
       for (int k = 0; k < 3; ++k) {
         out << ',';
-        if (std::isfinite(c[k])) out << c[k];
+        if (o.has_cal && std::isfinite(o.cal[k])) out << o.cal[k];
       }
-      out << ',' << (row.has_mag ? status_name(sm) : "no_mag") << ',' << (row.has_imu ? status_name(si) : "no_imu")
+      out << ',' << (row.has_mag ? status_name(o.mag) : "no_mag") << ',' << (row.has_imu ? status_name(o.imu) : "no_imu")
           << '\n';
     }
     ++rows_out;
   }
   if (rows == 0) throw std::invalid_argument(path + ": no data rows");
-  CalibrationResult r;
-  r.method = opt.method;
-  r.mag_counts = cal.mag_stats();
-  r.imu_counts = cal.filter().stats();
-  r.change_events = events;
-  r.mag_time_offset = cfg.mag_time_offset;
-  r.gauge = F ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
-  // The output invariant of the whole-log path (estimate_problem), on the
-  // causal figures; the do-no-harm comparison needs the whole log.
-  const MagEkf& ekf = cal.ekf();
-  const double F_est = F ? *F : (n_cal ? sum_norm / static_cast<double>(n_cal) : NAN);
-  const double rms = n_cal ? std::sqrt(sum_cal / static_cast<double>(n_cal)) : NAN;
-  const std::string problem =
-      !ekf.initialized() ? "no magnetometer sample entered the EKF"
-                         : estimate_problem(ekf.W(), ekf.V(), F_est, rms, ekf.determined(), cfg);
-  r.usable = problem.empty();
-  r.rms_before = n_raw ? std::sqrt(sum_raw / static_cast<double>(n_raw)) : 0.0;
-  if (r.usable) {
-    r.W = ekf.W();
-    r.V = ekf.V();
-    r.sigma_W = ekf.sigma_W();
-    r.sigma_V = ekf.sigma_V();
-    r.covariance = ekf.P();
-    r.cov_wV = r.covariance->bottomRightCorner<9, 9>();
-    r.field_strength = F_est;
-    r.rms_after = rms;
-    r.message = "streamed: rms_before/rms_after are causal (each reading with the estimate at its row); "
-                "no quality report or time-offset search (they need the whole log)";
-    r.quality.verdict = "not assessed (streamed)";
-  } else {
-    if (ekf.initialized()) {
-      r.rejected_W = ekf.W();
-      r.rejected_V = ekf.V();
-    }
-    r.W = ekf.W0();
-    r.V = cfg.ekf.V0;
-    mark_not_usable(&r, "the estimate is not usable: " + problem + "; the prior W0, V0 is returned");
-  }
+  const CalibrationResult r = run.streamed_result();
   std::cerr << "ironcal: streamed " << rows << " rows (" << rows_out << " in the time range"
             << (out.is_open() ? ", each written to the output)" : ")")
             << (reader.report().truncated_last_line ? "; truncated last line dropped" : "") << "\n";

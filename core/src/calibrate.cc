@@ -11,6 +11,7 @@
 
 #include "ironcal/ellipsoid_fit.h"
 #include "ironcal/metrics.h"
+#include "ironcal/online_run.h"
 
 namespace ironcal {
 namespace {
@@ -43,12 +44,10 @@ bool plausible_W(const Mat3d& W, std::string* why) {
 // for the time-offset search: mean NIS of the recursive updates, each
 // capped at 25.
 // progress(fraction of this pass) is called every 1 % of the rows.
-std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& cfg, bool record,
+std::optional<MagEkf> online_pass(const SensorLog& log, const CalibrationOptions& options, bool record,
                                   CalibrationResult* r, double* score,
                                   const std::function<void(double)>& progress) {
-  Calibrator cal(cfg);
-  r->change_events.clear();
-  r->t_judged_from = INFINITY;  // until the estimate first stands on the data
+  OnlineRun run(options);
   if (record) {
     CalibrationResult::History h;
     const Vec6d nan6 = Vec6d::Constant(std::numeric_limits<double>::quiet_NaN());
@@ -59,42 +58,32 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibratorConfig& 
     h.sigma_V.assign(log.size(), nan3);
     r->history = std::move(h);
   }
-  double nis_sum = 0.0;
-  std::size_t nis_n = 0;
   const std::size_t step = std::max<std::size_t>(1, log.size() / 100);
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (progress && i % step == 0) progress(static_cast<double>(i) / static_cast<double>(log.size()));
-    if (log.has_imu[i]) r->imu_status[i] = cal.update_imu(log.t[i], log.gyr[i], log.acc[i]);
-    if (!log.has_mag[i]) continue;
-    const UpdateStatus s = cal.update_mag(log.t[i], log.mag[i]);
-    r->mag_status[i] = s;
-    if (cal.last_change() && (r->change_events.empty() || r->change_events.back().t != cal.last_change()->t ||
-                              r->change_events.back().kind != cal.last_change()->kind)) {
-      r->change_events.push_back(*cal.last_change());
-      if (cal.last_change()->kind == ChangeEvent::Kind::kReopened) r->t_judged_from = INFINITY;  // a new estimate
-    }
-    if (!std::isfinite(r->t_judged_from) && cal.ekf().determined()) r->t_judged_from = log.t[i];
-    if (s == UpdateStatus::kUsed && !cal.ekf().state().in_init_window) {
-      nis_sum += std::min(25.0, cal.ekf().state().last_nis);
-      ++nis_n;
-    }
-    if (cal.ekf().initialized() && log.mag[i].allFinite()) {
-      r->cal[i] = cal.ekf().calibrate(log.mag[i]);
-      r->has_cal[i] = 1;
-      if (record) {
-        const GaugedEstimate g = cal.ekf().estimate();
-        r->history->w[i] = g.x.segment<6>(kIdxW);
-        r->history->V[i] = g.x.segment<3>(kIdxV);
-        r->history->sigma_w[i] = g.P.diagonal().segment<6>(kIdxW).cwiseMax(0.0).cwiseSqrt();
-        r->history->sigma_V[i] = g.P.diagonal().segment<3>(kIdxV).cwiseMax(0.0).cwiseSqrt();
-      }
+    const bool imu = log.has_imu[i] != 0;
+    const OnlineRun::Row row = run.add(log.t[i], imu ? &log.gyr[i] : nullptr, imu ? &log.acc[i] : nullptr,
+                                       log.has_mag[i] ? &log.mag[i] : nullptr);
+    r->imu_status[i] = row.imu;
+    r->mag_status[i] = row.mag;
+    if (!row.has_cal) continue;
+    r->cal[i] = row.cal;
+    r->has_cal[i] = 1;
+    if (record) {
+      const GaugedEstimate g = run.calibrator().ekf().estimate();
+      r->history->w[i] = g.x.segment<6>(kIdxW);
+      r->history->V[i] = g.x.segment<3>(kIdxV);
+      r->history->sigma_w[i] = g.P.diagonal().segment<6>(kIdxW).cwiseMax(0.0).cwiseSqrt();
+      r->history->sigma_V[i] = g.P.diagonal().segment<3>(kIdxV).cwiseMax(0.0).cwiseSqrt();
     }
   }
-  r->mag_counts = cal.mag_stats();
-  r->imu_counts = cal.filter().stats();
-  *score = nis_n ? nis_sum / static_cast<double>(nis_n) : INFINITY;
-  if (!cal.ekf().initialized()) return std::nullopt;
-  return cal.ekf();
+  r->change_events = run.change_events();
+  r->t_judged_from = run.t_judged_from();
+  r->mag_counts = run.calibrator().mag_stats();
+  r->imu_counts = run.calibrator().filter().stats();
+  *score = run.score();
+  if (!run.calibrator().ekf().initialized()) return std::nullopt;
+  return run.calibrator().ekf();
 }
 
 // The |Bc| = F gauge of a whole-log EKF result, held over the readings the
@@ -470,8 +459,8 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       }
     }
   } else {
-    CalibratorConfig cfg = options.config;
-    if (options.method == Method::kGyroEkf) cfg.filter.use_accelerometer = false;
+    CalibrationOptions pass = options;
+    CalibratorConfig& cfg = pass.config;
     std::optional<MagEkf> ekf;
     if (options.estimate_time_offset && !options.time_offset_candidates.empty()) {
       double best = INFINITY;
@@ -483,7 +472,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
         const double done = static_cast<double>(r.time_offset_scores.size());
         std::function<void(double)> pass_progress;
         if (options.progress) pass_progress = [&](double f) { options.progress((done + f) / passes); };
-        std::optional<MagEkf> e = online_pass(log, cfg, options.record_history, &trial, &score, pass_progress);
+        std::optional<MagEkf> e = online_pass(log, pass, options.record_history, &trial, &score, pass_progress);
         r.time_offset_scores.emplace_back(offset, score);
         if (!e && !ekf) {
           // No candidate has started the EKF yet: keep this pass's per-row
@@ -508,7 +497,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       cfg.mag_time_offset = r.mag_time_offset;
     } else {
       double score;
-      ekf = online_pass(log, cfg, options.record_history, &r, &score, options.progress);
+      ekf = online_pass(log, pass, options.record_history, &r, &score, options.progress);
       r.mag_time_offset = cfg.mag_time_offset;
     }
     if (!ekf) {
