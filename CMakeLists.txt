@@ -53,6 +53,7 @@ add_library(ironcal_smoother
   smoother/src/batch.cc
   smoother/src/factors.cc
   smoother/src/keyframes.cc
+  smoother/src/pipeline.cc
   smoother/src/problem.cc
   smoother/src/window.cc
 )
@@ -66,7 +67,7 @@ target_compile_options(ironcal_smoother PRIVATE ${IRONCAL_WARNINGS})
 
 # ---- ironcal::io: log readers, JSON, exports (zlib) ---------------------------
 find_package(ZLIB REQUIRED)
-add_library(ironcal_io io/src/log_csv.cc io/src/json.cc io/src/export.cc)
+add_library(ironcal_io io/src/log_csv.cc io/src/json.cc io/src/export.cc io/src/result_fields.cc io/src/rows_csv.cc)
 add_library(ironcal::io ALIAS ironcal_io)
 set_target_properties(ironcal_io PROPERTIES EXPORT_NAME io OUTPUT_NAME ironcal_io)
 target_include_directories(ironcal_io PUBLIC

@@ -17,6 +17,7 @@
 #include "ironcal/log_csv.h"
 #include "ironcal/metrics.h"
 #include "ironcal/rotation.h"
+#include "ironcal/pipeline.h"
 #include "ironcal/smoother/smoother.h"
 
 namespace py = pybind11;
@@ -394,7 +395,6 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_readwrite("frontend_chi2_gate", &smoother::SmootherConfig::frontend_chi2_gate)
       .def_readwrite("keyframe_rate", &smoother::SmootherConfig::keyframe_rate)
       .def_readwrite("attach_readings", &smoother::SmootherConfig::attach_readings)
-      .def_readwrite("sigma_m", &smoother::SmootherConfig::sigma_m)
       .def_readwrite("gyro_noise", &smoother::SmootherConfig::gyro_noise)
       .def_readwrite("rotation_floor", &smoother::SmootherConfig::rotation_floor)
       .def_readwrite("sigma_gravity", &smoother::SmootherConfig::sigma_gravity)
@@ -463,33 +463,32 @@ PYBIND11_MODULE(_ironcal, m) {
 
   m.def("_calibrate",
         [](const py::object& t, const py::object& gyr, const py::object& acc, const py::object& mag,
-           const std::string& method, const CalibratorConfig& config, bool estimate_time_offset,
+           const std::string& method, const CalibratorConfig& config, std::optional<double> mag_time_offset,
            const smoother::SmootherConfig& smoother_config, const py::object& ref_q, bool hold_reference,
-           bool history, bool inflate_sigma, bool unit_check) {
-          const SensorLog log = make_log(t, gyr, acc, mag, ref_q);
-          CalibrationOptions o;
-          o.unit_check = unit_check;
+           bool history, bool inflate_sigma, bool unit_check, double t_start, double t_end) {
+          const SensorLog whole = make_log(t, gyr, acc, mag, ref_q);
+          RunOptions o;  // the command's defaults, changed only where asked
           o.method = method_from_name(method);
           o.config = config;
-          o.estimate_time_offset = estimate_time_offset;
+          if (mag_time_offset) {
+            o.estimate_time_offset = false;
+            o.config.mag_time_offset = *mag_time_offset;
+          }
+          o.smoother = smoother_config;
+          o.hold_reference_attitude = hold_reference;
           o.record_history = history;
           o.inflate_sigma = inflate_sigma;
-          CalibrationResult r;
-          std::optional<smoother::SmootherEstimate> est;
+          o.unit_check = unit_check;
+          o.t_start = t_start;
+          o.t_end = t_end;
+          Run run;
           {
             py::gil_scoped_release release;
-            if (o.method == Method::kBatch || o.method == Method::kSmoother) {
-              smoother::SmootherConfig sc = smoother_config;
-              sc.estimate_time_offset = estimate_time_offset;
-              smoother::SmootherRun run = o.method == Method::kBatch
-                                              ? smoother::calibrate_log_batch(log, o, sc, hold_reference)
-                                              : smoother::calibrate_log_window(log, o, sc);
-              r = std::move(run.result);
-              est = std::move(run.estimate);
-            } else {
-              r = calibrate_log(log, o);
-            }
+            run = calibrate(whole, o);
           }
+          const SensorLog log = time_range(whole, t_start, t_end);
+          const CalibrationResult& r = run.result;
+          const std::optional<smoother::SmootherEstimate>& est = run.estimate;
           py::dict d = result_dict(r, log);
           if (est) {
             // Keyframe attitudes (batch: the whole log; window: its last window).

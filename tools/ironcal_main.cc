@@ -25,6 +25,8 @@
 #include "ironcal/json.h"
 #include "ironcal/log_csv.h"
 #include "ironcal/online_run.h"
+#include "ironcal/pipeline.h"
+#include "ironcal/rows_csv.h"
 #include "ironcal/simulator.h"
 #include "ironcal/smoother/smoother.h"
 #include "reproduce.h"
@@ -109,12 +111,6 @@ std::vector<double> to_list(const std::string& key, const std::string& v, std::s
   if (out.size() != n) {
     throw UsageError("--" + key + " needs " + std::to_string(n) + " comma-separated numbers");
   }
-  return out;
-}
-
-SensorLog slice(const SensorLog& log, double t0, double t1) {
-  SensorLog out = log.slice(t0, t1);
-  if (out.size() == 0) throw std::invalid_argument("no rows between --t-start and --t-end");
   return out;
 }
 
@@ -226,23 +222,7 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
 void write_output_csv(const std::string& path, const SensorLog& log, const CalibrationResult& r) {
   std::ofstream out(path);
   if (!out) throw std::invalid_argument(path + ": cannot write");
-  out << "t,cal_mx,cal_my,cal_mz,fin_mx,fin_my,fin_mz,status,imu_status\n" << std::setprecision(10);
-  const Mat3d Winv = r.W.inverse();
-  for (std::size_t i = 0; i < log.size(); ++i) {
-    out << log.t[i];
-    for (int k = 0; k < 3; ++k) {
-      out << ',';
-      if (r.has_cal[i]) out << r.cal[i][k];
-    }
-    const bool fin = log.has_mag[i] && log.mag[i].allFinite();
-    const Vec3d b = fin ? Vec3d(Winv * (log.mag[i] - r.V)) : Vec3d::Zero();
-    for (int k = 0; k < 3; ++k) {
-      out << ',';
-      if (fin) out << b[k];
-    }
-    out << ',' << (log.has_mag[i] ? status_name(r.mag_status[i]) : "no_mag") << ','
-        << (log.has_imu[i] ? status_name(r.imu_status[i]) : "no_imu") << '\n';
-  }
+  write_rows_csv(out, log, r);
 }
 
 // The files `python3 -m ironcal.plot DIR` draws from: the result, and per
@@ -265,12 +245,12 @@ void write_plot_data(const std::string& dir, const std::string& log_name, const 
     for (const char* v : kV) out << ',' << v << ",sigma_" << v;
   }
   out << '\n' << std::setprecision(9);
-  const Mat3d Winv = r.W.inverse();
+  const InverseModel final_model(r.W, r.V);
   double gyro_norm = NAN;
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (log.has_imu[i]) gyro_norm = log.gyr[i].norm();
     if (!log.has_mag[i] || !log.mag[i].allFinite()) continue;
-    const Vec3d fin = Winv * (log.mag[i] - r.V);
+    const Vec3d fin = final_model(log.mag[i]);
     out << log.t[i] << ',' << log.mag[i][0] << ',' << log.mag[i][1] << ',' << log.mag[i][2];
     for (int k = 0; k < 3; ++k) out << ',' << (r.has_cal[i] ? r.cal[i][k] : NAN);
     out << ',' << fin[0] << ',' << fin[1] << ',' << fin[2] << ',' << gyro_norm << ',' << status_name(r.mag_status[i]);
@@ -395,14 +375,12 @@ int cmd_calibrate(int argc, char** argv) {
                              "time-unit", "gyro-unit", "acc-unit", "mag-unit", "unit-check", "export", "plot",
                              "change-detection", "chi2-gate", "stream", "sigma-inflation", "export-unusable"});
   if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
-  CalibrationOptions opt;
+  RunOptions opt;
   opt.method = method_from_name(a.get("method", "ekf"));
   if (a.has("field-strength")) opt.config.ekf.field_strength = to_double("field-strength", a.get("field-strength"));
-  // Real logs have a magnetometer lag (BROAD: 12.5 ms) that costs degrees at
-  // fast rotation, so offline the default is to estimate it.
-  if (a.get("mag-time-offset", "auto") == "auto") {
-    opt.estimate_time_offset = true;
-  } else if (a.has("mag-time-offset")) {
+  // "auto" (RunOptions' default) estimates the offset; a number is held.
+  if (a.get("mag-time-offset", "auto") != "auto") {
+    opt.estimate_time_offset = false;
     opt.config.mag_time_offset = to_double("mag-time-offset", a.get("mag-time-offset"));
   }
   if (a.has("export")) {  // fail on a bad format before the work, not after
@@ -458,28 +436,25 @@ int cmd_calibrate(int argc, char** argv) {
     return calibrate_stream(a.pos[0], opt, layout, a);
   }
   CsvReadReport rep;
-  SensorLog log = read_log_csv(a.pos[0], &rep, layout);
+  const SensorLog whole = read_log_csv(a.pos[0], &rep, layout);
   if (rep.truncated_last_line) std::cerr << "ironcal: warning: " << a.pos[0] << ": truncated last line dropped\n";
   if (rep.time_unit != "s" || rep.gyro_unit != "rad/s" || rep.acc_unit != "m/s^2" || rep.mag_unit != "uT") {
     std::cerr << "ironcal: units read as time " << rep.time_unit << ", gyro " << rep.gyro_unit << ", accelerometer "
               << rep.acc_unit << ", magnetometer " << rep.mag_unit << " (converted to s, rad/s, m/s^2, uT)\n";
   }
-  // The core's checks (units included), here with the file's name and this
-  // command's options in the message.
-  try {
-    check_log(log, opt);
-  } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(a.pos[0] + ": " + e.what() +
-                                " (--time-unit, --gyro-unit, --acc-unit, --mag-unit; --unit-check off)");
-  }
-  opt.unit_check = false;  // checked above, on the whole log
-  if (a.has("t-start") || a.has("t-end")) {
-    log = slice(log, a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY,
-                a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY);
+  if (a.has("t-start")) opt.t_start = to_double("t-start", a.get("t-start"));
+  if (a.has("t-end")) opt.t_end = to_double("t-end", a.get("t-end"));
+  if (a.has("keyframe-rate")) opt.smoother.keyframe_rate = to_double("keyframe-rate", a.get("keyframe-rate"));
+  if (a.has("window")) opt.smoother.window_length = to_double("window", a.get("window"));
+  if (a.has("reference-attitude")) {
+    if (opt.method != Method::kBatch || a.get("reference-attitude") != "hold") {
+      throw UsageError("--reference-attitude hold goes with --method batch");
+    }
+    opt.hold_reference_attitude = true;
   }
   // Progress on long logs, on stderr: updated in place on a terminal, a line
-  // per 10 % otherwise.
-  if (log.size() > 200000 && opt.method != Method::kEllipsoid) {
+  // per 10 % otherwise; the batch reports its iterations.
+  if (whole.size() > 200000 && opt.method != Method::kEllipsoid) {
     const bool tty = isatty(fileno(stderr));
     opt.progress = [tty, last = -1](double f) mutable {
       const int pct = static_cast<int>(100.0 * f);
@@ -490,27 +465,19 @@ int cmd_calibrate(int argc, char** argv) {
       }
       last = pct;
     };
+    opt.smoother.progress = opt.method == Method::kBatch;
   }
-  CalibrationResult r;
-  if (opt.method == Method::kBatch || opt.method == Method::kSmoother) {
-    smoother::SmootherConfig sc;
-    // A given offset is held; "auto" (the default) estimates it in the solver.
-    sc.estimate_time_offset = opt.estimate_time_offset;
-    sc.progress = opt.method == Method::kBatch && log.size() > 200000;
-    if (a.has("keyframe-rate")) sc.keyframe_rate = to_double("keyframe-rate", a.get("keyframe-rate"));
-    if (a.has("window")) sc.window_length = to_double("window", a.get("window"));
-    if (a.has("reference-attitude")) {
-      if (opt.method != Method::kBatch || a.get("reference-attitude") != "hold") {
-        throw UsageError("--reference-attitude hold goes with --method batch");
-      }
-      r = smoother::calibrate_log_batch(log, opt, sc, /*fix_attitude_to_reference=*/true).result;
-    } else {
-      r = opt.method == Method::kBatch ? smoother::calibrate_log_batch(log, opt, sc).result
-                                       : smoother::calibrate_log_window(log, opt, sc).result;
-    }
-  } else {
-    r = calibrate_log(log, opt);
+  Run run;
+  try {
+    run = calibrate(whole, opt);
+  } catch (const UnitError& e) {
+    throw std::invalid_argument(a.pos[0] + ": " + e.what() +
+                                " (--time-unit, --gyro-unit, --acc-unit, --mag-unit; --unit-check off)");
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(a.pos[0] + ": " + e.what());
   }
+  const CalibrationResult& r = run.result;
+  const SensorLog log = time_range(whole, opt.t_start, opt.t_end);
   if (opt.progress) std::fprintf(stderr, isatty(fileno(stderr)) ? "\r  calibrating: 100 %%\n" : "  calibrating: done\n");
   print_summary(r, a.pos[0]);
   if (a.has("json")) {

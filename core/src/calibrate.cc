@@ -12,6 +12,7 @@
 #include "ironcal/ellipsoid_fit.h"
 #include "ironcal/metrics.h"
 #include "ironcal/online_run.h"
+#include "ironcal/residuals.h"
 
 namespace ironcal {
 namespace {
@@ -94,12 +95,12 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibrationOptions
 // σ and covariance mapped alike (Bc by 1/c). V is unchanged.
 void apply_field_strength_over_readings(const SensorLog& log, double F, CalibrationResult* r) {
   const double t_from = r->t_judged_from;
-  const Mat3d Winv = r->W.inverse();
+  const InverseModel model(r->W, r->V);
   double sum = 0.0;
   std::size_t n = 0;
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (r->mag_status[i] != UpdateStatus::kUsed || log.t[i] < t_from) continue;
-    sum += (Winv * (log.mag[i] - r->V)).norm();
+    sum += model(log.mag[i]).norm();
     ++n;
   }
   if (n < 100 || !std::isfinite(sum)) return;
@@ -412,7 +413,7 @@ void check_log(const SensorLog& log, const CalibrationOptions& options) {
   if (problems.empty()) return;
   std::string msg = "likely unit mistake:";
   for (const auto& p : problems) msg += " " + p + ";";
-  throw std::invalid_argument(msg + " give the units, or turn the unit check off");
+  throw UnitError(msg + " give the units, or turn the unit check off");
 }
 
 void mark_not_usable(CalibrationResult* r, const std::string& why) {
@@ -451,10 +452,10 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       mark_not_usable(&r, e.what());
       return r;
     }
-    const Mat3d Winv = r.W.inverse();
+    const InverseModel model(r.W, r.V);
     for (std::size_t i = 0; i < n; ++i) {
       if (log.has_mag[i] && log.mag[i].allFinite()) {
-        r.cal[i] = Winv * (log.mag[i] - r.V);
+        r.cal[i] = model(log.mag[i]);
         r.has_cal[i] = 1;
       }
     }

@@ -1,5 +1,7 @@
 #include "ironcal/calibrator.h"
 
+#include "ironcal/residuals.h"
+
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -125,7 +127,7 @@ void Calibrator::watch_for_change(double t, const Vec3d& Bp, UpdateStatus s, dou
   // While a rollback is possible: does the kept calibration explain the
   // readings again?
   if (pending_) {
-    const double e = (kept_.W.inverse() * (Bp - kept_.V)).norm() - kept_.F;
+    const double e = InverseModel(kept_.W, kept_.V)(Bp).norm() - kept_.F;
     ew(kept_ms_, e * e, c.short_tau);
     const double sm = config_.ekf.sigma_m;
     kept_quiet_ = kept_ms_ < c.quiet_sigma * c.quiet_sigma * sm * sm ? kept_quiet_ + dt : 0.0;

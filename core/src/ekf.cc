@@ -69,7 +69,7 @@ MagEkf::MagEkf(const EkfConfig& config) : config_(config) {
   config_.validate();
   const Mat3d W0 = soft_iron_matrix(config_.w0.data());
   W0_ = config_.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
-  W0_inv_ = W0_.inverse();
+  prior_ = InverseModel(W0_, config_.V0);
 }
 
 void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
@@ -220,7 +220,7 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
           if (config_.field_strength) {  // only that gauge needs it
             // As a ratio to |Bc|: the internal scale drifts (held by the prior
             // alone), the ratio does not.
-            const double m = (W.inverse() * (Bp - x.segment<3>(kIdxV))).norm() / std::max(Bc.norm(), 1e-12);
+            const double m = InverseModel(W, x.segment<3>(kIdxV))(Bp).norm() / std::max(Bc.norm(), 1e-12);
             state_.field_n = std::min<long>(state_.field_n + 1, 3000);
             state_.field_mean += (m - state_.field_mean) / static_cast<double>(state_.field_n);
           }
@@ -505,8 +505,8 @@ bool MagEkf::determined() const {
 }
 
 Vec3d MagEkf::calibrate(const Vec3d& Bp) const {
-  if (!determined()) return W0_inv_ * (Bp - config_.V0);
-  return W().inverse() * (Bp - V());
+  if (!determined()) return prior_(Bp);
+  return InverseModel(W(), V())(Bp);
 }
 
 Mat3d MagEkf::sigma_W() const {

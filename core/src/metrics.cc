@@ -1,4 +1,5 @@
 #include "ironcal/metrics.h"
+#include "ironcal/residuals.h"
 
 #include <algorithm>
 #include <cmath>
@@ -95,9 +96,9 @@ VarianceRatio long_run_variance_ratio(const std::vector<double>& residuals) {
 }
 
 std::vector<Vec3d> apply_calibration(const Mat3d& W, const Vec3d& V, const std::vector<Vec3d>& Bp) {
-  const Mat3d Winv = W.inverse();
+  const InverseModel model(W, V);
   std::vector<Vec3d> out(Bp.size());
-  for (std::size_t i = 0; i < Bp.size(); ++i) out[i] = Winv * (Bp[i] - V);
+  for (std::size_t i = 0; i < Bp.size(); ++i) out[i] = model(Bp[i]);
   return out;
 }
 

@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <deque>
 
+#include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
 #include "problem.h"
 
@@ -138,10 +139,10 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
     return run;
   }
   copy_estimate(e, &r);
-  const Mat3d Winv = r.W.inverse();
+  const InverseModel model(r.W, r.V);
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (log.has_mag[i] && log.mag[i].allFinite()) {
-      r.cal[i] = Winv * (log.mag[i] - r.V);
+      r.cal[i] = model(log.mag[i]);
       r.has_cal[i] = 1;
     }
   }

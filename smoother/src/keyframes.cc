@@ -17,7 +17,6 @@ void SmootherConfig::validate() const {
   };
   auto pos = [](double v) { return std::isfinite(v) && v > 0.0; };
   req(pos(keyframe_rate), "keyframe_rate", keyframe_rate, "> 0");
-  req(pos(sigma_m), "sigma_m", sigma_m, "> 0");
   req(std::isfinite(gyro_noise) && gyro_noise >= 0.0, "gyro_noise", gyro_noise, ">= 0");
   req(pos(rotation_floor), "rotation_floor", rotation_floor, "> 0");
   req(pos(sigma_gravity), "sigma_gravity", sigma_gravity, "> 0");

@@ -92,7 +92,7 @@ void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Ke
                             KeyframeBlocks& blocks, KeyframeBlocks* prev, Globals& g, Shared& sh) {
   P.AddParameterBlock(blocks.q.data(), 4, sh.quat.get());
   auto add_mag = [&](const Vec3d& Bp, const Vec3d& gyr, const Eigen::Quaterniond& dq, const Mat3d& J) {
-    const MagReadingResidual f{MagAttitudeResidual{Bp, 1.0 / c.sigma_m}, gyr,
+    const MagReadingResidual f{MagAttitudeResidual{Bp, 1.0 / c.frontend.ekf.sigma_m}, gyr,
                                Eigen::Vector4d(dq.w(), dq.x(), dq.y(), dq.z()), J};
     return P.AddResidualBlock(new MagReadingCost(f), sh.loss.get(), blocks.q.data(), g.m_e.data(), g.w.data(), g.V.data(),
                               g.b.data(), &g.dt);

@@ -5,6 +5,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
 #include "problem.h"
 
@@ -235,7 +236,7 @@ Vec3d SlidingWindowSmoother::calibrate(const Vec3d& Bp) const {
   if (solves_ == 0) return builder_.frontend().ekf().calibrate(Bp);
   const Mat3d W = soft_iron_matrix(impl_->g.w.data());
   const Vec3d V(impl_->g.V[0], impl_->g.V[1], impl_->g.V[2]);
-  return W.inverse() * (Bp - V);
+  return InverseModel(W, V)(Bp);
 }
 
 void SlidingWindowSmoother::hand_back() {

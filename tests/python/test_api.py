@@ -107,7 +107,7 @@ def test_ceres_oracle_batch_agrees_with_scipy():
     Bp, q = log.mag[m], log.ref_q[m]
     R = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()  # SciPy is scalar-last
     e = ironcal.EkfConfig()
-    sm = sc.sigma_m
+    sm = sc.frontend.ekf.sigma_m
 
     def W_of(w):
         return np.array([[w[0], w[3], w[4]], [w[3], w[1], w[5]], [w[4], w[5], w[2]]])

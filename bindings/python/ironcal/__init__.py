@@ -95,9 +95,8 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
 
     method: "ekf", "gyro-ekf", "ellipsoid", "smoother" (sliding window) or "batch".
     field_strength (µT): gauge |Bc| = F; otherwise det W = 1.
-    mag_time_offset: seconds, or "auto" to estimate it (EKF: search over
-    candidates; smoother/batch: a solver unknown). Default: 0 for the EKF
-    methods (as the C++ API), "auto" for smoother/batch.
+    mag_time_offset: seconds, or "auto" (the default, as the command's) to
+    estimate it (EKF: search over candidates; smoother/batch: a solver unknown).
     ref_q: optional (N, 4) reference attitude [w x y z], for the world-frame metric.
     hold_reference_attitude: batch only — hold the attitudes at ref_q (the
     "oracle" fit of W, V and the earth field).
@@ -116,33 +115,21 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
     t_start, t_end (s): calibrate only the rows with t_start <= t <= t_end
     (the per-row arrays of the result are those rows').
     """
-    if hold_reference_attitude and (method != "batch" or ref_q is None):
-        raise ValueError("hold_reference_attitude needs method='batch' and ref_q")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS} (got {method!r})")
-    if t_start is not None or t_end is not None:
-        tt = np.asarray(t, dtype=float)
-        keep = (tt >= (-np.inf if t_start is None else t_start)) & (tt <= (np.inf if t_end is None else t_end))
-        if not keep.any():
-            raise ValueError(f"no rows in [{t_start}, {t_end}] s: the log spans {np.nanmin(tt):.6g} to {np.nanmax(tt):.6g} s")
-        t, gyr, acc, mag = tt[keep], np.asarray(gyr)[keep], np.asarray(acc)[keep], np.asarray(mag)[keep]
-        if ref_q is not None:
-            ref_q = np.asarray(ref_q)[keep]
     cfg = config if config is not None else CalibratorConfig()
     if field_strength is not None:
         cfg.ekf.field_strength = float(field_strength)
-    if mag_time_offset is None:
-        mag_time_offset = "auto" if method in ("smoother", "batch") else 0.0
-    if isinstance(mag_time_offset, str):
-        if mag_time_offset != "auto":
+    if mag_time_offset is None or isinstance(mag_time_offset, str):
+        if mag_time_offset not in (None, "auto"):
             raise ValueError(f"mag_time_offset must be a number or 'auto' (got {mag_time_offset!r})")
-        estimate = True
+        offset = None  # estimated, as the command does by default
     else:
-        estimate = False
-        cfg.mag_time_offset = float(mag_time_offset)
+        offset = float(mag_time_offset)
     sc = smoother_config if smoother_config is not None else SmootherConfig()
-    d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, estimate, sc, ref_q, bool(hold_reference_attitude),
-                            bool(history), bool(inflate_sigma), bool(unit_check))
+    d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, offset, sc, ref_q, bool(hold_reference_attitude),
+                            bool(history), bool(inflate_sigma), bool(unit_check),
+                            -np.inf if t_start is None else float(t_start), np.inf if t_end is None else float(t_end))
     keys = {f for f in CalibrationResult.__dataclass_fields__ if f != "extra"}
     main = {k: d.pop(k) for k in list(d) if k in keys}
     return CalibrationResult(**main, extra=d)

@@ -470,12 +470,6 @@ class SmootherConfig:
     def sigma_gravity(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def sigma_m(self) -> float:
-        ...
-    @sigma_m.setter
-    def sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
     def sigma_time_offset(self) -> float:
         ...
     @sigma_time_offset.setter
@@ -611,7 +605,7 @@ class SlidingWindowSmoother:
     @property
     def has_estimate(self) -> bool:
         ...
-def _calibrate(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: str, arg5: CalibratorConfig, arg6: bool, arg7: SmootherConfig, arg8: typing.Any, arg9: bool, arg10: bool, arg11: bool, arg12: bool) -> dict:
+def _calibrate(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: str, arg5: CalibratorConfig, arg6: typing.SupportsFloat | typing.SupportsIndex | None, arg7: SmootherConfig, arg8: typing.Any, arg9: bool, arg10: bool, arg11: bool, arg12: bool, arg13: typing.SupportsFloat | typing.SupportsIndex, arg14: typing.SupportsFloat | typing.SupportsIndex) -> dict:
     ...
 def _load_csv(arg0: str, arg1: collections.abc.Mapping[str, str], arg2: str | None, arg3: str | None, arg4: str | None, arg5: str | None, arg6: bool) -> dict:
     ...
@@ -630,7 +624,7 @@ def ellipsoid_fit(mag: typing.Any, field_strength: typing.SupportsFloat | typing
 def export_parameters(W: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], V: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], field_strength: typing.SupportsFloat | typing.SupportsIndex, format: str) -> dict:
     """
     The calibration as another tool's parameters (format: fusion, matlab, ardupilot, px4), in its
-    names and units; conventions in the README and tools/io/include/ironcal/export.h.
+    names and units; conventions in the README and io/include/ironcal/export.h.
     """
 def status_name(arg0: UpdateStatus) -> str:
     ...

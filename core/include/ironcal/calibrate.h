@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <functional>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
@@ -165,9 +166,15 @@ std::string estimate_problem(const Mat3d& W, const Vec3d& V, double field_streng
 // gyro whose peaks exceed 50 rad/s (deg/s given as rad/s).
 std::vector<std::string> unit_problems(const SensorLog& log);
 
+// A log whose values look like a unit mistake (check_log).
+class UnitError : public std::invalid_argument {
+ public:
+  using std::invalid_argument::invalid_argument;
+};
+
 // What every whole-log entry point checks first (calibrate_log and the
 // smoother's): lengths, config, and with options.unit_check the units.
-// Throws std::invalid_argument.
+// Throws std::invalid_argument (UnitError for the units).
 void check_log(const SensorLog& log, const CalibrationOptions& options);
 
 }  // namespace ironcal

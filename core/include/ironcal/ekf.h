@@ -56,6 +56,7 @@
 #include <Eigen/Core>
 
 #include "ironcal/conventions.h"
+#include "ironcal/residuals.h"
 #include "ironcal/status.h"
 
 namespace ironcal {
@@ -222,7 +223,8 @@ class MagEkf {
     double rotation_spread() const;
   };
   EkfConfig config_;
-  Mat3d W0_, W0_inv_;  // the prior W0 in the output gauge, and inverted
+  Mat3d W0_;            // the prior W0 in the output gauge
+  InverseModel prior_;  // W0⁻¹(Bp − V0)
   EkfState state_;
   InitWindow window_;
   StatusCounts stats_;

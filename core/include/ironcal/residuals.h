@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <Eigen/LU>
 
 #include "ironcal/conventions.h"
 
@@ -15,6 +16,21 @@ template <typename T>
 Vec3<T> predict_raw(const T* w, const T* V, const Vec3<T>& Bc) {
   return soft_iron_matrix(w) * Bc + Eigen::Map<const Vec3<T>>(V);
 }
+
+// The model inverted: the calibrated reading Bc = W⁻¹(Bp − V), the one place
+// every estimator, metric and writer turns a raw reading into a field.
+// Built once per (W, V): W⁻¹ is computed here, not per reading.
+class InverseModel {
+ public:
+  InverseModel() : W_inv_(Mat3d::Identity()), V_(Vec3d::Zero()) {}  // W = I, V = 0
+  InverseModel(const Mat3d& W, const Vec3d& V) : W_inv_(W.inverse()), V_(V) {}
+  Vec3d operator()(const Vec3d& Bp) const { return W_inv_ * (Bp - V_); }
+  const Mat3d& W_inv() const { return W_inv_; }
+
+ private:
+  Mat3d W_inv_;
+  Vec3d V_;
+};
 
 // r = (W·Bc + V − Bp) / σm: 3 values, unitless. Parameter blocks Bc (3, µT),
 // w (6, [W11 W22 W33 W12 W13 W23]), V (3, µT).

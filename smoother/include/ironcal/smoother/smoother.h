@@ -53,7 +53,6 @@ struct SmootherConfig {
   // preintegrated gyro (true), or counted as decimated and left out (false:
   // √(rate ratio) larger σ, but a window solve several times faster).
   bool attach_readings = true;
-  double sigma_m = 0.83666;         // µT (paper: σm² = 0.7 µT²)
   double gyro_noise = 0.001;        // rad/s/√Hz; gyro residual σθ² = n²·Δt + floor²
   double rotation_floor = 0.002;    // rad per keyframe interval: model error of the rotation
   double sigma_gravity = 0.05;      // rad, gravity direction at |a| = g

@@ -1,0 +1,49 @@
+#include "ironcal/pipeline.h"
+
+#include <algorithm>
+#include <sstream>
+#include <stdexcept>
+
+namespace ironcal {
+
+SensorLog time_range(const SensorLog& log, double t_start, double t_end) {
+  if (!std::isfinite(t_start) && !std::isfinite(t_end)) return log;
+  SensorLog out = log.slice(t_start, t_end);
+  if (out.size() > 0) return out;
+  std::ostringstream m;
+  m << "no rows in the time range [" << t_start << ", " << t_end << "] s";
+  if (log.size() > 0) {
+    const auto [lo, hi] = std::minmax_element(log.t.begin(), log.t.end());
+    m << ": the log spans " << *lo << " to " << *hi << " s";
+  }
+  throw std::invalid_argument(m.str());
+}
+
+Run calibrate(const SensorLog& whole, const RunOptions& options) {
+  check_log(whole, options);
+  const SensorLog log = time_range(whole, options.t_start, options.t_end);
+  CalibrationOptions o = options;
+  o.unit_check = false;  // checked above, on the whole log
+  if (options.hold_reference_attitude && options.method != Method::kBatch) {
+    throw std::invalid_argument("hold_reference_attitude goes with the batch method");
+  }
+  if (options.hold_reference_attitude && std::none_of(log.has_ref.begin(), log.has_ref.end(), [](auto h) { return h; })) {
+    throw std::invalid_argument("hold_reference_attitude needs a reference attitude in the log");
+  }
+  Run run;
+  if (options.method == Method::kSmoother || options.method == Method::kBatch) {
+    smoother::SmootherConfig sc = options.smoother;
+    sc.frontend = options.config;
+    sc.estimate_time_offset = options.estimate_time_offset;
+    smoother::SmootherRun s = options.method == Method::kBatch
+                                  ? smoother::calibrate_log_batch(log, o, sc, options.hold_reference_attitude)
+                                  : smoother::calibrate_log_window(log, o, sc);
+    run.result = std::move(s.result);
+    run.estimate = std::move(s.estimate);
+  } else {
+    run.result = calibrate_log(log, o);
+  }
+  return run;
+}
+
+}  // namespace ironcal
