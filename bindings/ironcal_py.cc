@@ -18,6 +18,7 @@
 #include "ironcal/metrics.h"
 #include "ironcal/rotation.h"
 #include "ironcal/pipeline.h"
+#include "ironcal/result_fields.h"
 #include "ironcal/smoother/smoother.h"
 
 namespace py = pybind11;
@@ -135,7 +136,7 @@ SensorLog make_log(const py::object& t_obj, const py::object& gyr, const py::obj
       const Eigen::Vector4d v(u(i, 0), u(i, 1), u(i, 2), u(i, 3));
       if (v.array().isNaN().all()) continue;
       if (!v.allFinite() || std::abs(v.norm() - 1.0) > 1e-3) fail("ref_q[" + std::to_string(i) + "] is not a unit quaternion");
-      q[static_cast<std::size_t>(i)] = Eigen::Quaterniond(v[0], v[1], v[2], v[3]).normalized();
+      q[static_cast<std::size_t>(i)] = unit_quat_from_wxyz(v[0], v[1], v[2], v[3]);
       has_q[static_cast<std::size_t>(i)] = 1;
     }
   }
@@ -177,77 +178,54 @@ py::list status_list(const std::vector<UpdateStatus>& s) {
   return l;
 }
 
-py::dict counts_dict(const StatusCounts& c) {
-  py::dict d;
-  for (int k = 0; k < kNumUpdateStatus; ++k) {
-    const auto s = static_cast<UpdateStatus>(k);
-    if (s != UpdateStatus::kAbsent && c[s]) d[status_name(s)] = c[s];
+// A described value (result_fields.h) as Python: None, bool, int, float,
+// str, NumPy arrays (vectors and matrices), lists and dicts.
+py::object to_py(const Value& v) {
+  switch (v.kind) {
+    case Value::Kind::kNull: return py::none();
+    case Value::Kind::kBool: return py::bool_(v.b);
+    case Value::Kind::kInt: return py::int_(v.i);
+    case Value::Kind::kNumber: return py::float_(v.x);
+    case Value::Kind::kString: return py::str(v.s);
+    case Value::Kind::kArray: {
+      std::vector<py::ssize_t> shape(v.shape.begin(), v.shape.end());
+      py::array_t<double> a(shape);
+      std::copy(v.a.begin(), v.a.end(), a.mutable_data());
+      return std::move(a);
+    }
+    case Value::Kind::kList: {
+      py::list l;
+      for (const Value& x : v.items) l.append(to_py(x));
+      return std::move(l);
+    }
+    case Value::Kind::kObject: {
+      py::dict d;
+      for (const Field& f : v.fields) d[py::str(f.name)] = to_py(f.value);
+      return std::move(d);
+    }
   }
-  return d;
+  return py::none();
 }
 
-py::dict result_dict(const CalibrationResult& r, const SensorLog& log) {
-  py::dict d;
-  d["method"] = method_name(r.method);
-  d["usable"] = r.usable;
-  d["message"] = r.message;
-  d["W"] = r.W;
-  d["V"] = r.V;
-  d["field_strength"] = r.field_strength;
-  d["gauge"] = gauge_name(r.gauge);
-  d["sigma_W"] = r.sigma_W ? py::cast(*r.sigma_W) : py::none();
-  d["sigma_V"] = r.sigma_V ? py::cast(*r.sigma_V) : py::none();
-  d["covariance"] = r.covariance ? py::cast(*r.covariance) : py::none();
-  d["undetermined"] = r.undetermined;
-  d["fell_back_to_prior"] = r.fell_back_to_prior;
-  d["samples_used"] = r.samples_used();
-  d["samples_skipped"] = r.samples_skipped();
-  d["mag_status_counts"] = counts_dict(r.mag_counts);
-  d["imu_status_counts"] = counts_dict(r.imu_counts);
-  d["rms_before"] = r.rms_before;
-  d["rms_after"] = r.rms_after;
-  d["rms_prior"] = r.rms_prior;
-  d["mag_time_offset"] = r.mag_time_offset;
-  d["sigma_mag_time_offset"] = r.sigma_mag_time_offset ? py::cast(*r.sigma_mag_time_offset) : py::none();
-  d["gyro_bias"] = r.gyro_bias ? py::cast(*r.gyro_bias) : py::none();
-  d["world_rms_angle_raw"] = r.world_rms_angle_raw ? py::cast(*r.world_rms_angle_raw) : py::none();
-  d["world_rms_angle_after"] = r.world_rms_angle_after ? py::cast(*r.world_rms_angle_after) : py::none();
-  d["cov_wV"] = r.cov_wV ? py::cast(*r.cov_wV) : py::none();
-  d["sigma_inflation"] = r.sigma_inflation;
-  d["residual_variance_ratio"] = r.residual_variance.ratio;
-  d["residual_batch_size"] = r.residual_variance.batch_size;
-  {
-    py::list ev;
-    for (const ChangeEvent& e : r.change_events) ev.append(py::make_tuple(e.t, change_event_name(e.kind)));
-    d["change_events"] = ev;
+// The result for Python: the fields of the JSON report (describe_result,
+// same keys, units and values), their units, and the per-row series the
+// command writes to its CSV instead.
+py::tuple result_for_python(const Run& run, const SensorLog& log, const std::string& log_name) {
+  const CalibrationResult& r = run.result;
+  py::dict fields, units, series;
+  for (const Field& f : describe_result(r, log_name)) {
+    fields[py::str(f.name)] = to_py(f.value);
+    if (!f.unit.empty()) units[py::str(f.name)] = f.unit;
+    if (f.value.kind == Value::Kind::kObject && f.name != "exports") {
+      for (const Field& g : f.value.fields) {
+        if (!g.unit.empty()) units[py::str(f.name + "." + g.name)] = g.unit;
+      }
+    }
   }
-  {
-    // The JSON report's "quality" object, angles in degrees as there.
-    constexpr double kDeg = 57.29577951308232;
-    const QualityReport& q = r.quality;
-    auto deg = [&](const std::optional<double>& v) { return v ? py::cast(*v * kDeg) : py::none(); };
-    py::dict qd;
-    qd["verdict"] = q.verdict;
-    qd["reasons"] = q.reasons;
-    qd["readings"] = q.n;
-    qd["rms_residual"] = q.rms_residual;
-    qd["rms_residual_pct"] = q.rms_residual_pct;
-    qd["norm_std"] = q.norm_std;
-    qd["norm_p05"] = q.norm_p05;
-    qd["norm_p95"] = q.norm_p95;
-    qd["quasi_static_readings"] = q.n_static;
-    qd["dip_deg"] = q.dip_mean * kDeg;
-    qd["dip_std_deg"] = q.dip_std * kDeg;
-    qd["coverage"] = q.coverage;
-    qd["direction_spread"] = q.direction_spread;
-    qd["least_spread_axis"] = q.least_spread_axis;
-    qd["heading_sigma_deg_rms"] = deg(q.heading_sigma_rms);
-    qd["heading_sigma_deg_max"] = deg(q.heading_sigma_max);
-    d["quality"] = qd;
-  }
-  d["cal"] = to_array(r.cal, &r.has_cal);
-  d["mag_status"] = status_list(r.mag_status);
-  d["imu_status"] = status_list(r.imu_status);
+  series["t"] = py::array_t<double>(static_cast<py::ssize_t>(log.size()), log.t.data());
+  series["cal"] = to_array(r.cal, &r.has_cal);
+  series["mag_status"] = status_list(r.mag_status);
+  series["imu_status"] = status_list(r.imu_status);
   if (r.history) {
     auto mat = [](const auto& rows, int cols) {
       py::array_t<double> a({static_cast<py::ssize_t>(rows.size()), static_cast<py::ssize_t>(cols)});
@@ -262,10 +240,21 @@ py::dict result_dict(const CalibrationResult& r, const SensorLog& log) {
     h["sigma_w"] = mat(r.history->sigma_w, 6);
     h["V"] = mat(r.history->V, 3);
     h["sigma_V"] = mat(r.history->sigma_V, 3);
-    d["history"] = h;
+    series["history"] = h;
   }
-  (void)log;
-  return d;
+  if (run.estimate) {
+    // Keyframe attitudes (batch: the whole log; window: its last window).
+    const smoother::SmootherEstimate& est = *run.estimate;
+    py::array_t<double> q({static_cast<py::ssize_t>(est.q_es.size()), static_cast<py::ssize_t>(4)});
+    auto u = q.mutable_unchecked<2>();
+    for (std::size_t i = 0; i < est.q_es.size(); ++i) {
+      const Eigen::Vector4d v = quat_to_wxyz(est.q_es[i]);
+      for (int k = 0; k < 4; ++k) u(static_cast<py::ssize_t>(i), k) = v[k];
+    }
+    series["trajectory_t"] = py::array_t<double>(static_cast<py::ssize_t>(est.t.size()), est.t.data());
+    series["trajectory_q"] = q;
+  }
+  return py::make_tuple(fields, units, series);
 }
 
 // Per-row EKF history for cross-checks: state x (N×12) and covariance P
@@ -487,23 +476,7 @@ PYBIND11_MODULE(_ironcal, m) {
             run = calibrate(whole, o);
           }
           const SensorLog log = time_range(whole, t_start, t_end);
-          const CalibrationResult& r = run.result;
-          const std::optional<smoother::SmootherEstimate>& est = run.estimate;
-          py::dict d = result_dict(r, log);
-          if (est) {
-            // Keyframe attitudes (batch: the whole log; window: its last window).
-            py::array_t<double> q({static_cast<py::ssize_t>(est->q_es.size()), static_cast<py::ssize_t>(4)});
-            auto u = q.mutable_unchecked<2>();
-            for (std::size_t i = 0; i < est->q_es.size(); ++i) {
-              const Eigen::Vector4d v = quat_to_wxyz(est->q_es[i]);
-              for (int k = 0; k < 4; ++k) u(static_cast<py::ssize_t>(i), k) = v[k];
-            }
-            d["trajectory_t"] = py::array_t<double>(static_cast<py::ssize_t>(est->t.size()), est->t.data());
-            d["trajectory_q"] = q;
-            d["m_e"] = est->m_e;
-            d["sigma_gyro_bias"] = est->sigma_bias ? py::cast(*est->sigma_bias) : py::none();
-          }
-          return d;
+          return result_for_python(run, log, "");
         });
   m.def("_run_calibrator", [](const py::object& t, const py::object& gyr, const py::object& acc,
                               const py::object& mag, const CalibratorConfig& config) {

@@ -26,6 +26,7 @@
 #include "ironcal/log_csv.h"
 #include "ironcal/online_run.h"
 #include "ironcal/pipeline.h"
+#include "ironcal/result_fields.h"
 #include "ironcal/rows_csv.h"
 #include "ironcal/simulator.h"
 #include "ironcal/smoother/smoother.h"
@@ -307,7 +308,7 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
   if (a.has("output")) {
     out.open(a.get("output"));
     if (!out) throw std::invalid_argument(a.get("output") + ": cannot write");
-    out << "t,cal_mx,cal_my,cal_mz,status,imu_status\n" << std::setprecision(10);
+    out << "t,cal_mx,cal_my,cal_mz,status,imu_status\n";
   }
   const double t0 = a.has("t-start") ? to_double("t-start", a.get("t-start")) : -INFINITY;
   const double t1 = a.has("t-end") ? to_double("t-end", a.get("t-end")) : INFINITY;
@@ -344,10 +345,10 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
     const OnlineRun::Row o = run.add(row.t, row.has_imu ? &row.gyr : nullptr, row.has_imu ? &row.acc : nullptr,
                                      row.has_mag ? &row.mag : nullptr);
     if (out.is_open()) {
-      out << row.t;
+      out << format_number(row.t);
       for (int k = 0; k < 3; ++k) {
         out << ',';
-        if (o.has_cal && std::isfinite(o.cal[k])) out << o.cal[k];
+        if (o.has_cal && std::isfinite(o.cal[k])) out << format_number(o.cal[k]);
       }
       out << ',' << (row.has_mag ? status_name(o.mag) : "no_mag") << ',' << (row.has_imu ? status_name(o.imu) : "no_imu")
           << '\n';

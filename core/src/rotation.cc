@@ -72,4 +72,9 @@ Eigen::Quaterniond attitude_from_gravity(const Vec3d& acc) {
   return q_es.normalized();
 }
 
+Eigen::Quaterniond unit_quat_from_wxyz(double w, double x, double y, double z) {
+  const Eigen::Quaterniond q(w, x, y, z);
+  return std::abs(q.squaredNorm() - 1.0) <= 1e-12 ? q : q.normalized();
+}
+
 }  // namespace ironcal

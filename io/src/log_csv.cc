@@ -1,5 +1,7 @@
 #include "ironcal/log_csv.h"
 
+#include "ironcal/rotation.h"
+
 #include <memory>
 
 #include <algorithm>
@@ -278,7 +280,7 @@ bool CsvLogReader::next(LogRow* row) {
       }
       const double norm = std::sqrt(wxyz[0] * wxyz[0] + wxyz[1] * wxyz[1] + wxyz[2] * wxyz[2] + wxyz[3] * wxyz[3]);
       row->has_ref = present == 4 && std::isfinite(norm) && std::abs(norm - 1.0) < 1e-3;
-      if (row->has_ref) row->q_es = Eigen::Quaterniond(wxyz[0], wxyz[1], wxyz[2], wxyz[3]).normalized();
+      if (row->has_ref) row->q_es = unit_quat_from_wxyz(wxyz[0], wxyz[1], wxyz[2], wxyz[3]);
       m.rep.has_reference = m.rep.has_reference || row->has_ref;
     }
     row->has_imu = g || a;

@@ -93,7 +93,9 @@ std::string format_number(double v) {
   if (!std::isfinite(v)) return "null";
   char buf[32];
   const auto res = std::to_chars(buf, buf + sizeof buf, v);
-  return std::string(buf, res.ptr);
+  std::string s(buf, res.ptr);
+  if (s.find_first_of(".e") == std::string::npos) s += ".0";  // a number, not an integer, when read back
+  return s;
 }
 
 std::vector<Field> describe_result(const CalibrationResult& r, const std::string& log_name) {
@@ -138,6 +140,7 @@ std::vector<Field> describe_result(const CalibrationResult& r, const std::string
   add("sigma_mag_time_offset", "s", opt_num(r.sigma_mag_time_offset));
   add("gyro_bias", "rad/s", opt_vec(r.gyro_bias));
   add("sigma_gyro_bias", "rad/s", opt_vec(r.sigma_gyro_bias));
+  add("earth_field", "uT", opt_vec(r.earth_field));
   if (r.solver) {
     const auto& s = *r.solver;
     add("solver", "",

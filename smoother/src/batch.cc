@@ -104,7 +104,7 @@ SmootherEstimate solve(const std::vector<Keyframe>& all, const KeyframeBuilder& 
     est.message = "solver failed: " + summary.message;
     return est;
   }
-  if (!global_covariance(P, g, c.estimate_time_offset && !oracle, &est, resolve_threads(c.num_threads))) {
+  if (!global_covariance(P, blocks, g, c.estimate_time_offset && !oracle, &est, resolve_threads(c.num_threads))) {
     est.message = "covariance not computable (the problem is rank deficient)";
   }
   est.usable = true;

@@ -123,8 +123,8 @@ int resolve_threads(int n) {
   return n > 0 ? n : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 }
 
-bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est,
-                       int num_threads) {
+bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, Globals& g, bool estimate_offset,
+                       SmootherEstimate* est, int num_threads) {
   // Marginal covariance of the globals by the Schur complement of the
   // Gauss-Newton information H = JᵀJ (tangent space, robust loss applied, as
   // ceres::Covariance): Σ_gg = (H_gg − H_agᵀ·H_aa⁻¹·H_ag)⁻¹, with H_aa the
@@ -133,11 +133,10 @@ bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, Smoo
   // of the whole problem took 0.95 s of a 10-minute batch.)
   std::vector<double*> globals = {g.w.data(), g.V.data(), g.b.data(), g.m_e.data()};
   if (estimate_offset) globals.push_back(&g.dt);
-  std::vector<double*> all, blocks;
-  P.GetParameterBlocks(&all);
-  for (double* x : all) {
-    const bool global = x == g.w.data() || x == g.V.data() || x == g.b.data() || x == g.m_e.data() || x == &g.dt;
-    if (!global && !P.IsParameterBlockConstant(x)) blocks.push_back(x);
+  std::vector<double*> blocks;
+  for (const KeyframeBlocks& k : kf) {
+    double* q = const_cast<double*>(k.q.data());
+    if (P.HasParameterBlock(q) && !P.IsParameterBlockConstant(q)) blocks.push_back(q);
   }
   for (double* x : globals) {
     if (P.IsParameterBlockConstant(x)) return false;
@@ -224,6 +223,7 @@ void copy_estimate(const SmootherEstimate& e, CalibrationResult* r) {
   r->sigma_mag_time_offset = e.sigma_time_offset;
   r->gyro_bias = e.gyro_bias;
   r->sigma_gyro_bias = e.sigma_bias;
+  r->earth_field = e.m_e;
   r->solver = CalibrationResult::SolverInfo{e.solver.iterations, e.solver.initial_cost, e.solver.final_cost,
                                             e.solver.time_s,     e.solver.converged,    e.solver.message,
                                             e.keyframes};

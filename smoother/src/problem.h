@@ -3,6 +3,7 @@
 #pragma once
 
 #include <array>
+#include <deque>
 #include <memory>
 #include <vector>
 
@@ -57,10 +58,12 @@ Eigen::Quaterniond propagate(const Eigen::Quaterniond& q_prev, const Keyframe& k
 Eigen::Quaterniond to_quat(const std::array<double, 4>& q);
 std::array<double, 4> from_quat(const Eigen::Quaterniond& q);
 
-// Covariances of w, V, b, δ from the problem; false if Ceres could not
-// compute them (rank deficiency).
-bool global_covariance(ceres::Problem& P, Globals& g, bool estimate_offset, SmootherEstimate* est,
-                       int num_threads = 1);
+// Covariances of w, V, b, δ from the problem, the attitudes (kf, in
+// keyframe order) marginalised; false if they could not be computed (rank
+// deficiency). The order of the blocks is fixed by kf, not by Ceres
+// (which keeps them by address), so the result is the same run to run.
+bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, Globals& g, bool estimate_offset,
+                       SmootherEstimate* est, int num_threads = 1);
 
 // SmootherConfig::num_threads: 0 means all cores.
 int resolve_threads(int n);

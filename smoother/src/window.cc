@@ -227,7 +227,7 @@ SmootherEstimate SlidingWindowSmoother::estimate() const {
     est.t.push_back(kf_[k].t);
     est.q_es.push_back(to_quat(impl_->blocks[k].q));
   }
-  est.usable = solves_ > 0 && global_covariance(impl_->problem, impl_->g, config_.estimate_time_offset, &est);
+  est.usable = solves_ > 0 && global_covariance(impl_->problem, impl_->blocks, impl_->g, config_.estimate_time_offset, &est);
   if (!est.usable) est.message = "window covariance not computable yet";
   return est;
 }

@@ -41,7 +41,7 @@ def test_streaming_and_batch_give_identical_results(broad02):
 def test_history_ends_at_the_result(broad02):
     log = distort(rows(broad02, 35.0, 60.0), TABLE2_W, TABLE2_V)
     r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, field_strength=44.3, history=True, mag_time_offset=0.0)
-    h = r.extra["history"]
+    h = r.history
     assert h["w"].shape == (len(log.t), 6) and h["V"].shape == (len(log.t), 3)
     last = np.where(~np.isnan(h["V"][:, 0]))[0][-1]
     np.testing.assert_allclose(h["V"][last], r.V, rtol=0, atol=1e-12)
@@ -63,15 +63,15 @@ def test_result_fields_and_methods(broad02):
         assert len(r.mag_status) == len(log.t)
         assert r.samples_used + r.samples_skipped == int((~np.isnan(log.mag).all(axis=1)).sum())
         assert r.rms_after < 1.3 * 0.85, method
-        assert r.extra["world_rms_angle_after"] < np.deg2rad(3.0)
+        assert r.world_rms_angle_deg_after < 3.0
     rb = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method="batch", field_strength=44.3)
-    assert rb.extra["gyro_bias"].shape == (3,)
-    tq = rb.extra["trajectory_q"]
-    assert tq.shape == (len(rb.extra["trajectory_t"]), 4) and len(tq) > 900  # 20 Hz over 50 s
+    assert rb.gyro_bias.shape == (3,)
+    tq = rb.trajectory_q
+    assert tq.shape == (len(rb.trajectory_t), 4) and len(tq) > 900  # 20 Hz over 50 s
     np.testing.assert_allclose(np.linalg.norm(tq, axis=1), 1.0, atol=1e-12)
-    assert np.linalg.norm(rb.extra["m_e"]) == pytest.approx(44.3, abs=0.1)
-    assert abs(rb.extra["m_e"][0]) < 0.01  # heading gauge: no east component
-    assert 0.008 < rb.extra["mag_time_offset"] < 0.016
+    assert np.linalg.norm(rb.earth_field) == pytest.approx(44.3, abs=0.1)
+    assert abs(rb.earth_field[0]) < 0.01  # heading gauge: no east component
+    assert 0.008 < rb.mag_time_offset < 0.016
 
 
 def test_configs_mirror_cpp_defaults():
@@ -249,14 +249,14 @@ def test_change_detection_reports_events_and_can_be_turned_off():
     after = s.t >= 60.0
     mag[after] += np.array([12.0, -6.0, 9.0])
     r = ironcal.calibrate(s.t, s.gyr, s.acc, mag, field_strength=52.6, mag_time_offset=0.0)
-    kinds = [k for _, k in r.extra["change_events"]]
+    kinds = [e["kind"] for e in r.change_events]
     assert kinds[:2] == ["reopened", "accepted"]
-    assert 60.0 < r.extra["change_events"][0][0] < 62.0
+    assert 60.0 < r.change_events[0]["t"] < 62.0
     np.testing.assert_allclose(r.V, s.truth["V"] + [12.0, -6.0, 9.0], atol=0.3)
     cfg = ironcal.CalibratorConfig()
     cfg.change.enabled = False
     r_off = ironcal.calibrate(s.t, s.gyr, s.acc, mag, field_strength=52.6, mag_time_offset=0.0, config=cfg)
-    assert r_off.extra["change_events"] == []
+    assert r_off.change_events == []
     assert np.linalg.norm(r_off.V - (s.truth["V"] + [12.0, -6.0, 9.0])) > 1.0
     bad = ironcal.ChangeDetectionConfig()
     bad.hold = 0.0

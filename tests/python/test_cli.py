@@ -291,3 +291,50 @@ def test_raw_figures_do_not_depend_on_the_method(tmp_path):
         r = json.loads((tmp_path / f"{m}.json").read_text())
         raw.add((round(r["rms_before"], 9), round(r["world_rms_angle_deg_raw"], 9)))
     assert len(raw) == 1, raw
+
+
+def _json_equal(a, b, path=""):
+    """Exact equality of two JSON-shaped values (NumPy arrays as lists)."""
+    if isinstance(b, np.ndarray):
+        b = b.tolist()
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), f"{path}: keys {sorted(set(a) ^ set(b))}"
+        for k in a:
+            _json_equal(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _json_equal(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float) and np.isnan(b):
+        pytest.fail(f"{path}: JSON number where Python has NaN")
+    else:
+        # JSON writes NaN as null; the Python result keeps the NaN.
+        if a is None and isinstance(b, float) and np.isnan(b):
+            return
+        assert a == b and type(a) is type(b), f"{path}: {a!r} (command) != {b!r} (Python)"
+
+
+@pytest.mark.parametrize("method", ["ekf", "gyro-ekf", "ellipsoid", "smoother", "batch"])
+def test_command_and_python_give_bit_identical_results_with_the_defaults(tmp_path, method):
+    # No options beyond the method: the same defaults (time offset "auto"
+    # included) through the same library entry, the same result description.
+    import ironcal
+
+    log = ROOT / "tests" / "data" / "broad02_slow_rotation_35-85s.csv"
+    p = run("calibrate", log, "--method", method, "--json", tmp_path / "r.json", "--output", tmp_path / "rows.csv",
+            rc=None)
+    assert p.returncode in (0, 3), p.stderr
+    cmd = json.loads((tmp_path / "r.json").read_text())
+    g = ironcal.load_csv(log)
+    r = ironcal.calibrate(g.t, g.gyr, g.acc, g.mag, method=method, ref_q=g.ref_q)
+    py = r.to_dict()
+    assert cmd.pop("units") == r.units
+    cmd.pop("log"), py.pop("log")
+    if cmd["solver"] is not None:  # wall-clock time differs run to run
+        cmd["solver"].pop("time_s"), py["solver"].pop("time_s")
+    _json_equal(cmd, py)
+    rows = np.genfromtxt(tmp_path / "rows.csv", delimiter=",", skip_header=1, usecols=(0, 1, 2, 3))
+    np.testing.assert_array_equal(rows[:, 0], r.t)
+    np.testing.assert_array_equal(rows[:, 1:4], r.cal)  # bit for bit, NaN where empty
+    status = np.genfromtxt(tmp_path / "rows.csv", delimiter=",", skip_header=1, usecols=(7,), dtype=str)
+    assert [s if s != "no_mag" else "absent" for s in status] == list(r.mag_status)

@@ -45,31 +45,58 @@ __all__ = [
 METHODS = ("ekf", "gyro-ekf", "ellipsoid", "smoother", "batch")
 
 
-@dataclass
 class CalibrationResult:
-    """What `calibrate` found: the fields of the command's JSON, as arrays."""
+    """What `calibrate` found: every field of the command's JSON report, with
+    the same keys, units and values (made from the same C++ description),
+    as attributes — ``r.W``, ``r.V``, ``r.usable``, ``r.quality["verdict"]``,
+    ``r.world_rms_angle_deg_after`` ... — plus the per-row series the command
+    writes to its ``--output`` CSV:
 
-    method: str
-    usable: bool
-    message: str
-    W: np.ndarray
-    V: np.ndarray
-    field_strength: float
-    gauge: str
-    sigma_W: Optional[np.ndarray]
-    sigma_V: Optional[np.ndarray]
-    covariance: Optional[np.ndarray]
-    cal: np.ndarray                 # (N, 3) calibrated readings, NaN where a row has none
-    mag_status: list                # per row: "used", "skipped_repeated", ..., "absent"
-    imu_status: list
-    samples_used: int
-    samples_skipped: int
-    rms_before: float
-    rms_after: float
-    quality: dict                   # the quality report: verdict, reasons, residual, dip, coverage, heading σ
-    cov_wV: Optional[np.ndarray]    # (9, 9) covariance of [W11 W22 W33 W12 W13 W23, V]
-    sigma_inflation: float = 1.0    # factor in every σ: √(long-run variance ratio) of the residuals
-    extra: dict = field(default_factory=dict)  # counts, time offset, gyro bias, world angles, ...
+    ``t`` (N,) s; ``cal`` (N, 3) µT, the calibrated reading at each row
+    (online methods: causal, with the estimate at that row), NaN where a row
+    has none; ``mag_status``, ``imu_status``: per-row status names ("used",
+    "skipped_repeated", ..., "absent"); with ``history=True`` ``history``
+    (dict of (N, 6) ``w``/``sigma_w`` and (N, 3) ``V``/``sigma_V``); smoother
+    methods ``trajectory_t``, ``trajectory_q`` (keyframe attitudes [w x y z]).
+
+    ``units`` maps a field (nested ones dotted: ``quality.rms_residual``) to
+    its unit; ``fields()`` lists the report's keys, ``to_dict()`` gives them
+    as a dict (as the JSON has them, arrays as NumPy arrays).
+    """
+
+    def __init__(self, fields: dict, units: dict, series: dict):
+        self.__dict__["_fields"] = fields
+        self.__dict__["_series"] = series
+        self.__dict__["units"] = units
+
+    def __getattr__(self, name: str) -> Any:
+        for d in (self.__dict__["_fields"], self.__dict__["_series"]):
+            if name in d:
+                return d[name]
+        raise AttributeError(f"CalibrationResult has no field {name!r}")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("CalibrationResult is read-only")
+
+    def __dir__(self):
+        return sorted(set(super().__dir__()) | set(self._fields) | set(self._series))
+
+    def fields(self) -> list:
+        return list(self._fields)
+
+    def to_dict(self) -> dict:
+        return dict(self._fields)
+
+    @property
+    def samples(self) -> int:
+        """Rows in the per-row series."""
+        return len(self._series["t"])
+
+    def __repr__(self) -> str:
+        V = np.array2string(np.asarray(self.V), precision=3, separator=", ")
+        return (f"CalibrationResult(method={self.method!r}, usable={self.usable}, V={V} uT, "
+                f"field_strength={self.field_strength:.3f} uT, verdict={self.quality['verdict']!r}, "
+                f"rms {self.rms_before:.3g} -> {self.rms_after:.3g} uT, {self.samples} rows)")
 
 
 @dataclass
@@ -100,16 +127,16 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
     ref_q: optional (N, 4) reference attitude [w x y z], for the world-frame metric.
     hold_reference_attitude: batch only — hold the attitudes at ref_q (the
     "oracle" fit of W, V and the earth field).
-    Smoother methods add ``extra["trajectory_t"]`` and ``extra["trajectory_q"]``
+    Smoother methods also give ``trajectory_t`` and ``trajectory_q``
     (keyframe attitudes [w x y z]; batch: whole log, window: its last window),
-    ``extra["m_e"]``, ``extra["gyro_bias"]`` and their σ.
+    ``earth_field``, ``gyro_bias`` and their σ.
     history: online methods — also return the estimate after every row in
-    ``extra["history"]``: ``w`` (N, 6) [W11 W22 W33 W12 W13 W23], ``V`` (N, 3)
+    ``history``: ``w`` (N, 6) [W11 W22 W33 W12 W13 W23], ``V`` (N, 3)
     and their 1-σ, in the result's gauge, NaN before the EKF starts.
     inflate_sigma: scale σ (and the covariances) by ``sigma_inflation``,
     √max(1, long-run variance ratio of the final residuals |W⁻¹(Bp − V)| − F):
     the estimators assume independent readings, real ones come in runs.
-    ``extra["residual_variance_ratio"]`` holds the ratio (NaN: too few readings).
+    ``residual_variance_ratio`` holds the ratio (NaN: too few readings).
     unit_check: refuse values that look like a unit mistake (ValueError naming
     each: time, accelerometer, magnetometer, gyro), as the command does.
     t_start, t_end (s): calibrate only the rows with t_start <= t <= t_end
@@ -130,9 +157,7 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
     d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, offset, sc, ref_q, bool(hold_reference_attitude),
                             bool(history), bool(inflate_sigma), bool(unit_check),
                             -np.inf if t_start is None else float(t_start), np.inf if t_end is None else float(t_end))
-    keys = {f for f in CalibrationResult.__dataclass_fields__ if f != "extra"}
-    main = {k: d.pop(k) for k in list(d) if k in keys}
-    return CalibrationResult(**main, extra=d)
+    return CalibrationResult(*d)
 
 
 def run_calibrator(t, gyr, acc, mag, config: Optional[CalibratorConfig] = None) -> dict:

@@ -94,6 +94,7 @@ struct CalibrationResult {
   std::optional<double> sigma_mag_time_offset;  // s (smoother methods)
   // Smoother methods: the estimated gyro bias and the solver's report.
   std::optional<Vec3d> gyro_bias, sigma_gyro_bias;  // rad/s
+  std::optional<Vec3d> earth_field;  // µT, ENU, heading gauge: no east component
   struct SolverInfo {
     int iterations = 0;
     double initial_cost = 0.0, final_cost = 0.0, time_s = 0.0;

@@ -25,6 +25,10 @@ Vec3d quat_log(const Eigen::Quaterniond& q);
 // Scalar-first [w, x, y, z] <-> Eigen (stored x, y, z, w). The only crossing.
 Eigen::Quaterniond quat_from_wxyz(const Eigen::Vector4d& wxyz);
 Eigen::Vector4d quat_to_wxyz(const Eigen::Quaterniond& q);
+// [w x y z] as a unit quaternion: normalised, except when already unit to
+// 1e-12 (then kept bit for bit, so that a log read, handed on and read
+// again keeps the same attitudes).
+Eigen::Quaterniond unit_quat_from_wxyz(double w, double x, double y, double z);
 
 // Angle (rad) between two attitudes, in [0, pi].
 double rotation_angle_between(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b);

@@ -52,7 +52,7 @@ struct Field {
 std::vector<Field> describe_result(const CalibrationResult& r, const std::string& log_name);
 
 // Shortest text that reads back as the same double ("0.1", "44.3",
-// "1e-05"); "null" when not finite.
+// "1e-05", "2.0"); "null" when not finite.
 std::string format_number(double v);
 
 }  // namespace ironcal
