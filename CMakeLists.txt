@@ -67,7 +67,7 @@ target_compile_options(ironcal_smoother PRIVATE ${IRONCAL_WARNINGS})
 
 # ---- ironcal::io: log readers, JSON, exports (zlib) ---------------------------
 find_package(ZLIB REQUIRED)
-add_library(ironcal_io io/src/log_csv.cc io/src/json.cc io/src/export.cc io/src/result_fields.cc io/src/rows_csv.cc)
+add_library(ironcal_io io/src/log_csv.cc io/src/json.cc io/src/export.cc io/src/result_fields.cc io/src/rows_csv.cc io/src/plot_data.cc)
 add_library(ironcal::io ALIAS ironcal_io)
 set_target_properties(ironcal_io PROPERTIES EXPORT_NAME io OUTPUT_NAME ironcal_io)
 target_include_directories(ironcal_io PUBLIC
@@ -78,8 +78,10 @@ target_compile_options(ironcal_io PRIVATE ${IRONCAL_WARNINGS})
 
 # ---- tools: the ironcal command ----------------------------------------------
 if(IRONCAL_BUILD_TOOLS)
-  add_executable(ironcal tools/ironcal_main.cc tools/reproduce.cc)
+  add_executable(ironcal tools/ironcal_main.cc tools/cli/args.cc tools/cli/summary.cc tools/reproduce.cc)
+  target_include_directories(ironcal PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tools)
   target_link_libraries(ironcal PRIVATE ironcal_io ironcal_smoother)
+  target_compile_definitions(ironcal PRIVATE IRONCAL_VERSION="${PROJECT_VERSION}")
   target_compile_options(ironcal PRIVATE ${IRONCAL_WARNINGS})
 endif()
 

@@ -328,6 +328,9 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_readwrite("rest_acc", &MahonyConfig::rest_acc)
       .def_readwrite("rest_time", &MahonyConfig::rest_time)
       .def_readwrite("bias_tau", &MahonyConfig::bias_tau)
+      .def_readwrite("gyro_range", &MahonyConfig::gyro_range)
+      .def_readwrite("acc_range", &MahonyConfig::acc_range)
+      .def_readwrite("stuck_samples", &MahonyConfig::stuck_samples)
       .def("validate", &MahonyConfig::validate);
 
   py::class_<EkfConfig> ec(m, "EkfConfig", "12-state EKF settings (see ekf.h).");
@@ -372,6 +375,8 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_readwrite("skip_repeated_mag", &CalibratorConfig::skip_repeated_mag)
       .def_readwrite("max_mag_gap", &CalibratorConfig::max_mag_gap)
       .def_readwrite("change", &CalibratorConfig::change)
+      .def_readwrite("field_min", &CalibratorConfig::field_min)
+      .def_readwrite("field_max", &CalibratorConfig::field_max)
       .def("validate", &CalibratorConfig::validate);
 
   py::enum_<smoother::Loss>(m, "Loss")
@@ -397,6 +402,7 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_readwrite("window_length", &smoother::SmootherConfig::window_length)
       .def_readwrite("window_iterations", &smoother::SmootherConfig::window_iterations)
       .def_readwrite("hand_back", &smoother::SmootherConfig::hand_back)
+      .def_readwrite("progress", &smoother::SmootherConfig::progress)
       .def("validate", &smoother::SmootherConfig::validate);
 
   py::class_<MahonyFilter>(m, "MahonyFilter", "Improved Mahony filter, one IMU sample at a time.")

@@ -25,20 +25,46 @@ namespace {
 
 constexpr std::size_t kMaxLine = 1 << 20;
 
-std::vector<std::string> split(const std::string& line) {
-  std::vector<std::string> out;
-  std::size_t start = 0;
-  while (true) {
-    const std::size_t comma = line.find(',', start);
-    std::string cell = line.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
-    while (!cell.empty() && (cell.back() == ' ' || cell.back() == '\r' || cell.back() == '\t')) cell.pop_back();
+// Cells of one line: separated by delim outside double quotes; a quoted
+// cell loses its quotes ("" inside stands for "); surrounding blanks and a
+// trailing CR are dropped.
+void split(const std::string& line, char delim, std::vector<std::string>* out) {
+  out->clear();
+  std::string cell;
+  bool quoted = false;
+  auto blank = [delim](char c) { return c == ' ' || c == '\r' || (c == '\t' && delim != '\t'); };
+  auto finish = [&] {
+    std::size_t e = cell.size();
+    while (e > 0 && blank(cell[e - 1])) --e;
     std::size_t b = 0;
-    while (b < cell.size() && (cell[b] == ' ' || cell[b] == '\t')) ++b;
-    out.push_back(cell.substr(b));
-    if (comma == std::string::npos) break;
-    start = comma + 1;
+    while (b < e && blank(cell[b])) ++b;
+    out->push_back(cell.substr(b, e - b));
+    cell.clear();
+  };
+  for (std::size_t i = 0; i < line.size(); ++i) {
+    const char c = line[i];
+    if (c == '"') {
+      if (quoted && i + 1 < line.size() && line[i + 1] == '"') {
+        cell += '"';
+        ++i;
+      } else {
+        quoted = !quoted;
+      }
+    } else if (c == delim && !quoted) {
+      finish();
+    } else {
+      cell += c;
+    }
   }
-  return out;
+  finish();
+}
+
+// The header's delimiter: comma, else tab, else semicolon.
+char detect_delimiter(const std::string& header) {
+  for (char d : {',', '\t', ';'}) {
+    if (header.find(d) != std::string::npos) return d;
+  }
+  return ',';
 }
 
 // Empty cell: nullopt. Otherwise a number (nan/inf accepted: the estimator
@@ -49,7 +75,9 @@ bool parse_cell(const std::string& cell, double* v, const std::string& where) {
   char* end = nullptr;
   *v = std::strtod(cell.c_str(), &end);
   if (end == cell.c_str() || *end != '\0') {
-    throw std::invalid_argument(where + ": '" + cell.substr(0, 40) + "' is not a number");
+    const bool decimal_comma = *end == ',';
+    throw std::invalid_argument(where + ": '" + cell.substr(0, 40) + "' is not a number" +
+                                (decimal_comma ? " (a decimal comma? numbers need a decimal point)" : ""));
   }
   return true;
 }
@@ -124,6 +152,12 @@ std::string read_file(const std::string& path, bool* gz) {
 
 }  // namespace
 
+const std::vector<std::string>& csv_fields() {
+  static const std::vector<std::string> fields = {"t",  "gx", "gy", "gz", "ax",     "ay",     "az",
+                                                  "mx", "my", "mz", "ref_qw", "ref_qx", "ref_qy", "ref_qz"};
+  return fields;
+}
+
 double unit_factor(const std::string& quantity, const std::string& unit_in) {
   const std::string u = lower(unit_in);
   struct U { const char* q; const char* name; double f; };
@@ -154,6 +188,8 @@ struct CsvLogReader::Impl {
   std::array<int, 10> idx{};
   std::array<int, 4> ref_idx{};
   bool has_ref_cols = false;
+  char delim = ',';
+  std::vector<std::string> cells;
   double f_t = 1, f_g = 1, f_a = 1, f_m = 1;
   bool done = false;
   Impl(std::istream& s, const std::string& n) : in(s), name(n) {}
@@ -178,10 +214,22 @@ CsvLogReader::CsvLogReader(std::istream& in, const std::string& name, const CsvL
   if (line.find('\0') != std::string::npos) {
     throw std::invalid_argument(name + ": binary data, not a CSV log");
   }
-  m.header = split(line);
+  if (line.rfind("\xEF\xBB\xBF", 0) == 0) line.erase(0, 3);  // UTF-8 byte-order mark
+  m.delim = detect_delimiter(line);
+  rep.delimiter = m.delim;
+  split(line, m.delim, &m.header);
   const std::vector<std::string>& header = m.header;
   const char* const* required = kRequired;
   const char* ref_names[] = {"ref_qw", "ref_qx", "ref_qy", "ref_qz"};
+  for (const auto& entry : layout.columns) {
+    const std::string& field = entry.first;
+    auto is = [&](const char* k) { return field == k; };
+    if (std::none_of(std::begin(kRequired), std::end(kRequired), is) &&
+        std::none_of(std::begin(ref_names), std::end(ref_names), is)) {
+      throw std::invalid_argument("unknown column field '" + field +
+                                  "' (fields: t, gx, gy, gz, ax, ay, az, mx, my, mz, ref_qw, ref_qx, ref_qy, ref_qz)");
+    }
+  }
   std::map<std::string, int> where_col;
   std::map<std::string, std::string> header_unit;  // quantity → unit read from the header
   for (std::size_t i = 0; i < header.size(); ++i) {
@@ -244,7 +292,8 @@ bool CsvLogReader::next(LogRow* row) {
   while (m.next_line(&line)) {
     if (line.empty() || line == "\r") continue;
     const bool last_without_newline = m.in.eof();
-    const std::vector<std::string> cells = split(line);
+    split(line, m.delim, &m.cells);
+    const std::vector<std::string>& cells = m.cells;
     const std::string where = m.name + ":" + std::to_string(m.line_no);
     if (cells.size() != header.size()) {
       if (last_without_newline && cells.size() < header.size()) {

@@ -72,7 +72,7 @@ expect_match("${ERR}" "empty file")
 file(WRITE ${WORK_DIR}/cols.csv "t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n")
 run(2 calibrate ${WORK_DIR}/cols.csv)
 expect_match("${ERR}" "missing column\\(s\\) mx, my, mz")
-run(2 calibrate ${LOG} --method kalman)
+run(1 calibrate ${LOG} --method kalman)
 expect_match("${ERR}" "unknown method 'kalman'")
 # A log in other units: x-io style headers are read and converted.
 file(WRITE ${WORK_DIR}/xio.csv "Time (s),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),Accelerometer X (g),Accelerometer Y (g),Accelerometer Z (g),Magnetometer X (uT),Magnetometer Y (uT),Magnetometer Z (uT)\n0,1,2,3,0,0,1,15,0.4,-41\n0.01,1,2,3,0,0,1,15.1,0.4,-41\n")

@@ -177,8 +177,15 @@ def test_plots_are_written(tmp_path):
 @pytest.mark.parametrize("args,rc,message", [
     (["calibrate", LOG, "--export", "qgc=x.params"], 1, "unknown export format 'qgc'"),
     (["calibrate", LOG, "--export", "px4"], 1, "format=PATH"),
-    (["calibrate", LOG, "--t-start", "46", "--t-end", "50", "--plot", "/nonexistent/dir"], 2, "cannot write"),
-    (["reproduce", "--experiment", "speed"], 2, "unknown experiment 'speed'"),
+    (["calibrate", LOG, "--t-start", "46", "--t-end", "50", "--plot", str(LOG) + "/dir"], 2, "cannot create"),
+    (["calibrate", LOG, "--json", str(LOG) + "/r.json"], 2, "does not exist"),
+    (["calibrate", LOG, "--export", "px4=/nonexistent-dir/x.params"], 2, "does not exist"),
+    (["calibrate", LOG, "--t-start", "500"], 2, "the log spans 40"),
+    (["calibrate", LOG, "--feild-strength", "44"], 1, "did you mean --field-strength?"),
+    (["calibrate", LOG, "--columns", "mag_x=a"], 1, "unknown field 'mag_x'"),
+    (["calibrat", LOG], 1, "did you mean calibrate?"),
+    (["calibrate", LOG, "--method", "kalman"], 1, "unknown method 'kalman'"),
+    (["reproduce", "--experiment", "speed"], 1, "unknown experiment 'speed'"),
     (["reproduce", "--short", "yes"], 1, "--short takes on or off"),
 ])
 def test_failure_messages(args, rc, message):
@@ -338,3 +345,44 @@ def test_command_and_python_give_bit_identical_results_with_the_defaults(tmp_pat
     np.testing.assert_array_equal(rows[:, 1:4], r.cal)  # bit for bit, NaN where empty
     status = np.genfromtxt(tmp_path / "rows.csv", delimiter=",", skip_header=1, usecols=(7,), dtype=str)
     assert [s if s != "no_mag" else "absent" for s in status] == list(r.mag_status)
+
+
+def test_help_and_version():
+    h = run("calibrate", "--help").stdout
+    assert h.startswith("usage: ironcal calibrate LOG.csv") and "--field-strength UT" in h and "--export-unusable" in h
+    assert "exit codes: 0 done, 1 usage" in run("--help").stdout
+    assert re.fullmatch(r"ironcal \d+\.\d+\.\d+\n", run("--version").stdout)
+
+
+def test_outputs_are_checked_before_the_run(tmp_path):
+    # The whole shared-log run would take a while; the bad path fails at once, writing nothing.
+    p = run("calibrate", LOG, "--output", tmp_path / "rows.csv", "--json", tmp_path / "missing" / "r.json", rc=2)
+    assert "does not exist" in p.stderr and not (tmp_path / "rows.csv").exists() and p.stdout == ""
+    run("calibrate", LOG, *PIECE, "--plot", tmp_path / "new" / "plots", rc=None)
+    assert (tmp_path / "new" / "plots" / "result.json").exists()  # created
+
+
+@pytest.mark.parametrize("form", ["bom", "tab", "semicolon", "quoted"])
+def test_other_csv_dialects_are_read(tmp_path, form):
+    text = LOG.read_text()
+    lines = text.splitlines()[:6000]
+    if form == "bom":
+        out = "\ufeff" + "\n".join(lines)
+    elif form == "tab":
+        out = "\n".join(l.replace(",", "\t") for l in lines)
+    elif form == "semicolon":
+        out = "\n".join(l.replace(",", ";") for l in lines)
+    else:
+        out = "\n".join([",".join(f'"{h}"' for h in lines[0].split(","))] + lines[1:])
+    (tmp_path / "x.csv").write_text(out + "\n", encoding="utf-8")
+    (tmp_path / "ref.csv").write_text("\n".join(lines) + "\n")
+    a = run("calibrate", tmp_path / "x.csv", "--mag-time-offset", "0", "--json", tmp_path / "a.json", rc=None)
+    b = run("calibrate", tmp_path / "ref.csv", "--mag-time-offset", "0", "--json", tmp_path / "b.json", rc=None)
+    assert a.returncode == b.returncode in (0, 3), a.stderr
+    ja, jb = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+    assert ja["V"] == jb["V"] and ja["samples_used"] == jb["samples_used"] > 1000
+
+
+def test_a_decimal_comma_is_named(tmp_path):
+    (tmp_path / "x.csv").write_text("t;gx;gy;gz;ax;ay;az;mx;my;mz\n0;0,1;0;0;0;0;9,8;20;0;-40\n")
+    assert "decimal comma" in run("calibrate", tmp_path / "x.csv", rc=2).stderr

@@ -38,6 +38,7 @@ struct CsvReadReport {
   std::uint64_t truncated_last_line = 0;  // 1 if the file ended inside a row (dropped)
   bool has_reference = false;
   bool gzip = false;
+  char delimiter = ',';  // from the header: comma, else tab, else semicolon
   std::string time_unit = "s", gyro_unit = "rad/s", acc_unit = "m/s^2", mag_unit = "uT";
   std::map<std::string, std::string> columns;  // field → header name used
 };
@@ -45,6 +46,9 @@ struct CsvReadReport {
 // Factor taking a value in `unit` to the library's unit for `quantity`
 // ("time", "gyro", "acc", "mag"); throws std::invalid_argument listing the
 // accepted units.
+// The fields a CsvLayout may map: t gx gy gz ax ay az mx my mz ref_qw ref_qx ref_qy ref_qz.
+const std::vector<std::string>& csv_fields();
+
 double unit_factor(const std::string& quantity, const std::string& unit);
 
 // Throws std::invalid_argument with file, line and column for: no header,
