@@ -297,21 +297,21 @@ py::dict run_calibrator_history(const SensorLog& log, const CalibratorConfig& cf
 
 PYBIND11_MODULE(_ironcal, m) {
   m.doc() = "ironcal: real-time magnetometer calibration (C++ core)";
-  py::enum_<UpdateStatus>(m, "UpdateStatus")
-      .value("USED", UpdateStatus::kUsed)
-      .value("USED_GYRO_ONLY", UpdateStatus::kUsedGyroOnly)
-      .value("INITIALIZED", UpdateStatus::kInitialized)
-      .value("SKIPPED_NON_FINITE", UpdateStatus::kSkippedNonFinite)
-      .value("SKIPPED_TIME_NOT_INCREASING", UpdateStatus::kSkippedTimeNotIncreasing)
-      .value("SKIPPED_REPEATED", UpdateStatus::kSkippedRepeated)
-      .value("SKIPPED_NOT_INITIALIZED", UpdateStatus::kSkippedNotInitialized)
-      .value("GAP_REINITIALIZED", UpdateStatus::kGapReinitialized)
-      .value("GATED_DISTURBANCE", UpdateStatus::kGatedDisturbance)
-      .value("SATURATED", UpdateStatus::kSaturated)
-      .value("SKIPPED_STUCK", UpdateStatus::kSkippedStuck)
-      .value("SKIPPED_IMPLAUSIBLE", UpdateStatus::kSkippedImplausible)
-      .value("NUMERICAL_FAILURE", UpdateStatus::kNumericalFailure)
-      .value("ABSENT", UpdateStatus::kAbsent);
+  py::enum_<UpdateStatus>(m, "UpdateStatus", "What happened to one sample (every update returns one and counts it).")
+      .value("USED", UpdateStatus::kUsed, "the sample entered the estimate")
+      .value("USED_GYRO_ONLY", UpdateStatus::kUsedGyroOnly, "IMU: gyro integrated, accelerometer not used (|a| implausible)")
+      .value("INITIALIZED", UpdateStatus::kInitialized, "the sample initialised the estimator")
+      .value("SKIPPED_NON_FINITE", UpdateStatus::kSkippedNonFinite, "a NaN or Inf in the sample or its time")
+      .value("SKIPPED_TIME_NOT_INCREASING", UpdateStatus::kSkippedTimeNotIncreasing, "t <= the previous t of the same stream (backwards or duplicate)")
+      .value("SKIPPED_REPEATED", UpdateStatus::kSkippedRepeated, "magnetometer value identical to the previous one (held, not new)")
+      .value("SKIPPED_NOT_INITIALIZED", UpdateStatus::kSkippedNotInitialized, "magnetometer before the attitude filter is initialised")
+      .value("GAP_REINITIALIZED", UpdateStatus::kGapReinitialized, "IMU: gap > max_gap; attitude re-initialised from the accelerometer")
+      .value("GATED_DISTURBANCE", UpdateStatus::kGatedDisturbance, "magnetometer: innovation failed the chi-square gate")
+      .value("SATURATED", UpdateStatus::kSaturated, "IMU: a gyro or accelerometer component at the sensor's range (clipped)")
+      .value("SKIPPED_STUCK", UpdateStatus::kSkippedStuck, "IMU: the same six values as the last stuck_samples samples (not live)")
+      .value("SKIPPED_IMPLAUSIBLE", UpdateStatus::kSkippedImplausible, "magnetometer: calibrated magnitude outside the earth-field range, or raw > 0.1 T")
+      .value("NUMERICAL_FAILURE", UpdateStatus::kNumericalFailure, "innovation covariance not positive definite; state unchanged")
+      .value("ABSENT", UpdateStatus::kAbsent, "per-row results only: the row had no reading of this sensor");
 
   py::class_<MahonyConfig> mc(m, "MahonyConfig", "Improved Mahony filter settings (see mahony.h).");
   config_class(mc);
@@ -429,18 +429,29 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_property_readonly("P_internal", [](const MagEkf& e) { return e.state().P; })
       .def_property_readonly("initialized", &MagEkf::initialized);
 
-  py::class_<Calibrator>(m, "Calibrator", "Streaming filter + EKF (asynchronous IMU and magnetometer).")
+  py::class_<Calibrator>(m, "Calibrator",
+                         "Streaming filter + EKF, one sample at a time (IMU and magnetometer asynchronous, each\n"
+                         "in time order). Units: t in s, gyr in rad/s, acc in m/s², mag in µT.")
       .def(py::init<const CalibratorConfig&>(), py::arg("config") = CalibratorConfig())
-      .def("update_imu", &Calibrator::update_imu, py::arg("t"), py::arg("gyr"), py::arg("acc"))
-      .def("update_mag", &Calibrator::update_mag, py::arg("t"), py::arg("mag"))
-      .def_property_readonly("ekf", [](Calibrator& c) -> MagEkf& { return c.ekf(); }, py::return_value_policy::reference_internal)
-      .def_property_readonly("filter", &Calibrator::filter, py::return_value_policy::reference_internal)
-      .def_property_readonly("W", [](const Calibrator& c) { return c.ekf().W(); })
-      .def_property_readonly("V", [](const Calibrator& c) { return c.ekf().V(); })
-      .def_property_readonly("covariance", [](const Calibrator& c) { return c.ekf().P(); })
-      .def("calibrate", [](const Calibrator& c, const Vec3d& Bp) { return c.ekf().calibrate(Bp); });
+      .def("update_imu", &Calibrator::update_imu, py::arg("t"), py::arg("gyr"), py::arg("acc"),
+           "One IMU sample: t (s), gyr (3,) rad/s, acc (3,) m/s². Returns its UpdateStatus; never raises.")
+      .def("update_mag", &Calibrator::update_mag, py::arg("t"), py::arg("mag"),
+           "One raw magnetometer reading: t (s, the reading's stamp), mag (3,) µT. Returns its UpdateStatus;\n"
+           "never raises.")
+      .def_property_readonly("ekf", [](Calibrator& c) -> MagEkf& { return c.ekf(); }, py::return_value_policy::reference_internal,
+                             "The EKF (W, V, covariance, determined()).")
+      .def_property_readonly("filter", &Calibrator::filter, py::return_value_policy::reference_internal,
+                             "The attitude filter (q_es [w x y z], gyro_bias rad/s).")
+      .def_property_readonly("W", [](const Calibrator& c) { return c.ekf().W(); }, "Soft iron W (3, 3), the result's gauge.")
+      .def_property_readonly("V", [](const Calibrator& c) { return c.ekf().V(); }, "Hard iron V (3,), µT.")
+      .def_property_readonly("covariance", [](const Calibrator& c) { return c.ekf().P(); },
+                             "12×12 covariance, state order [Bc (µT), W11 W22 W33 W12 W13 W23, V (µT)].")
+      .def("calibrate", [](const Calibrator& c, const Vec3d& Bp) { return c.ekf().calibrate(Bp); }, py::arg("mag"),
+           "W⁻¹(mag − V) in µT with the current estimate (the prior W0, V0 until V is determined).");
 
-  py::class_<smoother::SlidingWindowSmoother>(m, "SlidingWindowSmoother", "Streaming Ceres sliding window.")
+  py::class_<smoother::SlidingWindowSmoother>(m, "SlidingWindowSmoother",
+                                              "Streaming Ceres sliding window over keyframes (smoother.h). Units: t in s,\n"
+                                              "gyr in rad/s, acc in m/s², mag in µT; W, V (µT) and covariance as Calibrator's.")
       .def(py::init<const smoother::SmootherConfig&>(), py::arg("config") = smoother::SmootherConfig())
       .def("update_imu", &smoother::SlidingWindowSmoother::update_imu, py::arg("t"), py::arg("gyr"), py::arg("acc"))
       .def("update_mag", &smoother::SlidingWindowSmoother::update_mag, py::arg("t"), py::arg("mag"))

@@ -263,3 +263,20 @@ def test_change_detection_reports_events_and_can_be_turned_off():
     cfg.change = bad
     with pytest.raises(ValueError, match="ChangeDetectionConfig"):
         ironcal.calibrate(s.t, s.gyr, s.acc, mag, config=cfg)
+
+
+def test_integer_arrays_are_converted_as_documented():
+    log = ironcal.simulate("figure8", duration=20.0, seed=3)
+    mag = np.round(log.mag)  # whole µT: representable as integers
+    rows = ~np.isnan(mag).any(axis=1)
+    c = ironcal.calibrate(log.t[rows], log.gyr[rows], log.acc[rows], mag[rows].astype(np.int32), mag_time_offset=0.0)
+    d = ironcal.calibrate(log.t[rows], log.gyr[rows], log.acc[rows], mag[rows], mag_time_offset=0.0)
+    np.testing.assert_array_equal(c.V, d.V)
+    np.testing.assert_array_equal(c.cal, d.cal)
+
+
+def test_result_repr_is_one_line():
+    log = ironcal.simulate("figure8", duration=20.0, seed=3)
+    r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, mag_time_offset=0.0)
+    assert "\n" not in repr(r) and len(repr(r)) < 300 and "usable=True" in repr(r)
+    assert r.units["V"] == "uT" and "quality" in r.fields()

@@ -6,7 +6,7 @@ sensor-to-ENU attitude, quaternions scalar first ``[w, x, y, z]``,
 ``Bp = W·Bc + V``, units s, rad/s, m/s², µT.
 
 Arrays are rows of a time-ordered log: ``t`` (N,), ``gyr``/``acc``/``mag``
-(N, 3) float64. A row that is entirely NaN means "no reading of that sensor
+(N, 3), float64 (integer arrays are accepted and converted to float64). A row that is entirely NaN means "no reading of that sensor
 in this row" (like an empty CSV cell); any other non-finite value, a wrong
 shape or dtype, disagreeing lengths or non-increasing ``t`` raise
 ``ValueError`` naming the argument.

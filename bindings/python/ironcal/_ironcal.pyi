@@ -9,35 +9,37 @@ import typing
 __all__: list[str] = ['Calibrator', 'CalibratorConfig', 'ChangeDetectionConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
 class UpdateStatus:
     """
+    What happened to one sample (every update returns one and counts it).
+    
     Members:
     
-      USED
+      USED : the sample entered the estimate
     
-      USED_GYRO_ONLY
+      USED_GYRO_ONLY : IMU: gyro integrated, accelerometer not used (|a| implausible)
     
-      INITIALIZED
+      INITIALIZED : the sample initialised the estimator
     
-      SKIPPED_NON_FINITE
+      SKIPPED_NON_FINITE : a NaN or Inf in the sample or its time
     
-      SKIPPED_TIME_NOT_INCREASING
+      SKIPPED_TIME_NOT_INCREASING : t <= the previous t of the same stream (backwards or duplicate)
     
-      SKIPPED_REPEATED
+      SKIPPED_REPEATED : magnetometer value identical to the previous one (held, not new)
     
-      SKIPPED_NOT_INITIALIZED
+      SKIPPED_NOT_INITIALIZED : magnetometer before the attitude filter is initialised
     
-      GAP_REINITIALIZED
+      GAP_REINITIALIZED : IMU: gap > max_gap; attitude re-initialised from the accelerometer
     
-      GATED_DISTURBANCE
+      GATED_DISTURBANCE : magnetometer: innovation failed the chi-square gate
     
-      SATURATED
+      SATURATED : IMU: a gyro or accelerometer component at the sensor's range (clipped)
     
-      SKIPPED_STUCK
+      SKIPPED_STUCK : IMU: the same six values as the last stuck_samples samples (not live)
     
-      SKIPPED_IMPLAUSIBLE
+      SKIPPED_IMPLAUSIBLE : magnetometer: calibrated magnitude outside the earth-field range, or raw > 0.1 T
     
-      NUMERICAL_FAILURE
+      NUMERICAL_FAILURE : innovation covariance not positive definite; state unchanged
     
-      ABSENT
+      ABSENT : per-row results only: the row had no reading of this sensor
     """
     ABSENT: typing.ClassVar[UpdateStatus]
     GAP_REINITIALIZED: typing.ClassVar[UpdateStatus]
@@ -114,10 +116,22 @@ class MahonyConfig:
     def acc_min(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
+    def acc_range(self) -> float:
+        ...
+    @acc_range.setter
+    def acc_range(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
     def bias_tau(self) -> float:
         ...
     @bias_tau.setter
     def bias_tau(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def gyro_range(self) -> float:
+        ...
+    @gyro_range.setter
+    def gyro_range(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def init_samples(self) -> int:
@@ -160,6 +174,12 @@ class MahonyConfig:
         ...
     @rest_time.setter
     def rest_time(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def stuck_samples(self) -> int:
+        ...
+    @stuck_samples.setter
+    def stuck_samples(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class EkfConfig:
     """
@@ -341,6 +361,18 @@ class CalibratorConfig:
     def validate(self) -> None:
         ...
     @property
+    def field_max(self) -> float:
+        ...
+    @field_max.setter
+    def field_max(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def field_min(self) -> float:
+        ...
+    @field_min.setter
+    def field_min(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
     def mag_time_offset(self) -> float:
         ...
     @mag_time_offset.setter
@@ -409,6 +441,7 @@ class SmootherConfig:
     frontend: CalibratorConfig
     hand_back: bool
     loss: Loss
+    progress: bool
     def __init__(self, **kwargs) -> None:
         ...
     def __repr__(self) -> str:
@@ -549,34 +582,53 @@ class MagEkf:
         ...
 class Calibrator:
     """
-    Streaming filter + EKF (asynchronous IMU and magnetometer).
+    Streaming filter + EKF, one sample at a time (IMU and magnetometer asynchronous, each
+    in time order). Units: t in s, gyr in rad/s, acc in m/s², mag in µT.
     """
     def __init__(self, config: CalibratorConfig = ...) -> None:
         ...
-    def calibrate(self, arg0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
-        ...
+    def calibrate(self, mag: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        """
+        W⁻¹(mag − V) in µT with the current estimate (the prior W0, V0 until V is determined).
+        """
     def update_imu(self, t: typing.SupportsFloat | typing.SupportsIndex, gyr: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], acc: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
-        ...
+        """
+        One IMU sample: t (s), gyr (3,) rad/s, acc (3,) m/s². Returns its UpdateStatus; never raises.
+        """
     def update_mag(self, t: typing.SupportsFloat | typing.SupportsIndex, mag: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
-        ...
+        """
+        One raw magnetometer reading: t (s, the reading's stamp), mag (3,) µT. Returns its UpdateStatus;
+        never raises.
+        """
     @property
     def V(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
-        ...
+        """
+        Hard iron V (3,), µT.
+        """
     @property
     def W(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
-        ...
+        """
+        Soft iron W (3, 3), the result's gauge.
+        """
     @property
     def covariance(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[12, 12]"]:
-        ...
+        """
+        12×12 covariance, state order [Bc (µT), W11 W22 W33 W12 W13 W23, V (µT)].
+        """
     @property
     def ekf(self) -> MagEkf:
-        ...
+        """
+        The EKF (W, V, covariance, determined()).
+        """
     @property
     def filter(self) -> MahonyFilter:
-        ...
+        """
+        The attitude filter (q_es [w x y z], gyro_bias rad/s).
+        """
 class SlidingWindowSmoother:
     """
-    Streaming Ceres sliding window.
+    Streaming Ceres sliding window over keyframes (smoother.h). Units: t in s,
+    gyr in rad/s, acc in m/s², mag in µT; W, V (µT) and covariance as Calibrator's.
     """
     def __init__(self, config: SmootherConfig = ...) -> None:
         ...
