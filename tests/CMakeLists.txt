@@ -3,7 +3,7 @@ find_package(Ceres 2.0 QUIET)  # header-only use of ceres/jet.h in the Jacobian 
 
 set(IRONCAL_CPP_TESTS
   rotation_test mahony_test ekf_test residuals_test ellipsoid_fit_test
-  simulator_test metrics_test quality_test calibrator_test calibrate_test log_csv_test)
+  simulator_test metrics_test quality_test calibrator_test calibrate_test log_csv_test alloc_test)
 foreach(t ${IRONCAL_CPP_TESTS})
   add_executable(${t} cpp/${t}.cc)
   target_link_libraries(${t} PRIVATE ironcal_io ZLIB::ZLIB GTest::gtest GTest::gmock GTest::gtest_main)
@@ -26,6 +26,11 @@ target_compile_options(smoother_test PRIVATE ${IRONCAL_WARNINGS})
 target_compile_definitions(smoother_test PRIVATE
   IRONCAL_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data" IRONCAL_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
 gtest_discover_tests(smoother_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+add_executable(factors_test cpp/factors_test.cc)
+target_link_libraries(factors_test PRIVATE ironcal_smoother GTest::gtest GTest::gtest_main)
+target_compile_options(factors_test PRIVATE ${IRONCAL_WARNINGS})
+gtest_discover_tests(factors_test DISCOVERY_TIMEOUT 60)
 
 # Install into a scratch prefix, then configure, build and run a tiny
 # consumer project against it with find_package(ironcal).

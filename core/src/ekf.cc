@@ -89,12 +89,10 @@ void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
   // Bc = W⁻¹(Bp − V): first-order propagation of the (w, V) prior and the
   // reading's noise, which keeps Bc correlated with W and V. Without the
   // correlation the first updates would pull V and Bc apart.
-  const Vec6d w = x.segment<6>(kIdxW);
-  const Mat3d Winv = soft_iron_matrix(w.data()).inverse();
-  const Vec3d Bc = Winv * (Bp - x.segment<3>(kIdxV));
-  Eigen::Matrix<double, 3, 9> J_Bc_wV;
-  J_Bc_wV.leftCols<6>() = -Winv * mag_jacobians(Bc, w).J_Bp_w;
-  J_Bc_wV.rightCols<3>() = -Winv;
+  const InverseModel model(soft_iron_matrix(x.data() + kIdxW), x.segment<3>(kIdxV));
+  const Vec3d Bc = model(Bp);
+  const Eigen::Matrix<double, 3, 9> J_Bc_wV = model.jacobian_wV(Bc);
+  const Mat3d& Winv = model.W_inv();
   const Eigen::Matrix<double, 9, 9> P_wV = P.bottomRightCorner<9, 9>();
   x.segment<3>(kIdxBc) = Bc;
   P.block<3, 9>(kIdxBc, kIdxW) = J_Bc_wV * P_wV;
@@ -314,6 +312,8 @@ bool MagEkf::solve_init_window() {
       const Vec3d Bp = InitWindow::kBpScale * z.segment<3>(9);
       const double one = z[12];
       const Vec3d u = C * Bc0;
+      // predict_raw in the window's homogeneous sigma-point coordinates: the
+      // epoch's "1" is itself a sigma-point coordinate (one), multiplying V.
       const Vec3d r = Bp - (W * u + one * V);
       cost += inv_r * r.squaredNorm();
       if (!Lambda) continue;

@@ -7,6 +7,8 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 
+#include "ironcal/residuals.h"
+
 namespace ironcal {
 namespace {
 
@@ -32,17 +34,6 @@ const std::vector<Vec3d>& cell_centres() {
     return out;
   }();
   return c;
-}
-
-// d Bc / d[w, V] at fixed Bp for Bc = W⁻¹(Bp − V): −W⁻¹ [M(Bc), I], where
-// M(Bc)·dw = dW·Bc in the order W11 W22 W33 W12 W13 W23.
-Eigen::Matrix<double, 3, 9> J_Bc_wV(const Mat3d& Winv, const Vec3d& b) {
-  Eigen::Matrix<double, 3, 9> M = Eigen::Matrix<double, 3, 9>::Zero();
-  M(0, 0) = b.x(); M(0, 3) = b.y(); M(0, 4) = b.z();
-  M(1, 1) = b.y(); M(1, 3) = b.x(); M(1, 5) = b.z();
-  M(2, 2) = b.z(); M(2, 4) = b.x(); M(2, 5) = b.y();
-  M.rightCols<3>().setIdentity();
-  return -Winv * M;
 }
 
 const char* axis_name(int k) { return k == 0 ? "x" : (k == 1 ? "y" : "z"); }
@@ -134,7 +125,7 @@ QualityReport assess_quality(const std::vector<Vec3d>& Bc, const std::vector<Vec
   // Predicted heading error: δψ = e·δBc / |h|, e the horizontal unit vector
   // across the horizontal field h, δBc = J_Bc_wV·δ[w, V].
   if (cov && !tilt_idx.empty()) {
-    const Mat3d Winv = W.inverse();
+    const InverseModel model(W, Vec3d::Zero());  // its Jacobian in w, V does not depend on V
     double h2 = 0.0, hmax = 0.0;
     std::size_t nh = 0;
     for (std::size_t i : tilt_idx) {
@@ -142,7 +133,7 @@ QualityReport assess_quality(const std::vector<Vec3d>& Bc, const std::vector<Vec
       const Vec3d h = Bc[i] - Bc[i].dot(up) * up;
       if (h.norm() < 1e-6 * Bc[i].norm()) continue;  // field vertical: heading undefined
       const Vec3d e = up.cross(h).normalized();
-      const Eigen::Matrix<double, 1, 9> J = e.transpose() * J_Bc_wV(Winv, Bc[i]) / h.norm();
+      const Eigen::Matrix<double, 1, 9> J = e.transpose() * model.jacobian_wV(Bc[i]) / h.norm();
       const double var = std::max(0.0, (J * (*cov) * J.transpose())(0, 0));
       h2 += var;
       hmax = std::max(hmax, std::sqrt(var));

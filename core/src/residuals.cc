@@ -5,7 +5,8 @@ namespace ironcal {
 MagJacobians mag_jacobians(const Vec3d& Bc, const Vec6d& w) {
   MagJacobians J;
   J.J_Bp_Bc = soft_iron_matrix(w.data());
-  // d(W·Bc)/d[W11 W22 W33 W12 W13 W23]: each off-diagonal parameter appears twice.
+  // d(W·Bc)/d[W11 W22 W33 W12 W13 W23]: each off-diagonal parameter appears
+  // twice. Linear in Bc, independent of w.
   J.J_Bp_w << Bc.x(), 0.0, 0.0, Bc.y(), Bc.z(), 0.0,
               0.0, Bc.y(), 0.0, Bc.x(), 0.0, Bc.z(),
               0.0, 0.0, Bc.z(), 0.0, Bc.x(), Bc.y();

@@ -23,7 +23,6 @@ bool MagReadingCost::Evaluate(double const* const* p, double* residuals, double*
   const double* q = p[0];
   const Eigen::Map<const Vec3d> m_e(p[1]);
   const double* w = p[2];
-  const Eigen::Map<const Vec3d> V(p[3]);
   const Eigen::Map<const Vec3d> b(p[4]);
   const double dt = p[5][0];
   // R_meas = R_k·A·B(b)·C(b, δ): keyframe, preintegrated gyro, bias correction, offset.
@@ -37,12 +36,13 @@ bool MagReadingCost::Evaluate(double const* const* p, double* residuals, double*
   const Vec3d u = A.transpose() * (Rk.transpose() * m_e);
   const Vec3d v = B.transpose() * u;
   const Vec3d Bc = C.transpose() * v;
-  const Mat3d W = soft_iron_matrix(w);
+  // The model and its Jacobians from residuals.h (J_Bp_Bc = W).
+  const MagJacobians J = mag_jacobians(Bc, Eigen::Map<const Vec6d>(w));
   const double s = f_.mag.inv_sigma_m;
   Eigen::Map<Vec3d> r(residuals);
-  r = (W * Bc + V - f_.mag.Bp) * s;
+  r = (predict_raw(w, p[3], Bc) - f_.mag.Bp) * s;
   if (!jac) return true;
-  const Mat3d Ws = W * s;
+  const Mat3d Ws = J.J_Bp_Bc * s;
   const Mat3d Rmeas_t = (Rk * A * B * C).transpose();
   if (jac[0]) {
     // dBc/dθ = R_measᵀ·[m_e]× for a rotation Exp(θ) of R_k on the left.
@@ -61,12 +61,8 @@ bool MagReadingCost::Evaluate(double const* const* p, double* residuals, double*
     J_m = Ws * Rmeas_t;
   }
   if (jac[2]) {
-    Eigen::Matrix<double, 3, 6, Eigen::RowMajor> Jw;
-    Jw << Bc.x(), 0.0, 0.0, Bc.y(), Bc.z(), 0.0,
-          0.0, Bc.y(), 0.0, Bc.x(), 0.0, Bc.z(),
-          0.0, 0.0, Bc.z(), 0.0, Bc.x(), Bc.y();
     Eigen::Map<Eigen::Matrix<double, 3, 6, Eigen::RowMajor>> J_w(jac[2]);
-    J_w = s * Jw;
+    J_w = s * J.J_Bp_w;
   }
   if (jac[3]) {
     Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> J_V(jac[3]);

@@ -1,6 +1,7 @@
 // End-to-end checks on real BROAD logs (trimmed copies in tests/data, see
 // tests/data/ATTRIBUTION.md) and on bad input rows.
 #include "ironcal/calibrate.h"
+#include "ironcal/residuals.h"
 
 #include <cmath>
 #include <limits>
@@ -72,6 +73,11 @@ TEST(CalibrateLog, EkfRecoversPaperDistortionOnRealBroad02) {
   // real motion the recursion's σ of W is too small (attitude errors are
   // not white), an open problem.
   EXPECT_LT((r.W - W).cwiseAbs().maxCoeff(), 0.035);
+  // W = I is 0.037 off in its largest element: the estimate must beat it
+  // as a whole (Frobenius norm), not only element by element.
+  const double e_W = (r.W - W).norm(), e_I = (Mat3d::Identity() - W).norm();
+  std::cout << "|W - W_true|_F = " << e_W << " (W = I: " << e_I << ")\n";
+  EXPECT_LT(e_W, 0.75 * e_I);
   // |Bc| spread: the undistorted floor on this piece is 0.85 µT; target 1.3×.
   const CalibrationResult raw = [&] {
     CalibrationOptions e;
@@ -271,9 +277,24 @@ TEST(CalibrateLog, DoesNoHarmOnTrial11WithLittleRotation) {
   EXPECT_EQ(r.W, Mat3d::Identity());
   EXPECT_EQ(r.V, Vec3d::Zero());
   EXPECT_THAT(r.message, ::testing::HasSubstr("did not determine V"));
-  ASSERT_TRUE(r.world_rms_angle_after && r.world_rms_angle_raw);
-  EXPECT_LE(*r.world_rms_angle_after, *r.world_rms_angle_raw + 0.5 * kDeg);
-  EXPECT_LE(r.rms_after, r.rms_before + 0.1);
+  // Refusing was right: the estimate it refused would have done harm — its
+  // calibrated |Bc| spreads wider over the readings it used than the raw |Bp|.
+  auto spread = [&](const Mat3d& W, const Vec3d& V) {
+    const InverseModel model(W, V);
+    double s1 = 0.0, s2 = 0.0, n = 0.0;
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (r.mag_status[i] != UpdateStatus::kUsed) continue;
+      const double m = model(log.mag[i]).norm();
+      s1 += m;
+      s2 += m * m;
+      n += 1.0;
+    }
+    return std::sqrt(std::max(0.0, s2 / n - (s1 / n) * (s1 / n)));
+  };
+  const double raw = spread(Mat3d::Identity(), Vec3d::Zero());
+  const double refused = spread(*r.rejected_W, *r.rejected_V);
+  std::cout << "|Bc| std on trial 11: raw " << raw << " uT, refused estimate " << refused << " uT\n";
+  EXPECT_GT(refused, raw);
   o.method = Method::kEllipsoid;
   // The ellipsoid fit fails badly here (field strength 4.3 µT on the whole
   // trial): the output invariant returns the prior, not usable, with the

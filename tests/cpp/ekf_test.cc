@@ -11,24 +11,11 @@
 #include <gtest/gtest.h>
 
 #include "ironcal/calibrate.h"
+#include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
 #include "ironcal/simulator.h"
 #include "test_util.h"
 
-// Counting allocator: proves the per-sample update path allocates nothing.
-// GCC pairs the inlined library new with this free() and warns; the pair is
-// malloc/free throughout, so the warning does not apply.
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-namespace {
-std::atomic<long> g_allocations{0};
-}
-void* operator new(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n ? n : 1)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 namespace ironcal {
 namespace {
@@ -80,6 +67,7 @@ TEST(MagEkf, RecoversWAndVFromPhoneCallWhereEllipsoidFitFails) {
   // real-data target) with W within 0.03.
   EXPECT_LT((ekf.V - s.V).norm(), 1.5);
   EXPECT_LT((ekf.W - s.W).cwiseAbs().maxCoeff(), 0.03);
+  EXPECT_LT((ekf.W - s.W).norm(), 0.5 * (Mat3d::Identity() - s.W).norm());  // far better than W = I
   // The ellipsoid fit sees a patch of the sphere and lands far off (measured: 30 µT).
   const double ell_err = ell.usable ? (ell.V - s.V).norm() : INFINITY;
   EXPECT_GT(ell_err, 5.0 * (ekf.V - s.V).norm());
@@ -88,8 +76,9 @@ TEST(MagEkf, RecoversWAndVFromPhoneCallWhereEllipsoidFitFails) {
 TEST(MagEkf, CovarianceIsConsistentWhenDeltaRIsExact) {
   // With dR from the noise-free truth the EKF's only error source is the
   // modelled magnetometer noise, so the normalised error of V (3 dof) over
-  // seeds must follow χ²(3): the mean NEES of 8 runs lies in [0.8, 5.2]
-  // (χ²(24)/8, 99.9 % interval, rounded outwards).
+  // seeds must follow χ²(3): the mean NEES of 8 runs is χ²(24)/8, whose
+  // 99.9 % interval is [0.932, 6.685] (scipy.stats.chi2.ppf(0.0005 and
+  // 0.9995, 24) / 8), here rounded outwards to [0.9, 6.7].
   double nees = 0.0;
   const int runs = 8;
   for (int seed = 1; seed <= runs; ++seed) {
@@ -106,8 +95,9 @@ TEST(MagEkf, CovarianceIsConsistentWhenDeltaRIsExact) {
     nees += e.dot(P_V.ldlt().solve(e));
   }
   nees /= runs;
-  EXPECT_GT(nees, 0.8);
-  EXPECT_LT(nees, 5.2);
+  EXPECT_GT(nees, 0.9);
+  EXPECT_LT(nees, 6.7);
+  std::cout << "mean NEES of V over " << runs << " runs: " << nees << "\n";
 }
 
 TEST(MagEkf, GaugesHoldOnOutput) {
@@ -288,29 +278,6 @@ TEST(MagEkf, ChiSquareGateRejectsADisturbance) {
   EXPECT_LT((ekf.V() - s.V).norm(), 0.2);
 }
 
-TEST(MagEkf, UpdateAndPredictDoNotAllocate) {
-  const SimLog s = sim(Motion::kFigure8, 20.0);
-  MagEkf ekf;
-  std::size_t j = 0;
-  for (; j < s.t_mag.size() && (j < 10 || ekf.state().in_init_window); ++j) {
-    if (j > 0) ekf.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
-    ekf.update(s.mag[j]);
-  }
-  ASSERT_LT(j, s.t_mag.size());
-  std::vector<Mat3d> dR;
-  dR.reserve(s.t_mag.size());
-  for (std::size_t k = j; k < s.t_mag.size(); ++k) {
-    dR.push_back(MahonyFilter::delta_R(s.q_es_mag[k - 1], s.q_es_mag[k]));
-  }
-  const long before = g_allocations.load();
-  for (std::size_t k = j; k < s.t_mag.size(); ++k) {
-    ekf.predict(dR[k - j], 0.01);
-    ekf.update(s.mag[k]);
-    (void)ekf.calibrate(s.mag[k]);
-  }
-  EXPECT_EQ(g_allocations.load() - before, 0);
-}
-
 TEST(EkfConfig, ValidateNamesFieldAndValue) {
   EkfConfig c;
   c.sigma_m = -1.0;
@@ -323,6 +290,45 @@ TEST(EkfConfig, ValidateNamesFieldAndValue) {
   EkfConfig e;
   e.w0.setZero();
   EXPECT_THROW(e.validate(), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace ironcal
+
+namespace ironcal {
+namespace {
+
+TEST(MagEkf, HandExpandedUpdateEqualsTheDenseKalmanUpdateOfTheSharedModel) {
+  // The recursive update takes P·Hᵀ apart for speed; here it is pinned to
+  // the textbook update with H = mag_jacobians(Bc, w).H() and the residual
+  // of predict_raw (residuals.h), from the same state.
+  const SimLog s = sim(Motion::kFigure8, 30.0);
+  MagEkf ekf;
+  std::size_t j = 0;
+  for (; j < s.t_mag.size() && (j < 50 || ekf.state().in_init_window); ++j) {
+    if (j > 0) ekf.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
+    ekf.update(s.mag[j]);
+  }
+  ASSERT_LT(j + 20, s.t_mag.size());
+  for (std::size_t k = j; k < j + 20; ++k) {
+    ekf.predict(MahonyFilter::delta_R(s.q_es_mag[k - 1], s.q_es_mag[k]), 0.01);
+    const EkfState before = ekf.state();
+    ASSERT_EQ(ekf.update(s.mag[k]), UpdateStatus::kUsed);
+    const StateVec& x = before.x;
+    const StateCov& P = before.P;
+    const Vec3d Bc = x.segment<3>(kIdxBc);
+    const Vec6d w = x.segment<6>(kIdxW);
+    const Eigen::Matrix<double, 3, kStateDim> H = mag_jacobians(Bc, w).H();
+    const Vec3d y = s.mag[k] - predict_raw(w.data(), x.data() + kIdxV, Bc);
+    const Mat3d S = H * P * H.transpose() + ekf.config().sigma_m * ekf.config().sigma_m * Mat3d::Identity();
+    const Eigen::Matrix<double, kStateDim, 3> K = P * H.transpose() * S.inverse();
+    const StateVec x_ref = x + K * y;
+    const StateCov I_KH = StateCov::Identity() - K * H;
+    const StateCov P_ref = I_KH * P * I_KH.transpose() +
+                           ekf.config().sigma_m * ekf.config().sigma_m * K * K.transpose();  // Joseph form
+    EXPECT_LT((ekf.state().x - x_ref).cwiseAbs().maxCoeff(), 1e-9 * (1.0 + x_ref.cwiseAbs().maxCoeff())) << k;
+    EXPECT_LT((ekf.state().P - P_ref).cwiseAbs().maxCoeff(), 1e-9 * (1.0 + P_ref.cwiseAbs().maxCoeff())) << k;
+  }
 }
 
 }  // namespace

@@ -117,6 +117,7 @@ TEST(SmootherBatch, RecoversWVAndGyroBiasOnSimulatedMotions) {
     }
     EXPECT_LT((e.V - s.V).norm(), 1.5) << motion_name(m);
     EXPECT_LT((e.W - s.W).cwiseAbs().maxCoeff(), 0.03) << motion_name(m);
+    EXPECT_LT((e.W - s.W).norm(), 0.5 * (Mat3d::Identity() - s.W).norm()) << motion_name(m);  // far better than W = I
     EXPECT_LT((e.W - s.W).cwiseQuotient(*e.sigma_W).cwiseAbs().maxCoeff(), 4.0) << motion_name(m);
     EXPECT_NEAR(e.field_strength, 52.6, 0.1);
     EXPECT_TRUE(e.solver.converged) << e.solver.message;
@@ -267,23 +268,35 @@ TEST(SlidingWindow, NoFieldStrengthOnTheWholeDistortedTrial02) {
 }
 
 TEST(SmootherBatch, RobustLossIgnoresATransientDisturbance) {
-  // A magnet passing by: +30 µT on x for 3 s in the middle of the motion.
+  // A magnet passing by: the reading 10 µT longer, along itself, for 3 s in
+  // the middle of the motion (a change of |Bp| no attitude can explain).
+  // The frontend's χ² gate is off, so that the disturbed readings reach the
+  // solve and only the loss stands between them and W, V.
   const SensorLog clean = test::distort(broad02(), paper_table2_W(), paper_table2_V());
   SensorLog disturbed = clean;
   for (std::size_t i = 0; i < disturbed.size(); ++i) {
     if (disturbed.has_mag[i] && disturbed.t[i] > 60.0 && disturbed.t[i] < 63.0) {
-      disturbed.mag[i] += Vec3d(30.0, 0.0, 0.0);
+      disturbed.mag[i] += 10.0 * disturbed.mag[i].normalized();
     }
   }
-  const SmootherRun a = calibrate_log_batch(clean, options(44.3), SmootherConfig());
-  const SmootherRun b = calibrate_log_batch(disturbed, options(44.3), SmootherConfig());
-  ASSERT_TRUE(a.result.usable && b.result.usable);
-  const Vec3d sV = *a.estimate.sigma_V;
-  for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(b.estimate.V[i] - a.estimate.V[i]), 3.0 * sV[i]) << i;
-  EXPECT_LT((b.estimate.W - a.estimate.W).cwiseQuotient(*a.estimate.sigma_W).cwiseAbs().maxCoeff(), 3.0);
-  // (Without the robust loss V moved by 0.7σ here: the free attitudes of
-  // those 3 s turn to explain much of the extra field. The loss matters most
-  // when the frontend's initial values are disturbed; see frontend_chi2_gate.)
+  SmootherConfig c;
+  c.frontend_chi2_gate.reset();
+  const SmootherRun a = calibrate_log_batch(clean, options(44.3), c);
+  const SmootherRun b = calibrate_log_batch(disturbed, options(44.3), c);
+  c.loss = Loss::kNone;
+  const SmootherRun plain = calibrate_log_batch(disturbed, options(44.3), c);
+  ASSERT_TRUE(a.result.usable) << a.result.message;
+  ASSERT_TRUE(b.result.usable) << b.result.message;
+  // In the σ the clean run reports (inflated for the readings' correlation).
+  const Vec3d sV = *a.result.sigma_V;
+  auto shift = [&](const SmootherRun& r) {
+    return std::max((r.estimate.V - a.estimate.V).cwiseQuotient(sV).cwiseAbs().maxCoeff(),
+                    (r.estimate.W - a.estimate.W).cwiseQuotient(*a.result.sigma_W).cwiseAbs().maxCoeff());
+  };
+  std::cout << "largest shift of W, V in the clean run's sigma: Cauchy " << shift(b) << ", no loss " << shift(plain)
+            << "\n";
+  EXPECT_LT(shift(b), 3.0);
+  EXPECT_GT(shift(plain), 3.0 * shift(b));  // the loss is what keeps it there
 }
 
 TEST(SmootherConfig, ValidateAndTooLittleData) {

@@ -1,7 +1,12 @@
-// The magnetometer measurement model, written once (paper eq. 10 and 16).
-// The EKF takes its Jacobian from mag_jacobians(); the smoother puts the same
-// functors into Ceres (ceres::AutoDiffCostFunction). A test proves the
-// analytic Jacobian equal to the ceres::Jet one of MagResidual.
+// The magnetometer measurement model, written once (paper eq. 10 and 16):
+// the prediction predict_raw, its Jacobians mag_jacobians, the inverse
+// InverseModel (Bc = W⁻¹(Bp − V), with its Jacobian in w, V) and the residual
+// functors. Built on them: the EKF's update (its hand-expanded P·Hᵀ pinned
+// to the dense update with H() by ekf_test), its start-up window and
+// initialisation, the quality report's heading error, every calibrated
+// output, and the smoother's MagReadingCost (analytic, pinned to the
+// templated MagReadingResidual by smoother_test). Tests prove the analytic
+// Jacobian equal to the ceres::Jet one of MagResidual.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -26,6 +31,9 @@ class InverseModel {
   InverseModel(const Mat3d& W, const Vec3d& V) : W_inv_(W.inverse()), V_(V) {}
   Vec3d operator()(const Vec3d& Bp) const { return W_inv_ * (Bp - V_); }
   const Mat3d& W_inv() const { return W_inv_; }
+  // d Bc / d[w (6), V (3)] at a fixed reading, Bc the calibrated reading:
+  // −W⁻¹·[J_Bp_w(Bc), I] (the model's Jacobians, mag_jacobians, below).
+  Eigen::Matrix<double, 3, 9> jacobian_wV(const Vec3d& Bc) const;
 
  private:
   Mat3d W_inv_;
@@ -72,5 +80,12 @@ struct MagJacobians {
   Eigen::Matrix<double, 3, kStateDim> H() const;
 };
 MagJacobians mag_jacobians(const Vec3d& Bc, const Vec6d& w);
+
+inline Eigen::Matrix<double, 3, 9> InverseModel::jacobian_wV(const Vec3d& Bc) const {
+  Eigen::Matrix<double, 3, 9> J;
+  J.leftCols<6>() = -W_inv_ * mag_jacobians(Bc, Vec6d::Zero()).J_Bp_w;  // J_Bp_w does not depend on w
+  J.rightCols<3>() = -W_inv_;
+  return J;
+}
 
 }  // namespace ironcal

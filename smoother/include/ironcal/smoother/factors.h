@@ -1,9 +1,11 @@
 // Cost functors of the smoother. Attitudes are q_es blocks, Hamilton, scalar
 // first [w x y z], on ceres::QuaternionManifold (left perturbation:
 // Plus(q, δ) = Exp(δ)·q, a perturbation in the earth frame). The
-// magnetometer residual is core's MagAttitudeResidual, unchanged; the
-// functors here add the gyro, the accelerometer, the time offset and the
-// gauges.
+// magnetometer residual is core's MagAttitudeResidual (residuals.h) at the
+// reading's own attitude; MagReadingCost evaluates it with analytic
+// Jacobians built on core's predict_raw and mag_jacobians. The functors here
+// add the gyro, the accelerometer, the time offset and the gauges
+// (factors_test: zero at truth, first order, Jacobians).
 #pragma once
 
 #include <ceres/rotation.h>
