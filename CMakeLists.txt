@@ -27,6 +27,7 @@ endif()
 add_library(ironcal_core
   core/src/calibrate.cc
   core/src/calibrator.cc
+  core/src/change_detector.cc
   core/src/ekf.cc
   core/src/ellipsoid_fit.cc
   core/src/mahony.cc

@@ -271,9 +271,9 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     r.undetermined.clear();
     // Methods whose per-row output is the final estimate's: the prior's now.
     if (r.method == Method::kEllipsoid || r.method == Method::kBatch) {
-      const Mat3d W0inv = W0g.inverse();
+      const InverseModel prior(W0g, e.V0);
       for (std::size_t i = 0; i < log.size(); ++i) {
-        if (r.has_cal[i]) r.cal[i] = W0inv * (log.mag[i] - e.V0);
+        if (r.has_cal[i]) r.cal[i] = prior(log.mag[i]);
       }
     }
   }

@@ -67,9 +67,27 @@ void EkfConfig::validate() const {
 
 MagEkf::MagEkf(const EkfConfig& config) : config_(config) {
   config_.validate();
-  const Mat3d W0 = soft_iron_matrix(config_.w0.data());
+  set_prior(config_.w0, config_.V0);
+}
+
+void MagEkf::set_prior(const Vec6d& w0, const Vec3d& V0) {
+  state_.w0 = w0;
+  state_.V0 = V0;
+  const Mat3d W0 = soft_iron_matrix(w0.data());
   W0_ = config_.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
-  prior_ = InverseModel(W0_, config_.V0);
+  prior_ = InverseModel(W0_, V0);
+}
+
+void MagEkf::set_state(const EkfState& s) {
+  state_ = s;
+  set_prior(s.w0, s.V0);
+}
+
+void MagEkf::reopen(const Vec6d& w0, const Vec3d& V0) {
+  const StatusCounts counts = state_.stats;
+  state_ = EkfState();
+  state_.stats = counts;
+  set_prior(w0, V0);
 }
 
 void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
@@ -78,8 +96,8 @@ void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
   if (!keep_wV) {
     x.setZero();
     P.setZero();
-    x.segment<6>(kIdxW) = config_.w0;
-    x.segment<3>(kIdxV) = config_.V0;
+    x.segment<6>(kIdxW) = state_.w0;
+    x.segment<3>(kIdxV) = state_.V0;
     for (int i = 0; i < 3; ++i) {
       P(kIdxW + i, kIdxW + i) = config_.sigma_w0_diag * config_.sigma_w0_diag;
       P(kIdxW + 3 + i, kIdxW + 3 + i) = config_.sigma_w0_offdiag * config_.sigma_w0_offdiag;
@@ -121,9 +139,9 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
     return false;
   }
   if (state_.in_init_window) {
-    window_.C_now = dR * window_.C_now;
-    window_.var_pending += rotation_variance(dR, dt) + extra_var_theta;
-    window_.duration += dt;
+    state_.window.C_now = dR * state_.window.C_now;
+    state_.window.var_pending += rotation_variance(dR, dt) + extra_var_theta;
+    state_.window.duration += dt;
     state_.x.segment<3>(kIdxBc) = dR * state_.x.segment<3>(kIdxBc);
     return true;
   }
@@ -165,14 +183,14 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     status = UpdateStatus::kInitialized;
     if (first && config_.init_window) {
       state_.in_init_window = true;
-      window_ = InitWindow();
-      window_.theta = state_.x;
-      window_.add(Bp, window_var_ref());
+      state_.window = EkfInitWindow();
+      state_.window.theta = state_.x;
+      state_.window.add(Bp, window_var_ref());
     }
   } else if (state_.in_init_window) {
-    window_.add(Bp, window_var_ref());
-    const bool last = window_.duration >= *config_.init_window;
-    if ((window_.n % config_.init_solve_every == 0 || last) && !solve_init_window()) {
+    state_.window.add(Bp, window_var_ref());
+    const bool last = state_.window.duration >= *config_.init_window;
+    if ((state_.window.n % config_.init_solve_every == 0 || last) && !solve_init_window()) {
       status = UpdateStatus::kNumericalFailure;
     }
     if (last) state_.in_init_window = false;  // the recursion takes over from here
@@ -236,7 +254,7 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
       }
     }
   }
-  stats_.add(status);
+  state_.stats.add(status);
   return status;
 }
 
@@ -249,7 +267,7 @@ double MagEkf::window_var_ref() const {
   return config_.sigma_m * config_.sigma_m / (kF * kF);
 }
 
-void MagEkf::InitWindow::add(const Vec3d& Bp, double var_ref) {
+void EkfInitWindow::add(const Vec3d& Bp, double var_ref) {
   // Z = Σ a_k·z_k·z_kᵀ with a_k = exp(−σθ²(epoch k → now) / var_ref).
   const double decay = std::exp(-var_pending / var_ref);
   Z *= decay;
@@ -283,12 +301,12 @@ bool MagEkf::solve_init_window() {
     prior_info[kIdxV + i] = 1.0 / (c.sigma_V0 * c.sigma_V0);
   }
   StateVec prior_mean = StateVec::Zero();
-  prior_mean.segment<6>(kIdxW) = c.w0;
-  prior_mean.segment<3>(kIdxV) = c.V0;
+  prior_mean.segment<6>(kIdxW) = state_.w0;
+  prior_mean.segment<3>(kIdxV) = state_.V0;
   const double inv_r = 1.0 / (c.sigma_m * c.sigma_m);
 
   using Mat13 = Eigen::Matrix<double, 13, 13>;
-  const Mat13 Z = window_.Z.selfadjointView<Eigen::Lower>();
+  const Mat13 Z = state_.window.Z.selfadjointView<Eigen::Lower>();
   const Eigen::SelfAdjointEigenSolver<Mat13> eig(Z);
   if (eig.info() != Eigen::Success) return false;
   const Mat13 zhat = eig.eigenvectors() * eig.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
@@ -309,7 +327,7 @@ bool MagEkf::solve_init_window() {
       const auto z = zhat.col(i);
       Mat3d C;
       for (int row = 0; row < 3; ++row) C.row(row) = z.segment<3>(3 * row).transpose();
-      const Vec3d Bp = InitWindow::kBpScale * z.segment<3>(9);
+      const Vec3d Bp = EkfInitWindow::kBpScale * z.segment<3>(9);
       const double one = z[12];
       const Vec3d u = C * Bc0;
       // predict_raw in the window's homogeneous sigma-point coordinates: the
@@ -358,7 +376,7 @@ bool MagEkf::solve_init_window() {
   // global minimum of the problem with W held at its prior, which is linear
   // in (Bc_0, V) — so a bad basin found from early, inconsistent readings
   // (BROAD 34 while the magnet is being attached) is not inherited.
-  StateVec linear_start = window_.theta;
+  StateVec linear_start = state_.window.theta;
   linear_start.segment<6>(kIdxW) = c.w0;
   {
     StateCov L;
@@ -380,7 +398,7 @@ bool MagEkf::solve_init_window() {
   }
   StateCov Lambda, Lambda_b;
   double cost_a, cost_b;
-  StateVec theta = gauss_newton(window_.theta, &Lambda, &cost_a);
+  StateVec theta = gauss_newton(state_.window.theta, &Lambda, &cost_a);
   const StateVec theta_b = gauss_newton(linear_start, &Lambda_b, &cost_b);
   if (cost_b < cost_a) {
     theta = theta_b;
@@ -388,16 +406,16 @@ bool MagEkf::solve_init_window() {
   }
   const StateCov cov0 = Lambda.ldlt().solve(StateCov::Identity());
   if (!theta.allFinite() || !cov0.allFinite()) return false;
-  window_.theta = theta;
+  state_.window.theta = theta;
   // Move to the latest epoch: Bc_N = C_N·Bc_0, P = T·cov·Tᵀ + accumulated rotation noise.
   StateCov T = StateCov::Identity();
-  T.topLeftCorner<3, 3>() = window_.C_now;
+  T.topLeftCorner<3, 3>() = state_.window.C_now;
   state_.x = theta;
-  const Vec3d Bc = window_.C_now * theta.segment<3>(kIdxBc);
+  const Vec3d Bc = state_.window.C_now * theta.segment<3>(kIdxBc);
   state_.x.segment<3>(kIdxBc) = Bc;
   state_.P = T * cov0 * T.transpose();
   state_.P.topLeftCorner<3, 3>() +=
-      (window_.var_theta() + window_.var_pending) * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
+      (state_.window.var_theta() + state_.window.var_pending) * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
   symmetrize(state_.P);
   if (state_.P.diagonal().segment<3>(kIdxV).maxCoeff() < c.init_sigma_V * c.init_sigma_V) {
     state_.in_init_window = false;
@@ -484,7 +502,7 @@ bool MagEkf::converged() const {
          state_.P.diagonal().segment<3>(kIdxV).maxCoeff() < config_.init_sigma_V * config_.init_sigma_V;
 }
 
-double MagEkf::InitWindow::rotation_spread() const {
+double EkfInitWindow::rotation_spread() const {
   const double w = Z(12, 12);
   if (!(w > 0.0)) return 0.0;
   double second = 0.0, mean_sq = 0.0;
@@ -499,9 +517,9 @@ double MagEkf::InitWindow::rotation_spread() const {
 bool MagEkf::determined() const {
   if (converged()) return true;
   if (!state_.initialized) return false;
-  if (state_.in_init_window && window_.rotation_spread() < 10.0 * config_.sigma_m / 50.0) return false;
+  if (state_.in_init_window && state_.window.rotation_spread() < 10.0 * config_.sigma_m / 50.0) return false;
   const double var_V = state_.P.diagonal().segment<3>(kIdxV).maxCoeff();
-  return var_V < (V() - config_.V0).squaredNorm() / 9.0;
+  return var_V < (V() - state_.V0).squaredNorm() / 9.0;
 }
 
 Vec3d MagEkf::calibrate(const Vec3d& Bp) const {

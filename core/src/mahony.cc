@@ -69,8 +69,10 @@ UpdateStatus MahonyFilter::update(double t, const Vec3d& gyr, const Vec3d& acc) 
     // Nothing is known about the rotation during the gap: start the tilt
     // afresh from gravity. Heading is lost; the EKF re-opens Bc (Calibrator).
     const std::uint64_t reinit = state_.reinit_count + 1;
+    const StatusCounts counts = state_.stats;
     state_ = MahonyState();
     state_.reinit_count = reinit;
+    state_.stats = counts;
     accumulate_init(t, acc.allFinite() ? acc : Vec3d::Zero());
     status = UpdateStatus::kGapReinitialized;
   } else if (stuck(gyr, acc)) {
@@ -109,7 +111,7 @@ UpdateStatus MahonyFilter::update(double t, const Vec3d& gyr, const Vec3d& acc) 
       status = UpdateStatus::kSaturated;
     }
   }
-  stats_.add(status);
+  state_.stats.add(status);
   return status;
 }
 

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -135,6 +136,46 @@ TEST(ChangeDetectionConfig, Validates) {
   c.change.hold = 0.5;
   c.change.short_tau = 40.0;
   EXPECT_THROW(Calibrator{c}, std::invalid_argument);
+}
+
+TEST(Calibrator, SaveRestoreAtAnySampleContinuesBitIdentically) {
+  // Saved in the start-up window, after a magnet is attached (re-opened,
+  // rollback pending) and later: a restored Calibrator continues exactly.
+  SimConfig c;
+  c.duration = 80.0;
+  c.attach_time = 40.0;
+  const SimLog s = simulate(c);
+  Calibrator a;
+  std::size_t j = 0;
+  std::vector<std::pair<std::size_t, CalibratorState>> saved;
+  bool saved_pending = false, saved_window = false;
+  for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
+    a.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+    for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) a.update_mag(s.t_mag[j], s.mag[j]);
+    const bool in_window = a.ekf().state().in_init_window && a.ekf().state().window.n > 5;
+    const bool save = (!saved_window && in_window) || k == 6000 || (!saved_pending && a.rollback_pending());
+    if (save) saved.emplace_back(k, a.state());
+    saved_window = saved_window || in_window;
+    saved_pending = saved_pending || a.rollback_pending();
+  }
+  ASSERT_EQ(saved.size(), 3u);
+  EXPECT_TRUE(saved[0].second.ekf.in_init_window);
+  EXPECT_GE(a.changes(ChangeEvent::Kind::kReopened), 1u);
+  for (const auto& [k0, st] : saved) {
+    Calibrator b;
+    b.set_state(st);
+    std::size_t jb = 0;
+    while (jb < s.t_mag.size() && s.t_mag[jb] <= s.t_imu[k0]) ++jb;
+    for (std::size_t k = k0 + 1; k < s.t_imu.size(); ++k) {
+      b.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+      for (; jb < s.t_mag.size() && s.t_mag[jb] <= s.t_imu[k]; ++jb) b.update_mag(s.t_mag[jb], s.mag[jb]);
+    }
+    EXPECT_EQ(b.ekf().state().x, a.ekf().state().x) << "restored at IMU sample " << k0;
+    EXPECT_EQ(b.ekf().state().P, a.ekf().state().P) << k0;
+    EXPECT_EQ(b.mag_stats().total(), a.mag_stats().total()) << k0;
+    EXPECT_EQ(b.changes(ChangeEvent::Kind::kReopened), a.changes(ChangeEvent::Kind::kReopened)) << k0;
+    EXPECT_EQ(b.filter().state().q_es.coeffs(), a.filter().state().q_es.coeffs()) << k0;
+  }
 }
 
 }  // namespace

@@ -238,15 +238,15 @@ TEST(MagEkf, NonFiniteInputLeavesStateUntouched) {
   EXPECT_EQ(ekf.stats()[UpdateStatus::kSkippedNonFinite], 1u);
 }
 
-TEST(MagEkf, StateSaveRestoreReproducesTheRun) {
+TEST(MagEkf, StateSaveRestoreReproducesTheRunFromInsideTheStartUpWindow) {
   const SimLog s = sim(Motion::kPhoneCall, 10.0);
   MagEkf a;
   std::size_t j = 0;
-  for (; j < 500; ++j) {
+  for (; j < 50; ++j) {
     if (j > 0) a.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
     a.update(s.mag[j]);
   }
-  ASSERT_FALSE(a.state().in_init_window);
+  ASSERT_TRUE(a.state().in_init_window);  // saved mid-window: the window is part of the state
   const EkfState saved = a.state();
   MagEkf b;
   b.set_state(saved);
@@ -259,6 +259,8 @@ TEST(MagEkf, StateSaveRestoreReproducesTheRun) {
   }
   EXPECT_EQ(a.state().x, b.state().x);
   EXPECT_EQ(a.state().P, b.state().P);
+  EXPECT_EQ(a.stats().total(), b.stats().total());
+  EXPECT_FALSE(a.state().in_init_window);
 }
 
 TEST(MagEkf, ChiSquareGateRejectsADisturbance) {

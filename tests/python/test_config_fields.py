@@ -14,7 +14,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 STRUCTS = {
     "MahonyConfig": ("core/include/ironcal/mahony.h", ironcal.MahonyConfig),
     "EkfConfig": ("core/include/ironcal/ekf.h", ironcal.EkfConfig),
-    "ChangeDetectionConfig": ("core/include/ironcal/calibrator.h", ironcal.ChangeDetectionConfig),
+    "ChangeDetectionConfig": ("core/include/ironcal/change_detector.h", ironcal.ChangeDetectionConfig),
     "CalibratorConfig": ("core/include/ironcal/calibrator.h", ironcal.CalibratorConfig),
     "SmootherConfig": ("smoother/include/ironcal/smoother/smoother.h", ironcal.SmootherConfig),
 }

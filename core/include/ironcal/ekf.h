@@ -98,6 +98,31 @@ struct EkfConfig {
 
 // Filter state: a copyable value (save/restore = assignment). x and P are in
 // the internal scale (see Gauge above); use MagEkf's accessors for outputs.
+// The start-up window (MagEkf, init_window): the epochs since the EKF
+// started, summarised in a fixed-size moment matrix, and its last solution.
+struct EkfInitWindow {
+  static constexpr double kBpScale = 100.0;  // µT; keeps Z's entries of similar size
+  Eigen::Matrix<double, 13, 13> Z = Eigen::Matrix<double, 13, 13>::Zero();  // Σ z zᵀ (lower)
+  Mat3d C_now = Mat3d::Identity();  // rotation from the first epoch: Bc_k = C_k·Bc_0
+  double var_pending = 0.0;         // rad², rotation noise since the last epoch was added
+  // Σ of the epochs' weights and Σ weight·(rotation variance since the
+  // epoch): their ratio is the rotation variance between the weighted
+  // epochs and now, which Bc at the latest epoch inherits.
+  double weight_sum = 0.0, weighted_var = 0.0;
+  double duration = 0.0;            // s
+  long n = 0;                       // epochs
+  StateVec theta = StateVec::Zero();  // last solution, at the first epoch
+  // Adds an epoch; older ones are down-weighted by exp(−var_pending / var_ref).
+  void add(const Vec3d& Bp, double var_ref);
+  double var_theta() const { return weight_sum > 0.0 ? weighted_var / weight_sum : 0.0; }
+  // rad: RMS angle of the weighted epochs' rotations C_k about their mean
+  // (from Z's moments; |C_k − C̄|²_F ≈ 2θ² for small angles).
+  double rotation_spread() const;
+};
+
+// Everything the EKF needs to resume at any sample — the start-up window,
+// the prior in use (a re-opening replaces it) and the counters included: a
+// copyable value, so save/restore is an assignment.
 struct EkfState {
   StateVec x = StateVec::Zero();
   StateCov P = StateCov::Zero();
@@ -110,6 +135,10 @@ struct EkfState {
   // that the drift of the internal scale does not enter).
   double field_mean = 0.0;
   long field_n = 0;
+  EkfInitWindow window;  // while in_init_window
+  Vec6d w0 = Vec6d::Zero();  // the prior mean of w and V: config's, or a re-opening's
+  Vec3d V0 = Vec3d::Zero();  // µT
+  StatusCounts stats;        // updates by status
 };
 
 // The estimate expressed in a gauge.
@@ -159,6 +188,9 @@ class MagEkf {
 
   // Forget Bc (after an attitude gap): the next update re-derives it from W, V.
   void reopen_Bc() { state_.reopen_Bc = true; }
+  // Start afresh (start-up window and all) with the prior mean w0, V0 — the
+  // config's σ — e.g. after a change of the surroundings. Counters are kept.
+  void reopen(const Vec6d& w0, const Vec3d& V0);
 
   // Gauged outputs (see Gauge above).
   GaugedEstimate estimate() const { return apply_gauge(state_.x, state_.P, config_, field_norm()); }
@@ -179,8 +211,10 @@ class MagEkf {
   // the output gauge), so that an undetermined estimate never makes the
   // output worse than the raw reading.
   Vec3d calibrate(const Vec3d& Bp) const;
-  // The prior W0 in the output gauge (det W0 = 1 without a field strength).
+  // The prior mean in use, W0 in the output gauge (det W0 = 1 without a
+  // field strength) and V0 (µT).
   const Mat3d& W0() const { return W0_; }
+  const Vec3d& V0() const { return state_.V0; }
   Mat3d W() const;
   Vec3d V() const { return state_.x.segment<3>(kIdxV); }
   Vec3d Bc() const;
@@ -190,9 +224,11 @@ class MagEkf {
 
   bool initialized() const { return state_.initialized; }
   const EkfState& state() const { return state_; }
-  void set_state(const EkfState& s) { state_ = s; }
+  // Any state this EKF's config produced, at any sample (in the start-up
+  // window too): the run continues exactly as from where it was saved.
+  void set_state(const EkfState& s);
   const EkfConfig& config() const { return config_; }
-  const StatusCounts& stats() const { return stats_; }
+  const StatusCounts& stats() const { return state_.stats; }
 
  private:
   void initialize_from(const Vec3d& Bp, bool keep_wV);
@@ -203,31 +239,12 @@ class MagEkf {
   double scale() const;
 
   // Start-up window: fixed size, whatever its length (see solve_init_window).
-  struct InitWindow {
-    static constexpr double kBpScale = 100.0;  // µT; keeps Z's entries of similar size
-    Eigen::Matrix<double, 13, 13> Z = Eigen::Matrix<double, 13, 13>::Zero();  // Σ z zᵀ (lower)
-    Mat3d C_now = Mat3d::Identity();  // rotation from the first epoch: Bc_k = C_k·Bc_0
-    double var_pending = 0.0;         // rad², rotation noise since the last epoch was added
-    // Σ of the epochs' weights and Σ weight·(rotation variance since the
-    // epoch): their ratio is the rotation variance between the weighted
-    // epochs and now, which Bc at the latest epoch inherits.
-    double weight_sum = 0.0, weighted_var = 0.0;
-    double duration = 0.0;            // s
-    long n = 0;                       // epochs
-    StateVec theta = StateVec::Zero();  // last solution, at the first epoch
-    // Adds an epoch; older ones are down-weighted by exp(−var_pending / var_ref).
-    void add(const Vec3d& Bp, double var_ref);
-    double var_theta() const { return weight_sum > 0.0 ? weighted_var / weight_sum : 0.0; }
-    // rad: RMS angle of the weighted epochs' rotations C_k about their mean
-    // (from Z's moments; |C_k − C̄|²_F ≈ 2θ² for small angles).
-    double rotation_spread() const;
-  };
   EkfConfig config_;
+  void set_prior(const Vec6d& w0, const Vec3d& V0);
+  // Derived from state_.w0, V0 (set_prior).
   Mat3d W0_;            // the prior W0 in the output gauge
   InverseModel prior_;  // W0⁻¹(Bp − V0)
   EkfState state_;
-  InitWindow window_;
-  StatusCounts stats_;
 };
 
 }  // namespace ironcal

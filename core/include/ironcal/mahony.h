@@ -71,6 +71,7 @@ struct MahonyState {
   Vec3d acc_lowpass = Vec3d::Zero();      // m/s², for rest detection
   Vec3d gyro_lowpass = Vec3d::Zero();     // rad/s, for rest detection
   double rest_duration = 0.0;             // s at rest so far (0: moving)
+  StatusCounts stats;                     // IMU samples by status
 };
 
 class MahonyFilter {
@@ -101,7 +102,7 @@ class MahonyFilter {
   const MahonyState& state() const { return state_; }
   void set_state(const MahonyState& s) { state_ = s; }
   const MahonyConfig& config() const { return config_; }
-  const StatusCounts& stats() const { return stats_; }
+  const StatusCounts& stats() const { return state_.stats; }
 
  private:
   UpdateStatus accumulate_init(double t, const Vec3d& acc);
@@ -109,7 +110,6 @@ class MahonyFilter {
   bool stuck(const Vec3d& gyr, const Vec3d& acc);
   MahonyConfig config_;
   MahonyState state_;
-  StatusCounts stats_;
 };
 
 }  // namespace ironcal

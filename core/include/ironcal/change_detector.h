@@ -1,0 +1,91 @@
+// Persistent change of W and V (a magnet attached or removed, the device
+// moved into other surroundings), beyond the paper: watches the EKF's
+// innovations after every magnetometer update and re-opens or rolls back
+// the estimate. Used by the Calibrator; its state is a value.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <optional>
+
+#include "ironcal/ekf.h"
+
+namespace ironcal {
+
+// The EKF's normalised
+// innovation NIS (χ², 3 dof: mean 3) is averaged over short_tau; a change is
+// declared when that mean stays above both min_nis and ratio × its long-run
+// baseline (long_tau) for hold seconds. The estimate then re-opens: a fresh
+// EKF (start-up window and all) with the current W, V as its prior mean and
+// the prior's σ. The calibration from before the change (a snapshot taken
+// before the alarm began) is kept, and its attitude-free residual
+// |W⁻¹(Bp − V)| − F watched: back within quiet_sigma·σm (RMS over
+// short_tau) for hold seconds means the change was transient, and that
+// calibration is restored (rolled back); settle seconds after the last
+// re-opening without that, the new estimate is accepted.
+struct ChangeDetectionConfig {
+  bool enabled = true;
+  double short_tau = 0.5;   // s
+  double long_tau = 30.0;   // s
+  double min_nis = 15.0;
+  double ratio = 5.0;
+  double hold = 0.5;        // s
+  double settle = 5.0;      // s after the last re-opening: accept the new estimate
+  double quiet_sigma = 3.0; // rollback when the kept calibration's residual RMS < this × σm
+  double nis_cap = 100.0;   // one reading's NIS counts at most this
+  void validate() const;
+};
+
+// What the change detector did, with the time (s, reading's stamp).
+struct ChangeEvent {
+  enum class Kind { kReopened, kRolledBack, kAccepted };
+  Kind kind;
+  double t;
+};
+const char* change_event_name(ChangeEvent::Kind k);  // "reopened", "rolled_back", "accepted"
+
+// Everything the detector needs to resume: a copyable value.
+struct ChangeDetectorState {
+  // A calibration at one time, in the EKF's output gauge.
+  struct Snapshot {
+    double t = -INFINITY;
+    Mat3d W = Mat3d::Identity();
+    Vec3d V = Vec3d::Zero();
+    Eigen::Matrix<double, 9, 9> cov = Eigen::Matrix<double, 9, 9>::Zero();
+    double F = 0.0;
+  };
+  // Running NIS means (recent, baseline), time in alarm.
+  double nis_recent = 3.0, nis_baseline = 3.0, alarm_time = 0.0;
+  bool have_nis = false;
+  // A rollback is possible: the calibration kept from before the change,
+  // its residual's running mean square and how long it has been quiet.
+  bool pending = false;
+  Snapshot kept;
+  double kept_ms = 0.0, kept_quiet = 0.0, t_reopened = 0.0;
+  // Snapshots every 0.5 s (a fixed ring: no allocation).
+  Snapshot ring[4];
+  int ring_next = 0;
+  std::optional<ChangeEvent> last;  // the latest event
+  std::uint64_t counts[3] = {0, 0, 0};  // events of each kind
+};
+
+class ChangeDetector {
+ public:
+  // sigma_m: the EKF's magnetometer noise (µT), the scale of "quiet".
+  ChangeDetector(const ChangeDetectionConfig& config, double sigma_m);
+  // After each magnetometer update: t (s, the reading's time), the raw
+  // reading Bp (µT), the update's status and the time since the previous
+  // epoch dt (s). May re-open ekf (MagEkf::reopen) or restore the kept
+  // calibration (set_calibration). Never allocates.
+  void watch(double t, const Vec3d& Bp, UpdateStatus s, double dt, MagEkf* ekf);
+  const ChangeDetectorState& state() const { return state_; }
+  void set_state(const ChangeDetectorState& s) { state_ = s; }
+
+ private:
+  void record(ChangeEvent::Kind k, double t);
+  ChangeDetectionConfig config_;
+  double sigma_m_;
+  ChangeDetectorState state_;
+};
+
+}  // namespace ironcal

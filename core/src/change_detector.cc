@@ -1,0 +1,134 @@
+#include "ironcal/change_detector.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include "ironcal/residuals.h"
+
+namespace ironcal {
+
+const char* change_event_name(ChangeEvent::Kind k) {
+  switch (k) {
+    case ChangeEvent::Kind::kReopened: return "reopened";
+    case ChangeEvent::Kind::kRolledBack: return "rolled_back";
+    case ChangeEvent::Kind::kAccepted: return "accepted";
+  }
+  return "unknown";
+}
+
+void ChangeDetectionConfig::validate() const {
+  auto pos = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!pos(short_tau) || !pos(long_tau) || !pos(min_nis) || !pos(ratio) || !pos(hold) || !pos(settle) ||
+      !pos(nis_cap) || !pos(quiet_sigma) || short_tau >= long_tau) {
+    throw std::invalid_argument(
+        "ChangeDetectionConfig: short_tau < long_tau, min_nis, ratio, hold, settle, nis_cap and quiet_sigma "
+        "must be > 0");
+  }
+}
+
+ChangeDetector::ChangeDetector(const ChangeDetectionConfig& config, double sigma_m)
+    : config_(config), sigma_m_(sigma_m) {}
+
+void ChangeDetector::record(ChangeEvent::Kind k, double t) {
+  state_.last = ChangeEvent{k, t};
+  ++state_.counts[static_cast<int>(k)];
+}
+
+void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt, MagEkf* ekf_ptr) {
+  const ChangeDetectionConfig& c = config_;
+  MagEkf& ekf_ = *ekf_ptr;
+  ChangeDetectorState& d = state_;
+  using Snapshot = ChangeDetectorState::Snapshot;
+  // Exponentially weighted mean; 1 − e^(−u) by its series for the small u of
+  // one sample step (this runs for every reading).
+  auto ew = [&](double& mean, double x, double tau) {
+    const double u = dt / tau;
+    const double a = u < 0.05 ? u * (1.0 - u * (0.5 - u / 6.0)) : 1.0 - std::exp(-u);
+    mean += a * (x - mean);
+  };
+  const EkfState& st = ekf_.state();
+  const bool settled = st.initialized && !st.in_init_window && s != UpdateStatus::kInitialized;
+  // While a rollback is possible: does the kept calibration explain the
+  // readings again?
+  if (d.pending) {
+    const double e = InverseModel(d.kept.W, d.kept.V)(Bp).norm() - d.kept.F;
+    ew(d.kept_ms, e * e, c.short_tau);
+    const double sm = sigma_m_;
+    d.kept_quiet = d.kept_ms < c.quiet_sigma * c.quiet_sigma * sm * sm ? d.kept_quiet + dt : 0.0;
+    if (d.kept_quiet >= c.hold && settled && ekf_.set_calibration(d.kept.W, d.kept.V, d.kept.cov)) {
+      d.pending = false;
+      d.have_nis = false;
+      record(ChangeEvent::Kind::kRolledBack, t);
+      return;
+    }
+    if (t - d.t_reopened >= c.settle) {
+      d.pending = false;
+      record(ChangeEvent::Kind::kAccepted, t);
+    }
+  }
+  if (!settled) {
+    d.have_nis = false;
+    return;
+  }
+  if (s != UpdateStatus::kUsed && s != UpdateStatus::kGatedDisturbance && s != UpdateStatus::kSkippedImplausible) {
+    return;
+  }
+  // An implausible reading is as strong evidence as the NIS can count.
+  const double nis = s == UpdateStatus::kSkippedImplausible ? c.nis_cap : std::min(c.nis_cap, st.last_nis);
+  if (!std::isfinite(nis)) return;
+  if (!d.have_nis) {
+    d.nis_recent = std::min(nis, c.min_nis);
+    d.nis_baseline = 3.0;
+    d.alarm_time = 0.0;
+    d.have_nis = true;
+    return;
+  }
+  ew(d.nis_recent, nis, c.short_tau);
+  const double threshold = std::max(c.min_nis, c.ratio * d.nis_baseline);
+  if (d.nis_recent > threshold) {
+    d.alarm_time += dt;
+  } else {
+    d.alarm_time = 0.0;
+    ew(d.nis_baseline, nis, c.long_tau);
+    const Snapshot& last = d.ring[(d.ring_next + 3) % 4];
+    if (t - last.t >= 0.5) {
+      const GaugedEstimate g = ekf_.estimate();
+      d.ring[d.ring_next] = Snapshot{t, soft_iron_matrix(g.x.data() + kIdxW), g.x.segment<3>(kIdxV),
+                                   g.P.bottomRightCorner<9, 9>(), g.x.segment<3>(kIdxBc).norm()};
+      d.ring_next = (d.ring_next + 1) % 4;
+    }
+  }
+  if (d.alarm_time < c.hold) return;
+  // Re-open: a fresh EKF with the current estimate as its prior mean. The
+  // calibration kept is the newest snapshot from before the alarm began
+  // (the recent mean lags the change by about short_tau); a run of alarms
+  // keeps the one from before the first.
+  const GaugedEstimate g = ekf_.estimate();
+  if (!g.x.allFinite() || !(std::abs(soft_iron_matrix(g.x.data() + kIdxW).determinant()) > 1e-6)) return;
+  if (!d.pending) {
+    const double onset = t - d.alarm_time - c.short_tau;
+    const Snapshot* best = nullptr;
+    for (const Snapshot& r : d.ring) {
+      if (r.t <= onset && (!best || r.t > best->t)) best = &r;
+    }
+    if (!best) {  // no snapshot old enough: the oldest there is
+      for (const Snapshot& r : d.ring) {
+        if (std::isfinite(r.t) && (!best || r.t < best->t)) best = &r;
+      }
+    }
+    if (best) {
+      d.kept = *best;
+      d.kept_ms = 100.0 * c.quiet_sigma * c.quiet_sigma * sigma_m_ * sigma_m_;  // not quiet yet
+      d.kept_quiet = 0.0;
+      for (Snapshot& r : d.ring) r.t = -INFINITY;  // snapshots of the old surroundings are spent
+      d.pending = true;
+    }
+  }
+  ekf_.reopen(g.x.segment<6>(kIdxW), g.x.segment<3>(kIdxV));
+  d.t_reopened = t;
+  d.have_nis = false;
+  record(ChangeEvent::Kind::kReopened, t);
+}
+
+}  // namespace ironcal
