@@ -26,9 +26,13 @@ endif()
 # ---- ironcal::core: Eigen only ----------------------------------------------
 add_library(ironcal_core
   core/src/calibrate.cc
+  core/src/log_checks.cc
+  core/src/result.cc
   core/src/calibrator.cc
   core/src/change_detector.cc
   core/src/ekf.cc
+  core/src/ekf_gauge.cc
+  core/src/ekf_window.cc
   core/src/ellipsoid_fit.cc
   core/src/mahony.cc
   core/src/online_run.cc
