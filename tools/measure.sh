@@ -1,0 +1,71 @@
+#!/usr/bin/env bash
+# Reruns every figure the docs quote and writes docs/measurements.md (the
+# machine, the date and the commit first). Needs the shared data beside the
+# repo (../shared/data). About 25 minutes on a 2-core VM.
+#   tools/measure.sh [--quick]   (--quick: shorter benchmarks)
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+quick=()
+[[ "${1:-}" == "--quick" ]] && quick=(--quick)
+data=${IRONCAL_DATA:-$root/../shared/data}
+out=$root/docs/measurements.md
+"$root/tools/setup.sh" >/dev/null
+"$root/tools/build.sh" >/dev/null
+B=$root/build/ironcal
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+section() { printf '\n## %s\n\n' "$1" >>"$tmp/doc"; }
+text() { printf '%s\n' "$@" >>"$tmp/doc"; }
+# A command's output, verbatim, with the command that made it.
+run() {
+  printf '```\n$ %s\n' "$*" | sed "s#$root/##g; s#$data#../shared/data#g" >>"$tmp/doc"
+  (cd "$root" && "$@") 2>&1 | sed "s#$root/##g; s#$data#../shared/data#g" >>"$tmp/doc" || true
+  printf '```\n' >>"$tmp/doc"
+}
+
+{
+  echo "# Measurements"
+  echo
+  echo "Produced by \`tools/measure.sh\`; every figure below is its output, rerun as a whole."
+  echo
+  echo "- date: $(date -u '+%Y-%m-%d %H:%M UTC')"
+  echo "- commit: $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet || echo ' (with local changes)')"
+  echo "- machine: $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2 / 1048576}' /proc/meminfo), $(lscpu | sed -n 's/^Model name: *//p' | head -1)"
+  echo "- compiler: $(c++ --version | head -1); Python $(python3 -c 'import sys; print(sys.version.split()[0])')"
+  echo "- data: the shared logs (../shared/data, see its README) and tests/data"
+  echo
+  echo "Shared machines are noisy: speed figures are medians, and comparisons are ratios measured in the same run."
+} >"$tmp/doc"
+
+section "Defaults: every method, no flags, every shared whole log"
+text "What a user's first run gives (\`ironcal calibrate LOG --method M\`, nothing else). Columns and" \
+     "targets are explained in the script's docstring; the last lines list the targets not met."
+run python3 tools/check_defaults.py --data "$data" --jobs 2
+
+section "Core targets on the shared BROAD logs (field strength given)"
+run tools/targets.sh "$data/broad"
+
+section "Persistent change: trial 34 (magnet removed in motion), trial 30 (a magnet walked past)"
+run python3 tools/change_study.py --data "$data/broad" --cli "$B"
+
+section "The paper's experiments (ironcal reproduce)"
+run "$B" reproduce --data tests/data
+
+section "24-hour soak (streaming Calibrator, 100 Hz, generated on the fly)"
+text "W and V within 3σ of the truth at the once-a-second checks, with constant W, V and with a random walk," \
+     "in both gauges."
+for rw in "" --random-walk; do
+  for g in unit_determinant field_strength; do
+    run build/ironcal_soak --hours 24 --gauge "$g" $rw
+  done
+done
+
+section "Speed: benchmarks beside VQF, filterpy, SciPy and GTSAM"
+run tools/bench/run.sh "${quick[@]}"
+
+section "Python against the command"
+run python3 tools/bench/python_vs_cli.py
+
+mkdir -p "$root/docs"
+mv "$tmp/doc" "$out"
+echo "wrote $out"
