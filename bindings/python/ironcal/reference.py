@@ -1,6 +1,6 @@
 """Independent NumPy reference of the improved Mahony filter and the 12-state
 EKF, written from the paper's equations (Li, Cai, Zhao, Liu 2020) and the
-design notes in ironcal's README — not a wrapper of the C++ code. Each step
+design notes in ironcal's docs/design.md — not a wrapper of the C++ code. Each step
 names the equation it implements. Slow (pure Python per sample): for
 cross-checking short logs.
 

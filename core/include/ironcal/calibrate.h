@@ -47,7 +47,7 @@ struct CalibrationOptions {
   // ratio) of the final calibration's residuals |W⁻¹(Bp − V)| − F (metrics.h;
   // never below 1). The filters assume independent readings; real ones come
   // in runs (BROAD: ratio 10–30), and the unscaled σ was then 2–4× too small
-  // (README, "Bad input, disturbances and changing surroundings").
+  // (docs/design.md, "σ on real data").
   bool inflate_sigma = true;
   // Refuse logs whose values look like a unit mistake (unit_problems):
   // std::invalid_argument naming each.
