@@ -128,26 +128,31 @@ void bind_configs(py::module_& m) {
       .value("NONE", smoother::Loss::kNone)
       .value("HUBER", smoother::Loss::kHuber)
       .value("CAUCHY", smoother::Loss::kCauchy);
-  py::class_<smoother::SmootherConfig> sc(m, "SmootherConfig", "Ceres smoother settings (see smoother.h).");
+  py::class_<smoother::SmootherSettings> ss(m, "SmootherSettings",
+                                         "Ceres smoother settings: keyframes, weights, loss, solver, window (smoother.h).");
+  config_class(ss);
+  ss.def_readwrite("frontend_chi2_gate", &smoother::SmootherSettings::frontend_chi2_gate)
+      .def_readwrite("keyframe_rate", &smoother::SmootherSettings::keyframe_rate)
+      .def_readwrite("attach_readings", &smoother::SmootherSettings::attach_readings)
+      .def_readwrite("gyro_noise", &smoother::SmootherSettings::gyro_noise)
+      .def_readwrite("rotation_floor", &smoother::SmootherSettings::rotation_floor)
+      .def_readwrite("sigma_gravity", &smoother::SmootherSettings::sigma_gravity)
+      .def_readwrite("sigma_bias", &smoother::SmootherSettings::sigma_bias)
+      .def_readwrite("sigma_time_offset", &smoother::SmootherSettings::sigma_time_offset)
+      .def_readwrite("loss", &smoother::SmootherSettings::loss)
+      .def_readwrite("loss_scale", &smoother::SmootherSettings::loss_scale)
+      .def_readwrite("max_iterations", &smoother::SmootherSettings::max_iterations)
+      .def_readwrite("num_threads", &smoother::SmootherSettings::num_threads)
+      .def_readwrite("window_length", &smoother::SmootherSettings::window_length)
+      .def_readwrite("window_iterations", &smoother::SmootherSettings::window_iterations)
+      .def_readwrite("hand_back", &smoother::SmootherSettings::hand_back)
+      .def_readwrite("progress", &smoother::SmootherSettings::progress)
+      .def("validate", &smoother::SmootherSettings::validate);
+  py::class_<smoother::SmootherConfig, smoother::SmootherSettings> sc(
+      m, "SmootherConfig", "SmootherSettings with the frontend they run on (the streaming SlidingWindowSmoother's).");
   config_class(sc);
   sc.def_readwrite("frontend", &smoother::SmootherConfig::frontend)
-      .def_readwrite("frontend_chi2_gate", &smoother::SmootherConfig::frontend_chi2_gate)
-      .def_readwrite("keyframe_rate", &smoother::SmootherConfig::keyframe_rate)
-      .def_readwrite("attach_readings", &smoother::SmootherConfig::attach_readings)
-      .def_readwrite("gyro_noise", &smoother::SmootherConfig::gyro_noise)
-      .def_readwrite("rotation_floor", &smoother::SmootherConfig::rotation_floor)
-      .def_readwrite("sigma_gravity", &smoother::SmootherConfig::sigma_gravity)
-      .def_readwrite("sigma_bias", &smoother::SmootherConfig::sigma_bias)
       .def_readwrite("estimate_time_offset", &smoother::SmootherConfig::estimate_time_offset)
-      .def_readwrite("sigma_time_offset", &smoother::SmootherConfig::sigma_time_offset)
-      .def_readwrite("loss", &smoother::SmootherConfig::loss)
-      .def_readwrite("loss_scale", &smoother::SmootherConfig::loss_scale)
-      .def_readwrite("max_iterations", &smoother::SmootherConfig::max_iterations)
-      .def_readwrite("num_threads", &smoother::SmootherConfig::num_threads)
-      .def_readwrite("window_length", &smoother::SmootherConfig::window_length)
-      .def_readwrite("window_iterations", &smoother::SmootherConfig::window_iterations)
-      .def_readwrite("hand_back", &smoother::SmootherConfig::hand_back)
-      .def_readwrite("progress", &smoother::SmootherConfig::progress)
       .def("validate", &smoother::SmootherConfig::validate);
 }
 

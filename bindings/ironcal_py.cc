@@ -93,7 +93,7 @@ PYBIND11_MODULE(_ironcal, m) {
   m.def("_calibrate",
         [](const py::object& t, const py::object& gyr, const py::object& acc, const py::object& mag,
            const std::string& method, const CalibratorConfig& config, std::optional<double> mag_time_offset,
-           const smoother::SmootherConfig& smoother_config, const py::object& ref_q, bool hold_reference,
+           const smoother::SmootherSettings& smoother_config, const py::object& ref_q, bool hold_reference,
            bool history, bool inflate_sigma, bool unit_check, double t_start, double t_end) {
           const SensorLog whole = make_log(t, gyr, acc, mag, ref_q);
           RunOptions o;  // the command's defaults, changed only where asked

@@ -56,7 +56,7 @@ text "W and V within 3σ of the truth at the once-a-second checks, with constant
      "in both gauges."
 for rw in "" --random-walk; do
   for g in unit_determinant field_strength; do
-    run build/ironcal_soak --hours 24 --gauge "$g" $rw
+    run build/ironcal_soak --hours 24 --report-hours 6 --gauge "$g" $rw
   done
 done
 

@@ -12,6 +12,7 @@
 #include "ironcal/calibrate.h"
 #include "ironcal/log_csv.h"
 #include "ironcal/metrics.h"
+#include "ironcal/residuals.h"
 #include "ironcal/simulator.h"
 #include "ironcal/smoother/smoother.h"
 
@@ -45,10 +46,10 @@ struct TruthError {
   double max_distance = 0.0;  // µT, max ||Bc_est| − F| (the paper's max error distance)
 };
 TruthError truth_error(const Cal& c, const SimLog& s, double F) {
-  const Mat3d Winv = c.W.inverse();
+  const InverseModel model(c.W, c.V);
   TruthError e;
   for (const Vec3d& Bc : s.Bc) {
-    const Vec3d est = Winv * (s.W * Bc + s.V - c.V);
+    const Vec3d est = model(s.W * Bc + s.V);
     e.rms_vector += (est - Bc).squaredNorm();
     e.max_distance = std::max(e.max_distance, std::abs(est.norm() - F));
   }
@@ -241,7 +242,7 @@ void experiment_stability(const ReproduceOptions& o, std::ostream& out) {
       double d = 0.0;
       for (std::size_t i = 0; i < log.size(); ++i) {
         if (log.t[i] < move + 2.0 || !r.has_cal[i] || !r.history->w[i].allFinite()) continue;
-        const Vec3d out_i = soft_iron_matrix(r.history->w[i].data()).inverse() * (Bp_fixed - r.history->V[i]);
+        const Vec3d out_i = InverseModel(soft_iron_matrix(r.history->w[i].data()), r.history->V[i])(Bp_fixed);
         if (!first) first = out_i;
         d = std::max(d, (out_i - *first).norm());
       }

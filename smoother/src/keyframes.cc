@@ -9,6 +9,10 @@ namespace ironcal::smoother {
 
 void SmootherConfig::validate() const {
   frontend.validate();
+  SmootherSettings::validate();
+}
+
+void SmootherSettings::validate() const {
   auto req = [](bool ok, const char* field, double v, const char* rule) {
     if (!ok) {
       throw std::invalid_argument(std::string("SmootherConfig.") + field + " must be " + rule +

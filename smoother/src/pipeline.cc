@@ -32,7 +32,8 @@ Run calibrate(const SensorLog& whole, const RunOptions& options) {
   }
   Run run;
   if (options.method == Method::kSmoother || options.method == Method::kBatch) {
-    smoother::SmootherConfig sc = options.smoother;
+    smoother::SmootherConfig sc;
+    static_cast<smoother::SmootherSettings&>(sc) = options.smoother;
     sc.frontend = options.config;
     sc.estimate_time_offset = options.estimate_time_offset;
     smoother::SmootherRun s = options.method == Method::kBatch

@@ -94,7 +94,7 @@ def test_ceres_oracle_batch_agrees_with_scipy():
     # unknowns are m_e, w, V; residuals: magnetometer, the w and V priors,
     # the field-strength and heading-free gauge (|m_e| = F).
     log = ironcal.simulate("phone_call", duration=10.0, seed=2, mag_rate=20.0, imu_rate=100.0)
-    sc = ironcal.SmootherConfig(attach_readings=False, estimate_time_offset=False, loss=ironcal.Loss.NONE,
+    sc = ironcal.SmootherSettings(attach_readings=False, loss=ironcal.Loss.NONE,
                                 keyframe_rate=20.0)
     F = 52.6
     r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method="batch", field_strength=F,
@@ -107,7 +107,7 @@ def test_ceres_oracle_batch_agrees_with_scipy():
     Bp, q = log.mag[m], log.ref_q[m]
     R = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()  # SciPy is scalar-last
     e = ironcal.EkfConfig()
-    sm = sc.frontend.ekf.sigma_m
+    sm = ironcal.EkfConfig().sigma_m
 
     def W_of(w):
         return np.array([[w[0], w[3], w[4]], [w[3], w[1], w[5]], [w[4], w[5], w[2]]])
@@ -280,3 +280,11 @@ def test_result_repr_is_one_line():
     r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, mag_time_offset=0.0)
     assert "\n" not in repr(r) and len(repr(r)) < 300 and "usable=True" in repr(r)
     assert r.units["V"] == "uT" and "quality" in r.fields()
+
+
+def test_smoother_settings_have_one_place():
+    log = ironcal.simulate("figure8", duration=20.0, seed=3)
+    sc = ironcal.SmootherConfig()
+    sc.frontend.ekf.sigma_m = 2.0
+    with pytest.raises(ValueError, match="give config= and mag_time_offset="):
+        ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method="batch", smoother_config=sc)

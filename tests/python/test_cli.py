@@ -386,3 +386,21 @@ def test_other_csv_dialects_are_read(tmp_path, form):
 def test_a_decimal_comma_is_named(tmp_path):
     (tmp_path / "x.csv").write_text("t;gx;gy;gz;ax;ay;az;mx;my;mz\n0;0,1;0;0;0;0;9,8;20;0;-40\n")
     assert "decimal comma" in run("calibrate", tmp_path / "x.csv", rc=2).stderr
+
+
+def test_readme_documents_every_report_field():
+    # The README's JSON table names every field of the result description (and no other).
+    import ironcal
+
+    text = (ROOT / "README.md").read_text()
+    table = text[text.index("| key | meaning |"):text.index("`--output` writes one row per input row")]
+    documented = set()
+    for line in table.splitlines()[2:]:
+        if line.startswith("|"):
+            first = line.split("|")[1]
+            documented |= set(re.findall(r"`([A-Za-z_]+)", first))
+    log = ironcal.simulate("figure8", duration=10.0)
+    r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, mag_time_offset=0.0)
+    fields = set(r.fields()) - {"log"} | {"units"}  # units: the JSON's, Python's r.units
+    assert fields - documented == set(), "fields missing from the README's table"
+    assert documented - fields == set(), "README names fields the report does not have"

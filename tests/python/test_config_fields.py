@@ -16,13 +16,14 @@ STRUCTS = {
     "EkfConfig": ("core/include/ironcal/ekf.h", ironcal.EkfConfig),
     "ChangeDetectionConfig": ("core/include/ironcal/change_detector.h", ironcal.ChangeDetectionConfig),
     "CalibratorConfig": ("core/include/ironcal/calibrator.h", ironcal.CalibratorConfig),
+    "SmootherSettings": ("smoother/include/ironcal/smoother/smoother.h", ironcal.SmootherSettings),
     "SmootherConfig": ("smoother/include/ironcal/smoother/smoother.h", ironcal.SmootherConfig),
 }
 
 
 def struct_fields(header: str, name: str) -> list:
     text = (ROOT / header).read_text()
-    m = re.search(r"struct " + name + r" \{(.*?)\n\};", text, re.S)
+    m = re.search(r"struct " + name + r"(?: : [\w:]+)? \{(.*?)\n\};", text, re.S)
     assert m, f"struct {name} not found in {header}"
     body = re.sub(r"//[^\n]*", "", m.group(1))
     fields = []
@@ -45,7 +46,7 @@ def struct_fields(header: str, name: str) -> list:
 def test_every_config_field_is_settable_from_python(name):
     header, cls = STRUCTS[name]
     fields = struct_fields(header, name)
-    assert len(fields) >= 4, fields  # the parser found the struct's fields
+    assert len(fields) >= 2, fields  # the parser found the struct's fields
     obj = cls()
     missing = [f for f in fields if not hasattr(obj, f)]
     assert not missing, f"{name}: not bound in Python: {missing}"

@@ -313,9 +313,8 @@ def main():
     g_minutes = 1.0 if a.quick else a.gtsam_minutes
     s = sim_log(g_minutes)
     kf = keyframe_rows(s)
-    cfg = ironcal.SmootherConfig()
+    cfg = ironcal.SmootherSettings()  # the time offset is held: mag_time_offset=0.0 below
     cfg.attach_readings = False
-    cfg.estimate_time_offset = False
     cfg.sigma_bias = 1e-9  # GTSAM's problem has no bias: hold it at 0
     ours = {}
 

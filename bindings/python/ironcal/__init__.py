@@ -30,6 +30,7 @@ from ._ironcal import (  # noqa: F401  (re-exported)
     MahonyFilter,
     SlidingWindowSmoother,
     SmootherConfig,
+    SmootherSettings,
     UpdateStatus,
     apply,
     ellipsoid_fit,
@@ -38,7 +39,7 @@ from ._ironcal import (  # noqa: F401  (re-exported)
 
 __all__ = [
     "Calibrator", "CalibratorConfig", "ChangeDetectionConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
-    "SlidingWindowSmoother", "SmootherConfig", "UpdateStatus", "CalibrationResult", "Log",
+    "SlidingWindowSmoother", "SmootherConfig", "SmootherSettings", "UpdateStatus", "CalibrationResult", "Log",
     "apply", "calibrate", "ellipsoid_fit", "export_parameters", "load_csv", "run_calibrator", "simulate",
 ]
 
@@ -114,7 +115,7 @@ class Log:
 def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[CalibratorConfig] = None,
               field_strength: Optional[float] = None,
               mag_time_offset: Union[float, str, None] = None,
-              smoother_config: Optional[SmootherConfig] = None, ref_q=None,
+              smoother_config: Optional[SmootherSettings] = None, ref_q=None,
               hold_reference_attitude: bool = False, history: bool = False,
               inflate_sigma: bool = True, unit_check: bool = True,
               t_start: Optional[float] = None, t_end: Optional[float] = None) -> CalibrationResult:
@@ -153,7 +154,12 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
         offset = None  # estimated, as the command does by default
     else:
         offset = float(mag_time_offset)
-    sc = smoother_config if smoother_config is not None else SmootherConfig()
+    sc = smoother_config if smoother_config is not None else SmootherSettings()
+    if isinstance(sc, SmootherConfig) and (repr(sc.frontend) != repr(CalibratorConfig()) or not sc.estimate_time_offset):
+        # One setting, one place: here the frontend is `config` and the
+        # offset `mag_time_offset`.
+        raise ValueError("smoother_config.frontend / estimate_time_offset are not used by calibrate: give config= and "
+                         "mag_time_offset= (a SmootherSettings holds the rest)")
     d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, offset, sc, ref_q, bool(hold_reference_attitude),
                             bool(history), bool(inflate_sigma), bool(unit_check),
                             -np.inf if t_start is None else float(t_start), np.inf if t_end is None else float(t_end))

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'ChangeDetectionConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
+__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'ChangeDetectionConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'SmootherSettings', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
 class UpdateStatus:
     """
     What happened to one sample (every update returns one and counts it).
@@ -432,13 +432,11 @@ class Loss:
     @property
     def value(self) -> int:
         ...
-class SmootherConfig:
+class SmootherSettings:
     """
-    Ceres smoother settings (see smoother.h).
+    Ceres smoother settings: keyframes, weights, loss, solver, window (smoother.h).
     """
     attach_readings: bool
-    estimate_time_offset: bool
-    frontend: CalibratorConfig
     hand_back: bool
     loss: Loss
     progress: bool
@@ -519,6 +517,18 @@ class SmootherConfig:
         ...
     @window_length.setter
     def window_length(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class SmootherConfig(SmootherSettings):
+    """
+    SmootherSettings with the frontend they run on (the streaming SlidingWindowSmoother's).
+    """
+    estimate_time_offset: bool
+    frontend: CalibratorConfig
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def validate(self) -> None:
         ...
 class MahonyFilter:
     """
@@ -657,7 +667,7 @@ class SlidingWindowSmoother:
     @property
     def has_estimate(self) -> bool:
         ...
-def _calibrate(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: str, arg5: CalibratorConfig, arg6: typing.SupportsFloat | typing.SupportsIndex | None, arg7: SmootherConfig, arg8: typing.Any, arg9: bool, arg10: bool, arg11: bool, arg12: bool, arg13: typing.SupportsFloat | typing.SupportsIndex, arg14: typing.SupportsFloat | typing.SupportsIndex) -> tuple:
+def _calibrate(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: str, arg5: CalibratorConfig, arg6: typing.SupportsFloat | typing.SupportsIndex | None, arg7: SmootherSettings, arg8: typing.Any, arg9: bool, arg10: bool, arg11: bool, arg12: bool, arg13: typing.SupportsFloat | typing.SupportsIndex, arg14: typing.SupportsFloat | typing.SupportsIndex) -> tuple:
     ...
 def _load_csv(arg0: str, arg1: collections.abc.Mapping[str, str], arg2: str | None, arg3: str | None, arg4: str | None, arg5: str | None, arg6: bool) -> dict:
     ...

@@ -19,10 +19,9 @@ struct RunOptions : CalibrationOptions {
   // 12.5 ms, which costs degrees at fast rotation). A given offset: set
   // estimate_time_offset = false and config.mag_time_offset.
   RunOptions() { estimate_time_offset = true; }
-  // smoother and batch: keyframes, window, loss, solver. Its frontend is
-  // this struct's config and its time-offset flag estimate_time_offset
-  // (whatever the two fields hold in here).
-  smoother::SmootherConfig smoother;
+  // smoother and batch: keyframes, window, loss, solver. They run on this
+  // struct's config as their frontend, with its estimate_time_offset.
+  smoother::SmootherSettings smoother;
   // batch: attitudes held at the log's reference (the "oracle" fit of W, V
   // and the earth field); needs a reference attitude in every row it uses.
   bool hold_reference_attitude = false;

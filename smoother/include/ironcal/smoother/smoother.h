@@ -40,8 +40,10 @@ namespace ironcal::smoother {
 
 enum class Loss { kNone, kHuber, kCauchy };
 
-struct SmootherConfig {
-  CalibratorConfig frontend;        // filter + EKF: screening and initial values
+// The smoother's own settings: keyframes, residual weights, loss, solver,
+// window. The whole-log entry (pipeline.h) takes these alone; the frontend
+// and whether δ is estimated come from its own options.
+struct SmootherSettings {
   // χ² gate (3 dof) for the frontend EKF when its config sets none: the
   // robust loss is non-convex, and initial values from an EKF dragged by a
   // disturbance (30 µT for 3 s on BROAD 02: V off by 4 µT) lead it into the
@@ -57,7 +59,6 @@ struct SmootherConfig {
   double rotation_floor = 0.002;    // rad per keyframe interval: model error of the rotation
   double sigma_gravity = 0.05;      // rad, gravity direction at |a| = g
   double sigma_bias = 0.02;         // rad/s, prior σ of each gyro bias component (mean 0)
-  bool estimate_time_offset = true; // estimate δ (else held at frontend.mag_time_offset)
   double sigma_time_offset = 0.05;  // s, prior σ of δ around frontend.mag_time_offset
   Loss loss = Loss::kCauchy;        // on the magnetometer residual (units of σm)
   double loss_scale = 3.0;
@@ -71,6 +72,14 @@ struct SmootherConfig {
   int window_iterations = 5;
   bool hand_back = false;           // after each window solve, give W, V to the EKF
   void validate() const;            // throws std::invalid_argument
+};
+
+// The settings with the frontend they run on: what the batch, the window
+// and the keyframe builder take.
+struct SmootherConfig : SmootherSettings {
+  CalibratorConfig frontend;        // filter + EKF: screening and initial values
+  bool estimate_time_offset = true; // estimate δ (else held at frontend.mag_time_offset)
+  void validate() const;            // the frontend's and the settings'; throws std::invalid_argument
 };
 
 // A reading between two keyframes, tied to the earlier one by the gyro.
