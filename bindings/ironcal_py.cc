@@ -115,8 +115,7 @@ PYBIND11_MODULE(_ironcal, m) {
             py::gil_scoped_release release;
             run = calibrate(whole, o);
           }
-          const SensorLog log = time_range(whole, t_start, t_end);
-          return result_for_python(run, log, "");
+          return result_for_python(run, run.rows(whole), "");
         });
   m.def("_run_calibrator", [](const py::object& t, const py::object& gyr, const py::object& acc,
                               const py::object& mag, const CalibratorConfig& config) {

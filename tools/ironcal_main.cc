@@ -339,7 +339,7 @@ int cmd_calibrate(int argc, char** argv) {
     throw std::invalid_argument(a.pos[0] + ": " + e.what());
   }
   const CalibrationResult& r = run.result;
-  const SensorLog log = time_range(whole, opt.t_start, opt.t_end);
+  const SensorLog& log = run.rows(whole);
   if (opt.progress) std::fprintf(stderr, isatty(fileno(stderr)) ? "\r  calibrating: 100 %%\n" : "  calibrating: done\n");
   print_summary(r, a.pos[0]);
   if (a.has("json")) {

@@ -31,8 +31,8 @@ Calibrator::Calibrator(const CalibratorConfig& config)
     : config_(config),
       filter_(config.filter),
       ekf_(config.ekf),
-      change_(config.change, config.ekf.sigma_m),
-      screen_(config.skip_repeated_mag) {
+      change_(config.change, config.ekf.sigma_m) {
+  s_.screen = MagScreen(config.skip_repeated_mag);
   config_.validate();
 }
 
@@ -51,7 +51,7 @@ UpdateStatus MagScreen::screen(double t, const Vec3d& Bp) {
 }
 
 UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
-  UpdateStatus status = screen_.screen(t, Bp);
+  UpdateStatus status = s_.screen.screen(t, Bp);
   if (status == UpdateStatus::kUsed && !filter_.initialized()) {
     status = UpdateStatus::kSkippedNotInitialized;
   } else if (status == UpdateStatus::kUsed) {
@@ -61,13 +61,13 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
     // (saturated, stuck): Bc cannot be carried across.
     const std::uint64_t reinit = filter_.state().reinit_count + filter_.state().rotation_lost;
     double dt = 0.0;
-    if (have_prev_) {
-      dt = t_meas - t_prev_;
-      if (reinit != filter_reinit_seen_ || dt > config_.max_mag_gap) {
+    if (s_.have_prev) {
+      dt = t_meas - s_.t_prev;
+      if (reinit != s_.filter_reinit_seen || dt > config_.max_mag_gap) {
         ekf_.reopen_Bc();
       } else {
-        const Mat3d dR = MahonyFilter::delta_R(q_prev_, q);
-        const double var = filter_.state().correction_var - correction_var_prev_;
+        const Mat3d dR = MahonyFilter::delta_R(s_.q_prev, q);
+        const double var = filter_.state().correction_var - s_.correction_var_prev;
         ekf_.predict(dR, dt, var);
       }
     }
@@ -83,42 +83,23 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
                  ? UpdateStatus::kSkippedImplausible
                  : ekf_.update(Bp);
     if (config_.change.enabled) change_.watch(t_meas, Bp, status, dt, &ekf_);
-    have_prev_ = true;
-    q_prev_ = q;
-    t_prev_ = t_meas;
-    filter_reinit_seen_ = reinit;
-    correction_var_prev_ = filter_.state().correction_var;
+    s_.have_prev = true;
+    s_.q_prev = q;
+    s_.t_prev = t_meas;
+    s_.filter_reinit_seen = reinit;
+    s_.correction_var_prev = filter_.state().correction_var;
   }
-  mag_stats_.add(status);
+  s_.mag_stats.add(status);
   return status;
 }
 
-CalibratorState Calibrator::state() const {
-  CalibratorState s;
-  s.filter = filter_.state();
-  s.ekf = ekf_.state();
-  s.change = change_.state();
-  s.screen = screen_;
-  s.mag_stats = mag_stats_;
-  s.have_prev = have_prev_;
-  s.q_prev = q_prev_;
-  s.t_prev = t_prev_;
-  s.filter_reinit_seen = filter_reinit_seen_;
-  s.correction_var_prev = correction_var_prev_;
-  return s;
-}
+CalibratorState Calibrator::state() const { return {filter_.state(), ekf_.state(), change_.state(), s_}; }
 
 void Calibrator::set_state(const CalibratorState& s) {
   filter_.set_state(s.filter);
   ekf_.set_state(s.ekf);
   change_.set_state(s.change);
-  screen_ = s.screen;
-  mag_stats_ = s.mag_stats;
-  have_prev_ = s.have_prev;
-  q_prev_ = s.q_prev;
-  t_prev_ = s.t_prev;
-  filter_reinit_seen_ = s.filter_reinit_seen;
-  correction_var_prev_ = s.correction_var_prev;
+  s_ = s.stream;
 }
 
 }  // namespace ironcal

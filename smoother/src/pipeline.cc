@@ -21,7 +21,11 @@ SensorLog time_range(const SensorLog& log, double t_start, double t_end) {
 
 Run calibrate(const SensorLog& whole, const RunOptions& options) {
   check_log(whole, options);
-  const SensorLog log = time_range(whole, options.t_start, options.t_end);
+  Run run;
+  if (std::isfinite(options.t_start) || std::isfinite(options.t_end)) {
+    run.in_range = time_range(whole, options.t_start, options.t_end);
+  }
+  const SensorLog& log = run.rows(whole);
   CalibrationOptions o = options;
   o.unit_check = false;  // checked above, on the whole log
   if (options.hold_reference_attitude && options.method != Method::kBatch) {
@@ -30,7 +34,6 @@ Run calibrate(const SensorLog& whole, const RunOptions& options) {
   if (options.hold_reference_attitude && std::none_of(log.has_ref.begin(), log.has_ref.end(), [](auto h) { return h; })) {
     throw std::invalid_argument("hold_reference_attitude needs a reference attitude in the log");
   }
-  Run run;
   if (options.method == Method::kSmoother || options.method == Method::kBatch) {
     smoother::SmootherConfig sc;
     static_cast<smoother::SmootherSettings&>(sc) = options.smoother;

@@ -58,13 +58,16 @@ struct CalibratorState {
   MahonyState filter;
   EkfState ekf;
   ChangeDetectorState change;
-  MagScreen screen;
-  StatusCounts mag_stats;        // magnetometer samples by status
-  bool have_prev = false;        // a magnetometer epoch has entered the EKF
-  Eigen::Quaterniond q_prev = Eigen::Quaterniond::Identity();  // attitude at that epoch
-  double t_prev = 0.0;           // its time (stamp − offset)
-  std::uint64_t filter_reinit_seen = 0;
-  double correction_var_prev = 0.0;  // filter's correction_var at that epoch
+  // The Calibrator's own: the magnetometer stream between epochs.
+  struct Stream {
+    MagScreen screen;
+    StatusCounts mag_stats;        // magnetometer samples by status
+    bool have_prev = false;        // a magnetometer epoch has entered the EKF
+    Eigen::Quaterniond q_prev = Eigen::Quaterniond::Identity();  // attitude at that epoch
+    double t_prev = 0.0;           // its time (stamp − offset)
+    std::uint64_t filter_reinit_seen = 0;
+    double correction_var_prev = 0.0;  // filter's correction_var at that epoch
+  } stream;
 };
 
 class Calibrator {
@@ -80,7 +83,7 @@ class Calibrator {
   MagEkf& ekf() { return ekf_; }
   const CalibratorConfig& config() const { return config_; }
   // Magnetometer samples by status (the filter and EKF keep their own counts).
-  const StatusCounts& mag_stats() const { return mag_stats_; }
+  const StatusCounts& mag_stats() const { return s_.mag_stats; }
   // Change detection: the latest event (none: kind unset), the number of each
   // kind so far, and whether the calibration from before a change is kept.
   const std::optional<ChangeEvent>& last_change() const { return change_.state().last; }
@@ -96,13 +99,7 @@ class Calibrator {
   MahonyFilter filter_;
   MagEkf ekf_;
   ChangeDetector change_;
-  MagScreen screen_;
-  StatusCounts mag_stats_;
-  bool have_prev_ = false;
-  Eigen::Quaterniond q_prev_;
-  double t_prev_ = 0.0;
-  std::uint64_t filter_reinit_seen_ = 0;
-  double correction_var_prev_ = 0.0;
+  CalibratorState::Stream s_;
 };
 
 }  // namespace ironcal

@@ -33,6 +33,9 @@ struct RunOptions : CalibrationOptions {
 struct Run {
   CalibrationResult result;
   std::optional<smoother::SmootherEstimate> estimate;  // smoother and batch
+  std::optional<SensorLog> in_range;  // the rows kept, when a time range was given
+  // The rows the result's per-row arrays describe: in_range, or the whole log.
+  const SensorLog& rows(const SensorLog& whole) const { return in_range ? *in_range : whole; }
 };
 
 // Checks the whole log (check_log: lengths, config, units), keeps the time
