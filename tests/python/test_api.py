@@ -288,3 +288,15 @@ def test_smoother_settings_have_one_place():
     sc.frontend.ekf.sigma_m = 2.0
     with pytest.raises(ValueError, match="give config= and mag_time_offset="):
         ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method="batch", smoother_config=sc)
+
+
+def test_result_copies_and_pickles():
+    import copy
+    import pickle
+
+    log = ironcal.simulate("figure8", duration=10.0, seed=3)
+    r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, mag_time_offset=0.0)
+    for c in (copy.deepcopy(r), pickle.loads(pickle.dumps(r))):
+        np.testing.assert_array_equal(c.V, r.V)
+        np.testing.assert_array_equal(c.cal, r.cal)
+        assert c.units == r.units and c.quality["verdict"] == r.quality["verdict"]

@@ -71,10 +71,16 @@ class CalibrationResult:
         self.__dict__["units"] = units
 
     def __getattr__(self, name: str) -> Any:
-        for d in (self.__dict__["_fields"], self.__dict__["_series"]):
+        # Only called for names not found normally; during copy/unpickling
+        # the instance may not be filled in yet.
+        for key in ("_fields", "_series"):
+            d = self.__dict__.get(key, {})
             if name in d:
                 return d[name]
         raise AttributeError(f"CalibrationResult has no field {name!r}")
+
+    def __reduce__(self):  # copy and pickle
+        return (CalibrationResult, (self._fields, self.units, self._series))
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError("CalibrationResult is read-only")
