@@ -54,6 +54,7 @@ target_compile_options(ironcal_core PRIVATE ${IRONCAL_WARNINGS})
 
 # ---- ironcal::smoother: Ceres ------------------------------------------------
 find_package(Ceres 2.0 REQUIRED)
+find_package(Threads REQUIRED)
 add_library(ironcal_smoother
   smoother/src/batch.cc
   smoother/src/factors.cc
@@ -61,13 +62,14 @@ add_library(ironcal_smoother
   smoother/src/pipeline.cc
   smoother/src/problem.cc
   smoother/src/window.cc
+  smoother/src/online.cc
 )
 add_library(ironcal::smoother ALIAS ironcal_smoother)
 set_target_properties(ironcal_smoother PROPERTIES EXPORT_NAME smoother OUTPUT_NAME ironcal_smoother)
 target_include_directories(ironcal_smoother PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/smoother/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(ironcal_smoother PUBLIC ironcal_core Ceres::ceres)
+target_link_libraries(ironcal_smoother PUBLIC ironcal_core Ceres::ceres Threads::Threads)
 target_compile_options(ironcal_smoother PRIVATE ${IRONCAL_WARNINGS})
 
 # ---- ironcal::io: log readers, JSON, exports (zlib) ---------------------------

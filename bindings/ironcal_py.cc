@@ -79,7 +79,6 @@ PYBIND11_MODULE(_ironcal, m) {
       .def("update_imu", &smoother::SlidingWindowSmoother::update_imu, py::arg("t"), py::arg("gyr"), py::arg("acc"))
       .def("update_mag", &smoother::SlidingWindowSmoother::update_mag, py::arg("t"), py::arg("mag"))
       .def("finish", &smoother::SlidingWindowSmoother::finish)
-      .def("hand_back", &smoother::SlidingWindowSmoother::hand_back)
       .def("calibrate", &smoother::SlidingWindowSmoother::calibrate)
       .def_property_readonly("W", [](const smoother::SlidingWindowSmoother& s) { return s.estimate().W; })
       .def_property_readonly("V", [](const smoother::SlidingWindowSmoother& s) { return s.estimate().V; })

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -44,7 +45,7 @@ constexpr double kDeg = 57.29577951308232;
 const CommandSpec kCalibrate{
     "calibrate", "LOG.csv",
     "Calibrate a whole log (CSV, plain or gzip; '-' with --stream on reads stdin): W, V, sigma, quality.",
-    {{"method", "ekf|gyro-ekf|ellipsoid|smoother|batch", "estimator (default ekf)"},
+    {{"method", "ekf|gyro-ekf|ellipsoid|smoother|batch|online", "estimator (default ekf)"},
      {"field-strength", "UT", "local field strength: gauge |Bc| = F (default: det W = 1)"},
      {"mag-time-offset", "S|auto", "magnetometer lag behind the IMU (default auto: estimated)"},
      {"t-start", "S", "first row's time to use"},
@@ -53,6 +54,7 @@ const CommandSpec kCalibrate{
      {"sigma-m", "UT", "magnetometer noise sigma (default 0.837: 0.7 uT^2)"},
      {"keyframe-rate", "HZ", "smoother/batch keyframes (default 20)"},
      {"window", "S", "smoother window length (default 10)"},
+     {"hand-back", "on|off", "online: window solves handed back to the EKF (default on)"},
      {"change-detection", "on|off", "online methods: re-open on a persistent change (default on)"},
      {"chi2-gate", "X|off", "EKF: skip readings whose NIS exceeds X, e.g. 16.3 (default off)"},
      {"sigma-inflation", "on|off", "scale sigma for correlated residuals (default on)"},
@@ -157,7 +159,7 @@ void write_output_csv(const std::string& path, const SensorLog& log, const Calib
 // output written as it goes: memory does not grow with the log. The metrics
 // are causal (each reading calibrated with the estimate at its row); the
 // quality report and the time-offset search need the whole log.
-int calibrate_stream(const std::string& path, const CalibrationOptions& opt, const CsvLayout& layout,
+int calibrate_stream(const std::string& path, const RunOptions& opt, const CsvLayout& layout,
                      const Args& a) {
   std::ifstream file;
   std::istream* in = &std::cin;
@@ -168,7 +170,20 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
     in = &file;
   }
   CsvLogReader reader(*in, path, layout);
-  OnlineRun run(opt);
+  // online: the window beside the EKF, run synchronously at each keyframe
+  // (a file arrives faster than real time; the threaded worker is the
+  // real-time arrangement of OnlineCalibrator).
+  std::unique_ptr<smoother::SmootherWorker> worker;
+  if (opt.method == Method::kOnline) {
+    smoother::OnlineConfig oc;
+    oc.calibrator = opt.config;
+    oc.smoother = opt.smoother;
+    oc.estimate_time_offset = opt.estimate_time_offset;
+    oc.hand_back = opt.hand_back;
+    oc.worker = smoother::WorkerMode::kSynchronous;
+    worker = std::make_unique<smoother::SmootherWorker>(oc);
+  }
+  OnlineRun run(opt, worker.get());
   std::ofstream out;
   if (a.has("output")) {
     out.open(a.get("output"));
@@ -221,6 +236,7 @@ int calibrate_stream(const std::string& path, const CalibrationOptions& opt, con
     ++rows_out;
   }
   if (rows == 0) throw std::invalid_argument(path + ": no data rows");
+  run.finish();
   const CalibrationResult r = run.streamed_result();
   std::cerr << "ironcal: streamed " << rows << " rows (" << rows_out << " in the time range"
             << (out.is_open() ? ", each written to the output)" : ")")
@@ -284,10 +300,14 @@ int cmd_calibrate(int argc, char** argv) {
   if (a.has("acc-unit")) layout.acc_unit = a.get("acc-unit");
   if (a.has("mag-unit")) layout.mag_unit = a.get("mag-unit");
   opt.unit_check = a.on("unit-check", true);
+  if (a.has("hand-back") && opt.method != Method::kOnline) throw UsageError("--hand-back goes with --method online");
+  opt.hand_back = a.on("hand-back", true);
+  if (a.has("keyframe-rate")) opt.smoother.keyframe_rate = a.number("keyframe-rate");
+  if (a.has("window")) opt.smoother.window_length = a.number("window");
   const bool export_unusable = a.on("export-unusable", false);
   if (a.on("stream", false)) {
-    if (opt.method != Method::kEkf && opt.method != Method::kGyroEkf) {
-      throw UsageError("--stream on goes with the online methods (ekf, gyro-ekf)");
+    if (opt.method != Method::kEkf && opt.method != Method::kGyroEkf && opt.method != Method::kOnline) {
+      throw UsageError("--stream on goes with the online methods (ekf, gyro-ekf, online)");
     }
     if (opt.estimate_time_offset) {
       throw UsageError("--stream on: the time-offset search needs the whole log; give --mag-time-offset S");
@@ -306,8 +326,6 @@ int cmd_calibrate(int argc, char** argv) {
   }
   if (a.has("t-start")) opt.t_start = a.number("t-start");
   if (a.has("t-end")) opt.t_end = a.number("t-end");
-  if (a.has("keyframe-rate")) opt.smoother.keyframe_rate = a.number("keyframe-rate");
-  if (a.has("window")) opt.smoother.window_length = a.number("window");
   if (a.has("reference-attitude")) {
     if (opt.method != Method::kBatch || a.get("reference-attitude") != "hold") {
       throw UsageError("--reference-attitude hold goes with --method batch");

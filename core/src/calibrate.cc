@@ -25,10 +25,19 @@ const char* const kStateNames[kStateDim] = {"Bc_x", "Bc_y", "Bc_z", "W11", "W22"
 // for the time-offset search: mean NIS of the recursive updates, each
 // capped at 25.
 // progress(fraction of this pass) is called every 1 % of the rows.
+// companion: given, runs beside the Calibrator (method online); else the
+// pass is the EKF alone.
 std::optional<MagEkf> online_pass(const SensorLog& log, const CalibrationOptions& options, bool record,
                                   CalibrationResult* r, double* score,
-                                  const std::function<void(double)>& progress) {
-  OnlineRun run(options);
+                                  const std::function<void(double)>& progress, const CompanionFactory& companion) {
+  CalibrationOptions o = options;
+  std::unique_ptr<OnlineCompanion> c;
+  if (companion) {
+    c = companion(o.config);
+  } else if (o.method == Method::kOnline) {
+    o.method = Method::kEkf;
+  }
+  OnlineRun run(o, c.get());
   if (record) {
     CalibrationResult::History h;
     const Vec6d nan6 = Vec6d::Constant(std::numeric_limits<double>::quiet_NaN());
@@ -58,7 +67,9 @@ std::optional<MagEkf> online_pass(const SensorLog& log, const CalibrationOptions
       r->history->sigma_V[i] = g.P.diagonal().segment<3>(kIdxV).cwiseMax(0.0).cwiseSqrt();
     }
   }
+  run.finish();
   r->change_events = run.change_events();
+  if (c) r->hand_backs = c->counts();
   r->t_judged_from = run.t_judged_from();
   r->mag_counts = run.calibrator().mag_stats();
   r->imu_counts = run.calibrator().filter().stats();
@@ -105,23 +116,30 @@ const char* method_name(Method m) {
     case Method::kEllipsoid: return "ellipsoid";
     case Method::kSmoother: return "smoother";
     case Method::kBatch: return "batch";
+    case Method::kOnline: return "online";
   }
   return "unknown";
 }
 
 Method method_from_name(const std::string& name) {
-  for (Method m : {Method::kEkf, Method::kGyroEkf, Method::kEllipsoid, Method::kSmoother, Method::kBatch}) {
+  for (Method m :
+       {Method::kEkf, Method::kGyroEkf, Method::kEllipsoid, Method::kSmoother, Method::kBatch, Method::kOnline}) {
     if (name == method_name(m)) return m;
   }
   throw std::invalid_argument("unknown method '" + name +
-                              "' (expected ekf, gyro-ekf, ellipsoid, smoother or batch)");
+                              "' (expected ekf, gyro-ekf, ellipsoid, smoother, batch or online)");
 }
 
-CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options) {
+CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options,
+                                const CompanionFactory& companion) {
   check_log(log, options);
   if (options.method == Method::kSmoother || options.method == Method::kBatch) {
     throw std::invalid_argument(std::string("method '") + method_name(options.method) +
                                 "' is in ironcal::smoother (smoother::calibrate_log_batch / _window)");
+  }
+  if ((options.method == Method::kOnline) != static_cast<bool>(companion)) {
+    throw std::invalid_argument("method 'online' runs with the window as companion, and only it "
+                                "(ironcal::calibrate in pipeline.h)");
   }
   const std::size_t n = log.size();
   const std::optional<double> F_given = options.config.ekf.field_strength;
@@ -166,8 +184,10 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
         double score;
         const double done = static_cast<double>(r.time_offset_scores.size());
         std::function<void(double)> pass_progress;
-        if (options.progress) pass_progress = [&](double f) { options.progress((done + f) / passes); };
-        std::optional<MagEkf> e = online_pass(log, pass, options.record_history, &trial, &score, pass_progress);
+        // With the window beside the final pass, that pass is most of the work.
+        const double share = companion ? 0.2 : 1.0;
+        if (options.progress) pass_progress = [&](double f) { options.progress(share * (done + f) / passes); };
+        std::optional<MagEkf> e = online_pass(log, pass, options.record_history, &trial, &score, pass_progress, {});
         r.time_offset_scores.emplace_back(offset, score);
         if (!e && !ekf) {
           // No candidate has started the EKF yet: keep this pass's per-row
@@ -190,9 +210,20 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
         }
       }
       cfg.mag_time_offset = r.mag_time_offset;
+      if (companion && ekf) {
+        // The pair's own pass at the offset the EKF's search chose.
+        const auto scores = r.time_offset_scores;
+        r = new_result(log, options.method, F_given);
+        double score;
+        std::function<void(double)> pair_progress;
+        if (options.progress) pair_progress = [&](double f) { options.progress(0.2 + 0.8 * f); };
+        ekf = online_pass(log, pass, options.record_history, &r, &score, pair_progress, companion);
+        r.time_offset_scores = scores;
+        r.mag_time_offset = cfg.mag_time_offset;
+      }
     } else {
       double score;
-      ekf = online_pass(log, pass, options.record_history, &r, &score, options.progress);
+      ekf = online_pass(log, pass, options.record_history, &r, &score, options.progress, companion);
       r.mag_time_offset = cfg.mag_time_offset;
     }
     if (!ekf) {

@@ -7,10 +7,13 @@
 namespace ironcal {
 namespace {
 
-CalibratorConfig online_config(const CalibrationOptions& o) {
-  if (o.method != Method::kEkf && o.method != Method::kGyroEkf) {
-    throw std::invalid_argument(std::string("OnlineRun runs the online methods (ekf, gyro-ekf), not ") +
+CalibratorConfig online_config(const CalibrationOptions& o, const OnlineCompanion* companion) {
+  if (o.method != Method::kEkf && o.method != Method::kGyroEkf && o.method != Method::kOnline) {
+    throw std::invalid_argument(std::string("OnlineRun runs the online methods (ekf, gyro-ekf, online), not ") +
                                 method_name(o.method));
+  }
+  if ((o.method == Method::kOnline) != (companion != nullptr)) {
+    throw std::invalid_argument("OnlineRun: the online method runs with a companion (the window), and only it");
   }
   CalibratorConfig c = o.config;
   if (o.method == Method::kGyroEkf) c.filter.use_accelerometer = false;
@@ -19,13 +22,23 @@ CalibratorConfig online_config(const CalibrationOptions& o) {
 
 }  // namespace
 
-OnlineRun::OnlineRun(const CalibrationOptions& options) : method_(options.method), cal_(online_config(options)) {}
+OnlineRun::OnlineRun(const CalibrationOptions& options, OnlineCompanion* companion)
+    : method_(options.method), cal_(online_config(options, companion)), companion_(companion) {}
+
+void OnlineRun::finish() {
+  if (companion_) companion_->finish(cal_);
+}
 
 OnlineRun::Row OnlineRun::add(double t, const Vec3d* gyr, const Vec3d* acc, const Vec3d* mag) {
   Row row;
-  if (gyr && acc) row.imu = cal_.update_imu(t, *gyr, *acc);
+  if (gyr && acc) {
+    row.imu = cal_.update_imu(t, *gyr, *acc);
+    if (companion_) companion_->after_imu(t, *gyr, *acc, row.imu, cal_);
+  }
   if (!mag) return row;
+  if (companion_) companion_->before_mag(t, cal_);
   row.mag = cal_.update_mag(t, *mag);
+  if (companion_) companion_->after_mag(t, *mag, row.mag, cal_);
   const std::optional<ChangeEvent>& change = cal_.last_change();
   if (change && (events_.empty() || events_.back().t != change->t || events_.back().kind != change->kind)) {
     events_.push_back(*change);
@@ -61,6 +74,7 @@ CalibrationResult OnlineRun::streamed_result() const {
   r.mag_counts = cal_.mag_stats();
   r.imu_counts = cal_.filter().stats();
   r.change_events = events_;
+  if (companion_) r.hand_backs = companion_->counts();
   r.t_judged_from = t_judged_from_;
   r.mag_time_offset = cfg.mag_time_offset;
   r.gauge = F ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;

@@ -154,6 +154,22 @@ std::vector<Field> describe_result(const CalibrationResult& r, const std::string
   } else {
     add("solver", "", Value::null());
   }
+  if (r.hand_backs) {
+    const auto& h = *r.hand_backs;
+    add("hand_backs", "",
+        Value::object({{"keyframes", "", count(h.keyframes)},
+                       {"dropped", "", count(h.dropped)},
+                       {"waiting", "", count(h.waiting)},
+                       {"solves", "", count(h.solves)},
+                       {"offered", "", count(h.offered)},
+                       {"refused", "", count(h.refused)},
+                       {"failed", "", count(h.failed)},
+                       {"applied", "", count(h.applied)},
+                       {"stale", "", count(h.stale)},
+                       {"rejected", "", count(h.rejected)}}));
+  } else {
+    add("hand_backs", "", Value::null());
+  }
   add("judged_from_s", "s", std::isfinite(r.t_judged_from) ? Value::number(r.t_judged_from) : Value::null());
   add("rms_before", "uT", Value::number(r.rms_before));
   add("rms_after", "uT", Value::number(r.rms_after));

@@ -29,12 +29,11 @@ std::vector<Keyframe> keyframes_of(const SensorLog& log, KeyframeBuilder& builde
       if (r) r->imu_status[i] = s;
     }
     if (!log.has_mag[i]) continue;
-    std::optional<Keyframe> kf;
-    const UpdateStatus s = builder.add_mag(log.t[i], log.mag[i], &kf, log.has_ref[i] ? &log.ref_q_es[i] : nullptr);
+    const UpdateStatus s = builder.add_mag(log.t[i], log.mag[i], log.has_ref[i] ? &log.ref_q_es[i] : nullptr);
     if (r) r->mag_status[i] = s;
-    if (kf) kfs.push_back(std::move(*kf));
+    if (const Keyframe* kf = builder.completed()) kfs.push_back(*kf);
   }
-  if (auto last = builder.flush()) kfs.push_back(std::move(*last));
+  if (const Keyframe* last = builder.flush()) kfs.push_back(*last);
   return kfs;
 }
 
@@ -55,13 +54,16 @@ SmootherEstimate solve(const std::vector<Keyframe>& all, const KeyframeBuilder& 
   std::deque<KeyframeBlocks> blocks(kfs.size());
   // Initial attitudes: the filter's, turned about up so that the field's
   // initial east component is zero (the heading gauge).
-  const double yaw = init_globals(c, builder.frontend(), kfs.front(), kfs.front().q_init, &g);
+  // What the frontend knew at the end of the log: its final estimate.
+  const FrontendSnapshot f = snapshot_of(builder.frontend());
+  const InverseModel model(f.W_out, f.V_out);
+  const double yaw = init_globals(c, f, kfs.front(), kfs.front().q_init, &g);
   const Eigen::Quaterniond turn(Eigen::AngleAxisd(yaw, Vec3d::UnitZ()));
   Vec3d m_sum = Vec3d::Zero();
   for (std::size_t k = 0; k < kfs.size(); ++k) {
     const Eigen::Quaterniond q = oracle ? *kfs[k].q_ref : turn * kfs[k].q_init;
     blocks[k].q = from_quat(q);
-    m_sum += q * builder.frontend().ekf().calibrate(kfs[k].Bp);
+    m_sum += q * model(kfs[k].Bp);
   }
   Vec3d m0 = m_sum / static_cast<double>(kfs.size());
   if (!oracle) m0.x() = 0.0;

@@ -36,21 +36,45 @@ void SmootherSettings::validate() const {
 namespace {
 CalibratorConfig frontend_config(const SmootherConfig& c) {
   CalibratorConfig f = c.frontend;
-  // The smoother solves for one constant W, V (its robust loss handles
-  // transients); a frontend that re-opens on a change would hand it the
-  // initial values of only the last part.
   f.change.enabled = false;
   if (!f.ekf.chi2_gate && c.frontend_chi2_gate) f.ekf.chi2_gate = c.frontend_chi2_gate;
   return f;
 }
+
+bool used_imu(UpdateStatus s) {
+  return s == UpdateStatus::kUsed || s == UpdateStatus::kUsedGyroOnly || s == UpdateStatus::kGapReinitialized ||
+         s == UpdateStatus::kInitialized;
+}
 }  // namespace
 
-KeyframeBuilder::KeyframeBuilder(const SmootherConfig& config)
-    : config_(config), cal_(frontend_config(config)) {
-  config_.validate();
+FrontendSnapshot snapshot_of(const Calibrator& frontend) {
+  FrontendSnapshot f;
+  const MagEkf& ekf = frontend.ekf();
+  f.converged = ekf.converged();
+  const bool determined = f.converged || ekf.determined();
+  if (ekf.initialized()) {
+    const Mat3d W = ekf.W();
+    f.W = f.converged ? W : ekf.W0();
+    f.V = f.converged ? ekf.V() : ekf.V0();
+    f.W_out = determined ? W : ekf.W0();
+    f.V_out = determined ? ekf.V() : ekf.V0();
+  } else {
+    f.W = f.W_out = ekf.W0();
+    f.V = f.V_out = ekf.V0();
+  }
+  f.gyro_bias = frontend.filter().state().gyro_bias;
+  f.epoch = frontend.changes(ChangeEvent::Kind::kReopened) + frontend.changes(ChangeEvent::Kind::kRolledBack);
+  return f;
 }
 
-void KeyframeBuilder::integrate_to(double t, const Vec3d& gyr) {
+KeyframeAssembler::KeyframeAssembler(const SmootherSettings& settings)
+    : keyframe_rate_(settings.keyframe_rate), attach_readings_(settings.attach_readings) {
+  settings.validate();
+  cur_.readings.reserve(Keyframe::kMaxAttached);
+  done_.readings.reserve(Keyframe::kMaxAttached);
+}
+
+void KeyframeAssembler::integrate_to(double t, const Vec3d& gyr) {
   // Right-multiplied increments E = Exp(ω·dt); the bias Jacobian follows
   // J ← Eᵀ·J − dt·I (first order, right Jacobian of Exp taken as I: the
   // increments between samples are small).
@@ -62,11 +86,8 @@ void KeyframeBuilder::integrate_to(double t, const Vec3d& gyr) {
   t_pre_ = t;
 }
 
-UpdateStatus KeyframeBuilder::add_imu(double t, const Vec3d& gyr, const Vec3d& acc) {
-  const UpdateStatus s = cal_.update_imu(t, gyr, acc);
-  const bool used = s == UpdateStatus::kUsed || s == UpdateStatus::kUsedGyroOnly ||
-                    s == UpdateStatus::kGapReinitialized || s == UpdateStatus::kInitialized;
-  if (!used) return s;
+void KeyframeAssembler::imu(double t, const Vec3d& gyr, const Vec3d& acc, UpdateStatus s) {
+  if (!used_imu(s)) return;
   if (s == UpdateStatus::kGapReinitialized) {
     // The rotation over the gap is unknown: the next keyframe starts a new
     // chain without a gyro link to the previous one.
@@ -74,60 +95,86 @@ UpdateStatus KeyframeBuilder::add_imu(double t, const Vec3d& gyr, const Vec3d& a
   }
   if (have_kf_) integrate_to(t, gyr);
   if (!have_kf_) t_pre_ = t;
-  have_imu_ = true;
   last_gyr_ = gyr;
   if (acc.allFinite()) last_acc_ = acc;
-  return s;
 }
 
-UpdateStatus KeyframeBuilder::add_mag(double t, const Vec3d& Bp, std::optional<Keyframe>* kf,
-                                      const Eigen::Quaterniond* q_ref) {
-  kf->reset();
-  const UpdateStatus s = cal_.update_mag(t, Bp);
-  if (s != UpdateStatus::kUsed && s != UpdateStatus::kInitialized) return s;
+bool KeyframeAssembler::mag(double t, const Vec3d& Bp, UpdateStatus s, const Calibrator& frontend,
+                            const Eigen::Quaterniond* q_ref) {
+  if (s != UpdateStatus::kUsed && s != UpdateStatus::kInitialized) return false;
   integrate_to(t, last_gyr_);  // the part of the last IMU interval up to t
-  if (have_kf_ && pending_ && t - t_kf_ < 1.0 / config_.keyframe_rate - 1e-9) {
-    if (!config_.attach_readings) {
+  if (have_kf_ && pending_ && t - t_kf_ < 1.0 / keyframe_rate_ - 1e-9 &&
+      cur_.readings.size() < Keyframe::kMaxAttached) {
+    if (!attach_readings_) {
       ++decimated_;
-      return s;
+      return false;
     }
-    AttachedReading a;
+    AttachedReading& a = cur_.readings.emplace_back();
     a.t = t;
     a.Bp = Bp;
     a.gyr = last_gyr_;
     a.dq = dq_;
     a.J_b = J_b_;
-    pending_->readings.push_back(a);
     ++attached_;
-    return s;
+    return false;
   }
-  Keyframe k;
+  const bool completed = pending_;
+  if (completed) {
+    std::swap(cur_, done_);  // swaps the readings' storage too: no allocation
+    done_.frontend = snapshot_of(frontend);
+  }
+  Keyframe& k = cur_;
+  k.readings.clear();
   k.t = t;
   k.Bp = Bp;
   k.gyr = last_gyr_;
   k.acc = last_acc_;
-  k.q_init = cal_.filter().attitude_at(t);
+  k.q_init = frontend.filter().attitude_at(t);
+  k.q_ref.reset();
   if (q_ref) k.q_ref = *q_ref;
+  k.dq_bar.setIdentity();
+  k.J_b.setZero();
+  k.dt = 0.0;
+  k.linked = false;
   if (have_kf_) {
     k.dq_bar = dq_;
     k.J_b = J_b_;
     k.dt = t - t_kf_;
     k.linked = true;
   }
+  k.frontend = FrontendSnapshot();
   dq_.setIdentity();
   J_b_.setZero();
   t_pre_ = t;
   t_kf_ = t;
   have_kf_ = true;
-  *kf = std::move(pending_);
-  pending_ = std::move(k);
+  pending_ = true;
+  return completed;
+}
+
+const Keyframe* KeyframeAssembler::flush(const Calibrator& frontend) {
+  if (!pending_) return nullptr;
+  pending_ = false;
+  std::swap(cur_, done_);
+  done_.frontend = snapshot_of(frontend);
+  return &done_;
+}
+
+KeyframeBuilder::KeyframeBuilder(const SmootherConfig& config)
+    : cal_(frontend_config(config)), assembler_(config) {
+  config.validate();
+}
+
+UpdateStatus KeyframeBuilder::add_imu(double t, const Vec3d& gyr, const Vec3d& acc) {
+  const UpdateStatus s = cal_.update_imu(t, gyr, acc);
+  assembler_.imu(t, gyr, acc, s);
   return s;
 }
 
-std::optional<Keyframe> KeyframeBuilder::flush() {
-  std::optional<Keyframe> k = std::move(pending_);
-  pending_.reset();
-  return k;
+UpdateStatus KeyframeBuilder::add_mag(double t, const Vec3d& Bp, const Eigen::Quaterniond* q_ref) {
+  const UpdateStatus s = cal_.update_mag(t, Bp);
+  completed_ = assembler_.mag(t, Bp, s, cal_, q_ref);
+  return s;
 }
 
 }  // namespace ironcal::smoother

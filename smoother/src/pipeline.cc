@@ -44,6 +44,19 @@ Run calibrate(const SensorLog& whole, const RunOptions& options) {
                                   : smoother::calibrate_log_window(log, o, sc);
     run.result = std::move(s.result);
     run.estimate = std::move(s.estimate);
+  } else if (options.method == Method::kOnline) {
+    // The EKF's time-offset search picks the EKF's offset; the window
+    // estimates its own around it (estimate_time_offset).
+    const CompanionFactory companion = [&](const CalibratorConfig& c) -> std::unique_ptr<OnlineCompanion> {
+      smoother::OnlineConfig oc;
+      oc.calibrator = c;
+      oc.smoother = options.smoother;
+      oc.estimate_time_offset = options.estimate_time_offset;
+      oc.hand_back = options.hand_back;
+      oc.worker = smoother::WorkerMode::kSynchronous;
+      return std::make_unique<smoother::SmootherWorker>(oc);
+    };
+    run.result = calibrate_log(log, o, companion);
   } else {
     run.result = calibrate_log(log, o);
   }

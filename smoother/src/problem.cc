@@ -7,6 +7,7 @@
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 
+#include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
 #include "ironcal/smoother/factors.h"
 
@@ -33,21 +34,16 @@ Eigen::Quaterniond to_quat(const std::array<double, 4>& q) {
 }
 std::array<double, 4> from_quat(const Eigen::Quaterniond& q) { return {q.w(), q.x(), q.y(), q.z()}; }
 
-double init_globals(const SmootherConfig& c, const Calibrator& frontend, const Keyframe& kf,
+double init_globals(const SmootherConfig& c, const FrontendSnapshot& f, const Keyframe& kf,
                     const Eigen::Quaterniond& q, Globals* g) {
-  // The frontend's estimate where V is known to 2 µT (MagEkf::converged),
-  // else its prior: a start from an estimate tens of µT off (|m_e| twice
-  // the field) leaves the robust loss nothing to pull on.
-  const MagEkf& ekf = frontend.ekf();
-  const bool converged = ekf.converged();
-  const Vec6d w = soft_iron_params(converged ? ekf.W() : ekf.W0());
-  const Vec3d V = converged ? ekf.V() : c.frontend.ekf.V0;
+  // A start from an estimate tens of µT off (|m_e| twice the field) leaves
+  // the robust loss nothing to pull on: hence the prior until converged.
+  const Vec6d w = soft_iron_params(f.W);
   for (int i = 0; i < 6; ++i) g->w[i] = w[i];
-  for (int i = 0; i < 3; ++i) g->V[i] = V[i];
-  const Vec3d b = frontend.filter().state().gyro_bias;
-  for (int i = 0; i < 3; ++i) g->b[i] = b[i];
+  for (int i = 0; i < 3; ++i) g->V[i] = f.V[i];
+  for (int i = 0; i < 3; ++i) g->b[i] = f.gyro_bias[i];
   g->dt = c.frontend.mag_time_offset;
-  const Vec3d m = q * ekf.calibrate(kf.Bp);
+  const Vec3d m = q * InverseModel(f.W_out, f.V_out)(kf.Bp);
   const double yaw = std::atan2(m.x(), m.y());
   const Vec3d m_aligned = Eigen::AngleAxisd(yaw, Vec3d::UnitZ()) * m;
   for (int i = 0; i < 3; ++i) g->m_e[i] = m_aligned[i];

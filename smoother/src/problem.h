@@ -37,9 +37,10 @@ struct Shared {
 
 ceres::Problem::Options problem_options();
 
-// Initial globals from the frontend EKF and a first attitude; returns the
-// yaw (rad, about up) that puts the initial field's east component to zero.
-double init_globals(const SmootherConfig& c, const Calibrator& frontend, const Keyframe& kf,
+// Initial globals from what the frontend knew (its estimate where V is
+// known to 2 µT, else its prior) and a first attitude; returns the yaw (rad,
+// about up) that puts the initial field's east component to zero.
+double init_globals(const SmootherConfig& c, const FrontendSnapshot& frontend, const Keyframe& kf,
                     const Eigen::Quaterniond& q, Globals* g);
 
 // Priors on w, V, b, δ and the gauges, added once.

@@ -52,65 +52,38 @@ struct MarginalPrior {
 
 }  // namespace
 
-struct SlidingWindowSmoother::Impl {
+struct WindowSolver::Impl {
   explicit Impl(const SmootherConfig& c) : shared(c), problem(problem_options()) {}
   Shared shared;
   ceres::Problem problem;
   Globals g;
   std::deque<KeyframeBlocks> blocks;
   ceres::ResidualBlockId prior = nullptr;
-  std::vector<double*> prior_blocks;
   bool started = false;
   double yaw = 0.0;  // frontend heading → magnetic-north heading
 };
 
-SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config)
-    : config_(config), builder_(config), impl_(new Impl(config)) {}
-
-SlidingWindowSmoother::~SlidingWindowSmoother() = default;
-
-UpdateStatus SlidingWindowSmoother::update_imu(double t, const Vec3d& gyr, const Vec3d& acc) {
-  return builder_.add_imu(t, gyr, acc);
+WindowSolver::WindowSolver(const SmootherConfig& config) : config_(config), impl_(new Impl(config)) {
+  config_.validate();
 }
 
-UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
-  std::optional<Keyframe> kf;
-  const UpdateStatus s = builder_.add_mag(t, Bp, &kf);
-  if (kf) {
-    add_keyframe(*kf);
-    while (kf_.size() > 2 && kf_.back().t - kf_.front().t > config_.window_length) marginalize_oldest();
-    solve();
-    if (config_.hand_back) hand_back();
-  }
-  return s;
-}
+WindowSolver::~WindowSolver() = default;
 
-void SlidingWindowSmoother::finish() {
-  if (auto kf = builder_.flush()) {
-    add_keyframe(*kf);
-    while (kf_.size() > 2 && kf_.back().t - kf_.front().t > config_.window_length) marginalize_oldest();
-    solve();
-    if (config_.hand_back) hand_back();
-  }
-}
+bool WindowSolver::started() const { return impl_->started; }
 
-void SlidingWindowSmoother::add_keyframe(const Keyframe& kf) {
+void WindowSolver::add(const Keyframe& kf) {
   Impl& m = *impl_;
-  Eigen::Quaterniond q;
-  if (!m.started && !builder_.frontend().ekf().converged()) {
-    // The window starts from the frontend's estimate once V is known to
-    // 2 µT: keyframes marginalised before then would fix W, V, m_e to a
-    // linearisation point tens of µT off (a rest before the motion, V
-    // undetermined), from which the robust loss cannot pull them back.
+  if (!m.started && !kf.frontend.converged) {
     ++waiting_;
     return;
   }
   if (!m.started) {
-    m.yaw = init_globals(config_, builder_.frontend(), kf, kf.q_init, &m.g);
+    m.yaw = init_globals(config_, kf.frontend, kf, kf.q_init, &m.g);
     add_global_residuals(m.problem, config_, m.g, /*heading_gauge=*/true, config_.estimate_time_offset);
     m.started = true;
   }
   const Vec3d b(m.g.b[0], m.g.b[1], m.g.b[2]);
+  Eigen::Quaterniond q;
   if (kf.linked && !m.blocks.empty()) {
     q = propagate(to_quat(m.blocks.back().q), kf, b);
   } else {
@@ -121,9 +94,10 @@ void SlidingWindowSmoother::add_keyframe(const Keyframe& kf) {
   KeyframeBlocks* prev = m.blocks.size() > 1 ? &m.blocks[m.blocks.size() - 2] : nullptr;
   add_keyframe_residuals(m.problem, config_, kf, m.blocks.back(), prev, m.g, m.shared);
   kf_.push_back(kf);
+  while (kf_.size() > 2 && kf_.back().t - kf_.front().t > config_.window_length) marginalize_oldest();
 }
 
-void SlidingWindowSmoother::marginalize_oldest() {
+void WindowSolver::marginalize_oldest() {
   Impl& m = *impl_;
   KeyframeBlocks& old = m.blocks[0];
   KeyframeBlocks& next = m.blocks[1];
@@ -196,7 +170,8 @@ void SlidingWindowSmoother::marginalize_oldest() {
   if (keep.empty()) delete cost_fn;
 }
 
-void SlidingWindowSmoother::solve() {
+void WindowSolver::solve() {
+  if (!impl_->started) return;
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
   so.max_num_iterations = config_.window_iterations;
@@ -204,8 +179,7 @@ void SlidingWindowSmoother::solve() {
   ceres::Solver::Summary summary;
   const auto t0 = std::chrono::steady_clock::now();
   ceres::Solve(so, &impl_->problem, &summary);
-  last_solve_s_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  last_report_.time_s = last_solve_s_;
+  last_report_.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   last_report_.iterations = static_cast<int>(summary.iterations.size()) - 1;
   last_report_.initial_cost = summary.initial_cost;
   last_report_.final_cost = summary.final_cost;
@@ -214,7 +188,7 @@ void SlidingWindowSmoother::solve() {
   ++solves_;
 }
 
-SmootherEstimate SlidingWindowSmoother::estimate() const {
+SmootherEstimate WindowSolver::estimate() const {
   SmootherEstimate est;
   if (!impl_->started) {
     est.message = "no keyframe yet";
@@ -232,16 +206,33 @@ SmootherEstimate SlidingWindowSmoother::estimate() const {
   return est;
 }
 
-Vec3d SlidingWindowSmoother::calibrate(const Vec3d& Bp) const {
-  if (solves_ == 0) return builder_.frontend().ekf().calibrate(Bp);
-  const Mat3d W = soft_iron_matrix(impl_->g.w.data());
-  const Vec3d V(impl_->g.V[0], impl_->g.V[1], impl_->g.V[2]);
-  return InverseModel(W, V)(Bp);
+Mat3d WindowSolver::W() const { return soft_iron_matrix(impl_->g.w.data()); }
+Vec3d WindowSolver::V() const { return Vec3d(impl_->g.V[0], impl_->g.V[1], impl_->g.V[2]); }
+
+SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config) : builder_(config), window_(config) {}
+
+UpdateStatus SlidingWindowSmoother::update_imu(double t, const Vec3d& gyr, const Vec3d& acc) {
+  return builder_.add_imu(t, gyr, acc);
 }
 
-void SlidingWindowSmoother::hand_back() {
-  const SmootherEstimate e = estimate();
-  if (e.usable && e.cov_wV) builder_.frontend().ekf().set_calibration(e.W, e.V, *e.cov_wV);
+void SlidingWindowSmoother::take(const Keyframe& kf) {
+  window_.add(kf);
+  window_.solve();
+}
+
+UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
+  const UpdateStatus s = builder_.add_mag(t, Bp);
+  if (const Keyframe* kf = builder_.completed()) take(*kf);
+  return s;
+}
+
+void SlidingWindowSmoother::finish() {
+  if (const Keyframe* kf = builder_.flush()) take(*kf);
+}
+
+Vec3d SlidingWindowSmoother::calibrate(const Vec3d& Bp) const {
+  if (!window_.has_estimate()) return builder_.frontend().ekf().calibrate(Bp);
+  return InverseModel(window_.W(), window_.V())(Bp);
 }
 
 SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions& options,

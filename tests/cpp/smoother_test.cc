@@ -185,28 +185,6 @@ TEST(SlidingWindow, BatchAndWindowBeatTheEkfOnShortLimitedMotionWithGyroBias) {
   EXPECT_LT(e_window, 0.36 * e_ekf);
 }
 
-TEST(SlidingWindow, HandBackGivesTheEkfTheWindowsCalibration) {
-  SimLog s;
-  const SensorLog log = sim_log(Motion::kFigure8, 8.0, 5, 0.0, &s);
-  SmootherConfig c;
-  c.attach_readings = false;
-  c.frontend.ekf.field_strength = 52.6;
-  SlidingWindowSmoother sw(c);
-  for (std::size_t i = 0; i < log.size(); ++i) {
-    if (log.has_imu[i]) sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
-    if (log.has_mag[i]) sw.update_mag(log.t[i], log.mag[i]);
-  }
-  ASSERT_TRUE(sw.has_estimate());
-  const SmootherEstimate e = sw.estimate();
-  sw.hand_back();
-  EXPECT_THAT(sw.frontend().ekf().V(), test::RelativelyNear(e.V, 1e-9));
-  // W in the EKF's field-strength gauge is rescaled by |Bc|/F of its own
-  // Bc state, which is W⁻¹(Bp − V) of a noisy reading: equal to ~σm/F ≈ 2 %.
-  EXPECT_THAT(sw.frontend().ekf().W(), test::RelativelyNear(e.W, 0.02));
-  EXPECT_THAT(Mat3d(sw.frontend().ekf().P().block<3, 3>(kIdxV, kIdxV)),
-              test::RelativelyNear(Mat3d(e.cov_wV->bottomRightCorner<3, 3>()), 1e-6));
-}
-
 const SensorLog& broad02() {
   static const SensorLog log = read_log_csv(test::test_data("broad02_slow_rotation_35-85s.csv"));
   return log;

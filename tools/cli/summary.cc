@@ -82,6 +82,17 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
               << " iterations, cost " << r.solver->initial_cost << " -> " << r.solver->final_cost << ", "
               << r.solver->time_s << " s" << (r.solver->converged ? "" : " (not converged)");
   }
+  if (r.hand_backs) {
+    const auto& h = *r.hand_backs;
+    std::cout << "\n  window beside the EKF: " << h.keyframes << " keyframes (" << h.waiting
+              << " before the EKF knew V to 2 uT";
+    if (h.dropped) std::cout << ", " << h.dropped << " dropped: worker behind";
+    std::cout << "), " << h.solves << " solves, " << h.applied << " handed back";
+    if (h.refused) std::cout << ", " << h.refused << " refused (fit worse than the EKF's)";
+    if (h.failed) std::cout << ", " << h.failed << " without covariance";
+    if (h.stale) std::cout << ", " << h.stale << " from before a change";
+    if (h.rejected) std::cout << ", " << h.rejected << " rejected by the EKF";
+  }
   std::cout << "\n  field strength " << r.field_strength << " uT, gauge " << gauge_name(r.gauge) << "\n";
   std::cout << "  magnetometer samples used " << r.samples_used() << ", skipped " << r.samples_skipped();
   const char* reasons[] = {"skipped_repeated", "skipped_non_finite", "skipped_time_not_increasing",

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -23,9 +24,10 @@
 namespace ironcal {
 
 
-// kSmoother (sliding window) and kBatch live in ironcal::smoother.
-enum class Method { kEkf, kGyroEkf, kEllipsoid, kSmoother, kBatch };
-const char* method_name(Method m);  // "ekf", "gyro-ekf", "ellipsoid", "smoother", "batch"
+// kSmoother (sliding window), kBatch and kOnline (the EKF with the window
+// beside it, handing its calibration back) live in ironcal::smoother.
+enum class Method { kEkf, kGyroEkf, kEllipsoid, kSmoother, kBatch, kOnline };
+const char* method_name(Method m);  // "ekf", "gyro-ekf", "ellipsoid", "smoother", "batch", "online"
 Method method_from_name(const std::string& name);  // throws std::invalid_argument
 
 struct CalibrationOptions {
@@ -103,6 +105,21 @@ struct CalibrationResult {
     std::size_t keyframes = 0;
   };
   std::optional<SolverInfo> solver;
+  // The online pair (method online): what went between the EKF and the
+  // window beside it.
+  struct HandBacks {
+    std::uint64_t keyframes = 0;  // keyframes sent to the window
+    std::uint64_t dropped = 0;    // not sent: the worker's queue was full (their gyro link merged into the next)
+    std::uint64_t waiting = 0;    // sent before the EKF knew V to 2 µT: the window had not started
+    std::uint64_t solves = 0;     // window solves
+    std::uint64_t offered = 0;    // solves handed back (covariance computable, no worse than the EKF)
+    std::uint64_t refused = 0;    // solves that fit the window's readings worse than the EKF's calibration
+    std::uint64_t failed = 0;     // solves whose covariance was not computable
+    std::uint64_t applied = 0;    // hand-backs the EKF took
+    std::uint64_t stale = 0;      // hand-backs from before a change of the surroundings, not applied
+    std::uint64_t rejected = 0;   // hand-backs the EKF refused (MagEkf::set_calibration: not positive definite)
+  };
+  std::optional<HandBacks> hand_backs;
   // Estimated offsets: candidate (s) and its score (mean capped NIS).
   std::vector<std::pair<double, double>> time_offset_scores;
   StatusCounts mag_counts, imu_counts;
@@ -134,10 +151,18 @@ struct CalibrationResult {
   std::uint64_t samples_skipped() const { return mag_counts.skipped(); }
 };
 
+class OnlineCompanion;  // online_run.h
+// Makes the companion of one pass over a log (a new one per pass).
+using CompanionFactory = std::function<std::unique_ptr<OnlineCompanion>(const CalibratorConfig&)>;
+
 // Throws std::invalid_argument for malformed logs (lengths) or configs, and
 // for the smoother methods (see ironcal/smoother/smoother.h).
 // Problems of the data itself end in usable = false with a message.
-CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options);
+// companion (method online, which needs one): runs beside the Calibrator in
+// the final pass — after the time-offset search, which runs the EKF alone —
+// made for the pass's config.
+CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& options,
+                                const CompanionFactory& companion = {});
 
 // For other estimators reporting through CalibrationResult (the smoother):
 // an empty result with per-row arrays sized to the log, and the common

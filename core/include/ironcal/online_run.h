@@ -13,12 +13,30 @@
 
 namespace ironcal {
 
+// Runs beside a Calibrator on the same stream — the online pair's smoother
+// worker (smoother/online.h) — seeing every sample with the Calibrator's
+// status, and may replace the EKF's calibration just before a
+// magnetometer reading (a hand-back). The caller invokes, per sample:
+// update_imu then after_imu; before_mag, update_mag, then after_mag.
+class OnlineCompanion {
+ public:
+  virtual ~OnlineCompanion() = default;
+  virtual void after_imu(double t, const Vec3d& gyr, const Vec3d& acc, UpdateStatus s, const Calibrator& cal) = 0;
+  virtual void before_mag(double t, Calibrator& cal) = 0;
+  virtual void after_mag(double t, const Vec3d& Bp, UpdateStatus s, const Calibrator& cal) = 0;
+  // End of the stream: the last work completes (may block) and may still
+  // hand a calibration back.
+  virtual void finish(Calibrator& cal) = 0;
+  virtual CalibrationResult::HandBacks counts() const = 0;
+};
+
 class OnlineRun {
  public:
-  // options.method: kEkf or kGyroEkf (the latter without the accelerometer);
+  // options.method: kEkf, kGyroEkf (without the accelerometer) or kOnline
+  // (the EKF with companion, which must then be given and outlive this);
   // options.config.mag_time_offset is used as given. Throws
   // std::invalid_argument for another method or an invalid config.
-  explicit OnlineRun(const CalibrationOptions& options);
+  explicit OnlineRun(const CalibrationOptions& options, OnlineCompanion* companion = nullptr);
 
   struct Row {
     UpdateStatus imu = UpdateStatus::kAbsent, mag = UpdateStatus::kAbsent;
@@ -46,10 +64,14 @@ class OnlineRun {
   // usable. No quality report, do-no-harm check or time-offset search
   // (they need the whole log); the message says so.
   CalibrationResult streamed_result() const;
+  // End of the stream: the companion's last work (may block).
+  void finish();
+
 
  private:
   Method method_;
   Calibrator cal_;
+  OnlineCompanion* companion_;
   std::vector<ChangeEvent> events_;
   double t_judged_from_ = INFINITY;
   double nis_sum_ = 0.0;

@@ -9,6 +9,7 @@
 #include <optional>
 
 #include "ironcal/calibrate.h"
+#include "ironcal/smoother/online.h"
 #include "ironcal/smoother/smoother.h"
 
 namespace ironcal {
@@ -19,12 +20,17 @@ struct RunOptions : CalibrationOptions {
   // 12.5 ms, which costs degrees at fast rotation). A given offset: set
   // estimate_time_offset = false and config.mag_time_offset.
   RunOptions() { estimate_time_offset = true; }
-  // smoother and batch: keyframes, window, loss, solver. They run on this
-  // struct's config as their frontend, with its estimate_time_offset.
+  // smoother, batch and online: keyframes, window, loss, solver. They run on
+  // this struct's config as their frontend, with its estimate_time_offset.
   smoother::SmootherSettings smoother;
   // batch: attitudes held at the log's reference (the "oracle" fit of W, V
   // and the earth field); needs a reference attitude in every row it uses.
   bool hold_reference_attitude = false;
+  // online: hand each window solve back to the EKF (off: the window runs
+  // beside the EKF and is counted, the EKF's output is the EKF alone's).
+  // A whole log runs the worker synchronously (WorkerMode::kSynchronous):
+  // the same result run to run.
+  bool hand_back = true;
   // s: only the rows with t_start <= t <= t_end (after the checks on the
   // whole log); the result's per-row arrays are those rows'.
   double t_start = -INFINITY, t_end = INFINITY;

@@ -20,6 +20,7 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
 #include <deque>
 #include <memory>
 #include <optional>
@@ -70,7 +71,6 @@ struct SmootherSettings {
   // Sliding window.
   double window_length = 10.0;      // s
   int window_iterations = 5;
-  bool hand_back = false;           // after each window solve, give W, V to the EKF
   void validate() const;            // throws std::invalid_argument
 };
 
@@ -91,8 +91,32 @@ struct AttachedReading {
   Mat3d J_b = Mat3d::Zero();
 };
 
+// What the frontend (the Calibrator that screened the readings) knew when a
+// keyframe was completed: the window's initial values, and the calibration
+// the online pair compares a window solve with.
+struct FrontendSnapshot {
+  // MagEkf::converged: V known to 2 µT. The window starts only then.
+  bool converged = false;
+  // Initial values: the EKF's W, V where converged, else its prior W0, V0.
+  Mat3d W = Mat3d::Identity();
+  Vec3d V = Vec3d::Zero();
+  // What the EKF calibrates with (MagEkf::calibrate: the estimate where
+  // determined, else the prior), in its output gauge.
+  Mat3d W_out = Mat3d::Identity();
+  Vec3d V_out = Vec3d::Zero();
+  Vec3d gyro_bias = Vec3d::Zero();  // rad/s, the filter's
+  // Re-openings and rollbacks of the change detector so far: keyframes of
+  // another epoch belong to other surroundings.
+  std::uint64_t epoch = 0;
+};
+FrontendSnapshot snapshot_of(const Calibrator& frontend);
+
 // One keyframe: a magnetometer epoch and what the IMU says up to it.
 struct Keyframe {
+  // Attached readings a keyframe holds at most (storage reserved once, so
+  // that building keyframes never allocates); at higher magnetometer rates
+  // than kMaxAttached × keyframe_rate a keyframe starts early.
+  static constexpr std::size_t kMaxAttached = 63;
   double t = 0.0;                   // s, stamp of the reading
   Vec3d Bp = Vec3d::Zero();         // µT
   Vec3d gyr = Vec3d::Zero();        // rad/s, last gyro sample at or before t
@@ -105,38 +129,65 @@ struct Keyframe {
   double dt = 0.0;                  // s since the previous keyframe
   bool linked = false;              // false for the first keyframe and after an IMU gap
   std::vector<AttachedReading> readings;  // the readings up to the next keyframe
+  FrontendSnapshot frontend;        // at completion (when the next keyframe started)
 };
 
-// Turns a sample stream into keyframes, feeding a Calibrator on the way.
-class KeyframeBuilder {
+// Turns the samples a frontend Calibrator has screened into keyframes:
+// preintegrates the gyro and groups the used readings. Fed after each of
+// the frontend's updates with its status; never allocates after
+// construction (two keyframes' storage, swapped).
+class KeyframeAssembler {
  public:
-  explicit KeyframeBuilder(const SmootherConfig& config);
-  UpdateStatus add_imu(double t, const Vec3d& gyr, const Vec3d& acc);
-  // Returns the magnetometer status. A used reading either starts a new
-  // keyframe — then *kf receives the previous one, complete with its
-  // attached readings — or is attached to the current keyframe.
-  UpdateStatus add_mag(double t, const Vec3d& Bp, std::optional<Keyframe>* kf,
-                       const Eigen::Quaterniond* q_ref = nullptr);
-  // The keyframe still being filled (at the end of a stream).
-  std::optional<Keyframe> flush();
-  const Calibrator& frontend() const { return cal_; }
-  Calibrator& frontend() { return cal_; }
+  explicit KeyframeAssembler(const SmootherSettings& settings);
+  void imu(double t, const Vec3d& gyr, const Vec3d& acc, UpdateStatus s);
+  // A used reading either starts a new keyframe — then the previous one is
+  // completed (completed(), until the next call) — or is attached to the
+  // current one. Returns whether a keyframe was completed.
+  bool mag(double t, const Vec3d& Bp, UpdateStatus s, const Calibrator& frontend,
+           const Eigen::Quaterniond* q_ref = nullptr);
+  const Keyframe& completed() const { return done_; }
+  // The keyframe still being filled (at the end of a stream), completed
+  // now; null if there is none.
+  const Keyframe* flush(const Calibrator& frontend);
   std::uint64_t attached() const { return attached_; }    // used readings attached to a keyframe
   std::uint64_t decimated() const { return decimated_; }  // used readings left out (attach_readings off)
 
  private:
   void integrate_to(double t, const Vec3d& gyr);
-  SmootherConfig config_;
-  Calibrator cal_;
+  double keyframe_rate_;
+  bool attach_readings_;
   bool have_kf_ = false;
+  bool pending_ = false;  // cur_ holds a keyframe being filled
   double t_kf_ = 0.0;
   double t_pre_ = 0.0;  // preintegration covers up to here
-  bool have_imu_ = false;
   Vec3d last_gyr_ = Vec3d::Zero(), last_acc_ = Vec3d::Zero();
   Eigen::Quaterniond dq_ = Eigen::Quaterniond::Identity();
   Mat3d J_b_ = Mat3d::Zero();
-  std::optional<Keyframe> pending_;
+  Keyframe cur_, done_;
   std::uint64_t attached_ = 0, decimated_ = 0;
+};
+
+// A frontend Calibrator and the keyframes of its stream (the batch's and
+// the synchronous window's input). The frontend is config.frontend with
+// change detection off (the smoother solves for one constant W, V; a
+// frontend that re-opened would give initial values of only the last part)
+// and the χ² gate frontend_chi2_gate where it sets none.
+class KeyframeBuilder {
+ public:
+  explicit KeyframeBuilder(const SmootherConfig& config);
+  UpdateStatus add_imu(double t, const Vec3d& gyr, const Vec3d& acc);
+  // The reading's status; a completed keyframe is then in completed().
+  UpdateStatus add_mag(double t, const Vec3d& Bp, const Eigen::Quaterniond* q_ref = nullptr);
+  const Keyframe* completed() const { return completed_ ? &assembler_.completed() : nullptr; }
+  const Keyframe* flush() { return assembler_.flush(cal_); }
+  const Calibrator& frontend() const { return cal_; }
+  std::uint64_t attached() const { return assembler_.attached(); }
+  std::uint64_t decimated() const { return assembler_.decimated(); }
+
+ private:
+  Calibrator cal_;
+  KeyframeAssembler assembler_;
+  bool completed_ = false;
 };
 
 struct SolverReport {
@@ -175,51 +226,79 @@ struct SmootherEstimate {
 SmootherEstimate solve_batch(const SensorLog& log, const SmootherConfig& config,
                              bool fix_attitude_to_reference = false);
 
-class SlidingWindowSmoother {
+// The sliding window over keyframes: each keyframe enters warm-started
+// from the previous, the oldest beyond window_length are marginalised into
+// a prior (Schur complement), solve() runs window_iterations. No frontend
+// of its own: keyframes carry what it needs (FrontendSnapshot), so it runs
+// wherever they are delivered — in the caller's thread (SlidingWindowSmoother)
+// or on the online pair's worker (online.h).
+class WindowSolver {
  public:
-  explicit SlidingWindowSmoother(const SmootherConfig& config = SmootherConfig());
-  ~SlidingWindowSmoother();
-  SlidingWindowSmoother(const SlidingWindowSmoother&) = delete;
-  SlidingWindowSmoother& operator=(const SlidingWindowSmoother&) = delete;
+  explicit WindowSolver(const SmootherConfig& config);
+  ~WindowSolver();
+  WindowSolver(const WindowSolver&) = delete;
+  WindowSolver& operator=(const WindowSolver&) = delete;
 
-  UpdateStatus update_imu(double t, const Vec3d& gyr, const Vec3d& acc);
-  // A completed keyframe (one keyframe interval after it started, when its
-  // attached readings are in) re-solves the window, warm-started, and
-  // marginalises what leaves.
-  UpdateStatus update_mag(double t, const Vec3d& Bp);
-  // End of stream: the last keyframe enters and the window is solved.
-  void finish();
-
+  // A completed keyframe. Before its frontend knew V to 2 µT (converged)
+  // it is only counted (waiting()): keyframes marginalised before then
+  // would fix W, V, m_e to a linearisation point tens of µT off.
+  void add(const Keyframe& kf);
+  void solve();  // no-op before the window started
+  bool started() const;
   bool has_estimate() const { return solves_ > 0; }
-  SmootherEstimate estimate() const;  // current W, V, b, δ, σ; trajectory of the window
-  // W⁻¹(Bp − V) with the window's estimate (the EKF's before the first solve).
-  Vec3d calibrate(const Vec3d& Bp) const;
-  // Hands W, V and their covariance to the EKF (MagEkf::set_calibration).
-  void hand_back();
-  const Calibrator& frontend() const { return builder_.frontend(); }
-  const StatusCounts& mag_stats() const { return builder_.frontend().mag_stats(); }
-  double last_solve_seconds() const { return last_solve_s_; }
+  long solves() const { return solves_; }
+  SmootherEstimate estimate() const;  // W, V, b, δ, σ; trajectory of the window
+  Mat3d W() const;                    // current values, no covariance
+  Vec3d V() const;
+  const std::deque<Keyframe>& keyframes() const { return kf_; }
+  std::uint64_t waiting() const { return waiting_; }
   const SolverReport& last_solve() const { return last_report_; }
-  // Readings the frontend used but the window left out (attach_readings off).
-  std::uint64_t decimated() const { return builder_.decimated(); }
-  std::size_t window_size() const { return kf_.size(); }
-  // Keyframes that came before the frontend EKF knew V to 2 µT
-  // (MagEkf::converged) and so never entered the window.
-  std::uint64_t keyframes_waiting() const { return waiting_; }
 
  private:
   struct Impl;
-  void add_keyframe(const Keyframe& kf);
   void marginalize_oldest();
-  void solve();
   SmootherConfig config_;
-  KeyframeBuilder builder_;
   std::unique_ptr<Impl> impl_;
   std::deque<Keyframe> kf_;
   long solves_ = 0;
   std::uint64_t waiting_ = 0;
-  double last_solve_s_ = 0.0;
   SolverReport last_report_;
+};
+
+// The window on a stream, synchronous: a frontend (KeyframeBuilder) and a
+// WindowSolver solved in the caller's thread at every keyframe. Its output
+// is the window's calibration; its frontend is not changed by it (the
+// online pair, online.h, hands the window's calibration back to an EKF).
+class SlidingWindowSmoother {
+ public:
+  explicit SlidingWindowSmoother(const SmootherConfig& config = SmootherConfig());
+
+  UpdateStatus update_imu(double t, const Vec3d& gyr, const Vec3d& acc);
+  // A completed keyframe (one keyframe interval after it started, when its
+  // attached readings are in) re-solves the window.
+  UpdateStatus update_mag(double t, const Vec3d& Bp);
+  // End of stream: the last keyframe enters and the window is solved.
+  void finish();
+
+  bool has_estimate() const { return window_.has_estimate(); }
+  SmootherEstimate estimate() const { return window_.estimate(); }
+  // W⁻¹(Bp − V) with the window's estimate (the EKF's before the first solve).
+  Vec3d calibrate(const Vec3d& Bp) const;
+  const Calibrator& frontend() const { return builder_.frontend(); }
+  const StatusCounts& mag_stats() const { return builder_.frontend().mag_stats(); }
+  double last_solve_seconds() const { return window_.last_solve().time_s; }
+  const SolverReport& last_solve() const { return window_.last_solve(); }
+  // Readings the frontend used but the window left out (attach_readings off).
+  std::uint64_t decimated() const { return builder_.decimated(); }
+  std::size_t window_size() const { return window_.keyframes().size(); }
+  // Keyframes that came before the frontend EKF knew V to 2 µT
+  // (MagEkf::converged) and so never entered the window.
+  std::uint64_t keyframes_waiting() const { return window_.waiting(); }
+
+ private:
+  void take(const Keyframe& kf);
+  KeyframeBuilder builder_;
+  WindowSolver window_;
 };
 
 // The CLI's and Python's entry: a whole log through the batch
