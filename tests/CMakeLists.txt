@@ -27,6 +27,12 @@ target_compile_definitions(smoother_test PRIVATE
   IRONCAL_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data" IRONCAL_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
 gtest_discover_tests(smoother_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
+add_executable(online_test cpp/online_test.cc)
+target_link_libraries(online_test PRIVATE ironcal_smoother GTest::gtest GTest::gmock GTest::gtest_main)
+target_include_directories(online_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
+target_compile_options(online_test PRIVATE ${IRONCAL_WARNINGS})
+gtest_discover_tests(online_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
 add_executable(factors_test cpp/factors_test.cc)
 target_link_libraries(factors_test PRIVATE ironcal_smoother GTest::gtest GTest::gtest_main)
 target_compile_options(factors_test PRIVATE ${IRONCAL_WARNINGS})

@@ -27,12 +27,15 @@ SmootherConfig OnlineConfig::window_config() const {
   return c;
 }
 
-double window_misfit(const std::deque<Keyframe>& kf, const Mat3d& W, const Vec3d& V) {
+double window_misfit(const std::deque<Keyframe>& kf, const Mat3d& W, const Vec3d& V,
+                     const std::vector<Eigen::Quaterniond>* q_kf) {
   const InverseModel model(W, V);
   auto each = [&](auto&& f) {
-    for (const Keyframe& k : kf) {
-      f(k.q_init, k.Bp);
-      for (const AttachedReading& a : k.readings) f(k.q_init * a.dq, a.Bp);
+    for (std::size_t i = 0; i < kf.size(); ++i) {
+      const Keyframe& k = kf[i];
+      const Eigen::Quaterniond& q = q_kf ? (*q_kf)[i] : k.q_init;
+      f(q, k.Bp);
+      for (const AttachedReading& a : k.readings) f(q * a.dq, a.Bp);
     }
   };
   Vec3d m = Vec3d::Zero();
@@ -149,7 +152,9 @@ void SmootherWorker::solve_and_offer() {
     return;
   }
   const FrontendSnapshot& ekf = window_->keyframes().back().frontend;
-  const double mine = window_misfit(window_->keyframes(), e.W, e.V);
+  // Each calibration with the attitudes it was estimated with: the
+  // window's own, and the filter's for the EKF (whose rotations it used).
+  const double mine = window_misfit(window_->keyframes(), e.W, e.V, &e.q_es);
   const double theirs = window_misfit(window_->keyframes(), ekf.W_out, ekf.V_out);
   if (!(mine <= theirs)) {
     refused_.fetch_add(1, std::memory_order_relaxed);

@@ -79,7 +79,8 @@ void WindowSolver::add(const Keyframe& kf) {
   }
   if (!m.started) {
     m.yaw = init_globals(config_, kf.frontend, kf, kf.q_init, &m.g);
-    add_global_residuals(m.problem, config_, m.g, /*heading_gauge=*/true, config_.estimate_time_offset);
+    add_global_residuals(m.problem, config_, m.g, /*heading_gauge=*/true, config_.estimate_time_offset,
+                         &kf.frontend);
     m.started = true;
   }
   const Vec3d b(m.g.b[0], m.g.b[1], m.g.b[2]);

@@ -1,11 +1,7 @@
-// The per-sample path allocates nothing: malloc, calloc, realloc and
-// operator new are counted (Eigen allocates with malloc), over the whole
+// The per-sample path allocates nothing (malloc_count.h), over the whole
 // Calibrator path — the attitude filter, the EKF's start-up window, the
 // recursive updates, the change detector and a re-opening after a magnet
-// is attached. Counting replaces glibc's malloc by interposition and calls
-// the real one (__libc_malloc); not under AddressSanitizer, which owns malloc.
-#include <atomic>
-#include <cstddef>
+// is attached.
 #include <cstdlib>
 #include <new>
 
@@ -14,54 +10,12 @@
 #include "ironcal/calibrator.h"
 #include "ironcal/simulator.h"
 
-#if defined(__SANITIZE_ADDRESS__)
-#define IRONCAL_COUNT_MALLOC 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-#define IRONCAL_COUNT_MALLOC 0
-#endif
-#endif
-#ifndef IRONCAL_COUNT_MALLOC
-#define IRONCAL_COUNT_MALLOC 1
-#endif
-
-namespace {
-std::atomic<long> g_allocations{0};
-std::atomic<bool> g_counting{false};
-}  // namespace
-
-#if IRONCAL_COUNT_MALLOC
-extern "C" {
-void* __libc_malloc(std::size_t);
-void* __libc_calloc(std::size_t, std::size_t);
-void* __libc_realloc(void*, std::size_t);
-void* malloc(std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) ++g_allocations;
-  return __libc_malloc(n);
-}
-void* calloc(std::size_t n, std::size_t m) {
-  if (g_counting.load(std::memory_order_relaxed)) ++g_allocations;
-  return __libc_calloc(n, m);
-}
-void* realloc(void* p, std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) ++g_allocations;
-  return __libc_realloc(p, n);
-}
-}
-#endif
+#include "malloc_count.h"
 
 namespace ironcal {
 namespace {
 
-// Allocations made by f() (operator new goes through malloc in libstdc++).
-template <typename F>
-long allocations_in(F&& f) {
-  const long before = g_allocations.load();
-  g_counting = true;
-  f();
-  g_counting = false;
-  return g_allocations.load() - before;
-}
+using test::allocations_in;
 
 TEST(Allocation, TheCountingHookSeesEigenAndNew) {
   if (!IRONCAL_COUNT_MALLOC) GTEST_SKIP() << "malloc belongs to the sanitizer here";

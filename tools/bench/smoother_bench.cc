@@ -7,17 +7,25 @@
 //   ironcal_bench_smoother --sim-minutes M [REPEATS]   batch on a simulated
 //       M-minute 100 Hz figure-8 log (Table 2 W, V): time, accuracy and the
 //       process's peak RSS (run it alone: the peak is the whole process's).
+//   ironcal_bench_smoother --latency LOG.csv [SPEED] [SECONDS]   the online
+//       pair's real-time side: rows replayed at SPEED × real time (default
+//       4: the worker is then busy most of the time), per-row latency of the
+//       real-time calls (median, p99, p99.9, max) for the EKF alone
+//       (Calibrator) and for the pair with its worker thread running, in
+//       the same run, alternating three times.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <sys/resource.h>
 
 #include "ironcal/log_csv.h"
 #include "ironcal/simulator.h"
+#include "ironcal/smoother/online.h"
 #include "ironcal/smoother/smoother.h"
 
 using namespace ironcal;
@@ -69,7 +77,69 @@ int sim_batch(double minutes, int repeats) {
   return 0;
 }
 
+// One paced replay of rows [0, n): the latency (ns) of each row's
+// real-time calls. step(i) makes them.
+template <typename Step>
+std::vector<double> paced(const SensorLog& log, std::size_t n, double speed, Step&& step) {
+  std::vector<double> lat;
+  lat.reserve(n);
+  const auto start = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto due = start + std::chrono::duration<double>((log.t[i] - log.t[0]) / speed);
+    while (std::chrono::steady_clock::now() < due) {
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    step(i);
+    lat.push_back(std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count());
+  }
+  return lat;
+}
+
+int latency(const std::string& path, double speed, double seconds) {
+  SensorLog log = read_log_csv(path);
+  std::size_t n = 0;
+  while (n < log.size() && log.t[n] - log.t[0] <= seconds) ++n;
+  std::printf("latency: %s, first %.0f s (%zu rows) at %.1fx real time\n", path.c_str(), seconds, n, speed);
+  std::vector<double> alone, pair;
+  CalibrationResult::HandBacks last;
+  for (int rep = 0; rep < 3; ++rep) {
+    {
+      Calibrator cal;
+      const auto l = paced(log, n, speed, [&](std::size_t i) {
+        if (log.has_imu[i]) cal.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+        if (log.has_mag[i]) cal.update_mag(log.t[i], log.mag[i]);
+      });
+      alone.insert(alone.end(), l.begin(), l.end());
+    }
+    {
+      smoother::OnlineCalibrator oc;  // worker thread
+      const auto l = paced(log, n, speed, [&](std::size_t i) {
+        if (log.has_imu[i]) oc.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+        if (log.has_mag[i]) oc.update_mag(log.t[i], log.mag[i]);
+      });
+      oc.finish();
+      pair.insert(pair.end(), l.begin(), l.end());
+      last = oc.counts();
+    }
+  }
+  auto line = [](const char* what, const std::vector<double>& v) {
+    std::printf("latency %s: median %.0f ns, p99 %.0f ns, p99.9 %.0f ns, max %.0f ns (%zu rows)\n", what,
+                pct(v, 0.5), pct(v, 0.99), pct(v, 0.999), pct(v, 1.0), v.size());
+  };
+  line("ekf alone", alone);
+  line("pair with worker", pair);
+  std::printf("latency ratio pair/alone: median %.2f, p99 %.2f, p99.9 %.2f; last run: %llu keyframes, %llu dropped, "
+              "%llu solves, %llu handed back\n",
+              pct(pair, 0.5) / pct(alone, 0.5), pct(pair, 0.99) / pct(alone, 0.99), pct(pair, 0.999) / pct(alone, 0.999),
+              static_cast<unsigned long long>(last.keyframes), static_cast<unsigned long long>(last.dropped),
+              static_cast<unsigned long long>(last.solves), static_cast<unsigned long long>(last.applied));
+  return 0;
+}
+
 int main(int argc, char** argv) {
+  if (argc > 2 && std::string(argv[1]) == "--latency") {
+    return latency(argv[2], argc > 3 ? std::atof(argv[3]) : 4.0, argc > 4 ? std::atof(argv[4]) : 60.0);
+  }
   if (argc > 2 && std::string(argv[1]) == "--sim-minutes") {
     return sim_batch(std::atof(argv[2]), argc > 3 ? std::atoi(argv[3]) : 3);
   }

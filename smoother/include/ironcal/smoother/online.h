@@ -13,11 +13,14 @@
 // covariance (MagEkf::set_calibration) at its next magnetometer reading —
 // replaces, not fuses: both used the same readings.
 //
-// Do no harm: a solve is handed back only if, over the window's own
-// readings under the frontend filter's attitudes, it fits one constant
-// earth field at least as well as the EKF's calibration at the window's
-// newest keyframe (window_misfit) — the EKF's innovations, in effect, which
-// use the same rotations. After a change of the surroundings (the change
+// Do no harm: a solve is handed back only if, over the window's readings,
+// it fits one constant earth field at least as well as the EKF's
+// calibration at the window's newest keyframe does (window_misfit), each
+// with the attitudes it was estimated with: the window's own, and the
+// filter's for the EKF (the rotations its innovations use). Judged with
+// the filter's attitudes for both, the EKF's calibration — fitted to those
+// very rotations, their errors included — won 90 % of the comparisons,
+// though the window's was better against the reference attitude. After a change of the surroundings (the change
 // detector re-opened or rolled back the EKF) the window starts again, and a
 // hand-back solved before the change is not applied.
 //
@@ -112,11 +115,12 @@ struct OnlineConfig {
 
 // RMS (µT) of the misfit of a calibration W, V to the readings of the
 // window's keyframes (and their attached readings) when the field is held
-// to one constant world vector under the frontend's attitudes R_j
-// (keyframe: the filter's; attached: carried by the gyro): with
-// c_j = R_j·W⁻¹(Bp_j − V) and m̂ their mean, e_j = Bp_j − (W·R_jᵀ·m̂ + V).
-// Gauge-free (W·Bc is); NaN without readings.
-double window_misfit(const std::deque<Keyframe>& kf, const Mat3d& W, const Vec3d& V);
+// to one constant world vector under attitudes R_j — q_kf per keyframe
+// (null: the filter's, q_init), attached readings carried from their
+// keyframe by the gyro: with c_j = R_j·W⁻¹(Bp_j − V) and m̂ their mean,
+// e_j = Bp_j − (W·R_jᵀ·m̂ + V). Gauge-free (W·Bc is); NaN without readings.
+double window_misfit(const std::deque<Keyframe>& kf, const Mat3d& W, const Vec3d& V,
+                     const std::vector<Eigen::Quaterniond>* q_kf = nullptr);
 
 // The window as a companion of a Calibrator (OnlineRun, OnlineCalibrator).
 class SmootherWorker : public OnlineCompanion {

@@ -105,11 +105,17 @@ struct FrontendSnapshot {
   Mat3d W_out = Mat3d::Identity();
   Vec3d V_out = Vec3d::Zero();
   Vec3d gyro_bias = Vec3d::Zero();  // rad/s, the filter's
+  // The EKF's covariance of [w, V] (output gauge), where it is converged:
+  // set on the first such keyframe of an epoch only (the window's start
+  // takes it as its prior on W, V — what the EKF learnt before the window —
+  // and computing it costs the real-time side a 12×12 gauge mapping).
+  bool has_cov = false;
+  CovWV cov_wV = CovWV::Zero();
   // Re-openings and rollbacks of the change detector so far: keyframes of
   // another epoch belong to other surroundings.
   std::uint64_t epoch = 0;
 };
-FrontendSnapshot snapshot_of(const Calibrator& frontend);
+FrontendSnapshot snapshot_of(const Calibrator& frontend, bool with_cov = false);
 
 // One keyframe: a magnetometer epoch and what the IMU says up to it.
 struct Keyframe {
@@ -154,6 +160,7 @@ class KeyframeAssembler {
 
  private:
   void integrate_to(double t, const Vec3d& gyr);
+  void complete(const Calibrator& frontend);  // done_ gets its FrontendSnapshot
   double keyframe_rate_;
   bool attach_readings_;
   bool have_kf_ = false;
@@ -165,6 +172,8 @@ class KeyframeAssembler {
   Mat3d J_b_ = Mat3d::Zero();
   Keyframe cur_, done_;
   std::uint64_t attached_ = 0, decimated_ = 0;
+  // The epoch whose first converged keyframe carried the EKF's covariance.
+  std::uint64_t cov_epoch_ = ~std::uint64_t{0};
 };
 
 // A frontend Calibrator and the keyframes of its stream (the batch's and

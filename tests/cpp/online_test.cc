@@ -1,0 +1,318 @@
+// The online pair (smoother/online.h): the EKF with the window beside it.
+#include <chrono>
+#include <cmath>
+#include <thread>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "ironcal/metrics.h"
+#include "ironcal/pipeline.h"
+#include "ironcal/simulator.h"
+#include "ironcal/smoother/online.h"
+#include "malloc_count.h"
+
+namespace ironcal::smoother {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+SimLog sim(Motion m, double duration, std::uint32_t seed, double rest_before = 0.0, double bias_dps = 0.0) {
+  SimConfig c;
+  c.motion = m;
+  c.duration = duration;
+  c.rest_before = rest_before;
+  c.seed = seed;
+  c.gyro_bias = Vec3d::Constant(bias_dps * kDeg);
+  return simulate(c);
+}
+
+RunOptions online_options(bool hand_back = true) {
+  RunOptions o;
+  o.method = Method::kOnline;
+  o.estimate_time_offset = false;  // keeps the tests short; the search is the EKF's (calibrate_test)
+  o.hand_back = hand_back;
+  return o;
+}
+
+// Per-row world-direction RMS (rad) of a result's causal output from row t0 on.
+double per_row_direction(const SensorLog& log, const CalibrationResult& r, double t0 = -INFINITY) {
+  std::vector<Vec3d> cal;
+  std::vector<Eigen::Quaterniond> q;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.t[i] < t0 || !r.has_cal[i] || !log.has_ref[i] || r.mag_status[i] != UpdateStatus::kUsed) continue;
+    cal.push_back(r.cal[i]);
+    q.push_back(log.ref_q_es[i]);
+  }
+  return world_field_stats(cal, q).rms_angle;
+}
+
+// Feeds a simulated log to an OnlineCalibrator in time order, pacing the
+// rows at `speed` × real time (0: as fast as possible); returns the
+// per-sample latencies (ns) of the real-time calls when asked.
+void feed(OnlineCalibrator& oc, const SimLog& s, double speed, std::vector<double>* latency = nullptr) {
+  const auto start = std::chrono::steady_clock::now();
+  std::size_t j = 0;
+  for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
+    if (speed > 0.0) {
+      const auto due = start + std::chrono::duration<double>((s.t_imu[k] - s.t_imu[0]) / speed);
+      while (std::chrono::steady_clock::now() < due) std::this_thread::yield();
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    oc.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+    for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) oc.update_mag(s.t_mag[j], s.mag[j]);
+    if (latency) latency->push_back(std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count());
+  }
+  oc.finish();
+}
+
+TEST(SpscRing, KeepsOrderRefusesWhenFullAndCrossesThreads) {
+  SpscRing<int> q(3, [](int& x) { x = -1; });
+  for (int i = 0; i < 3; ++i) {
+    int* s = q.producer_slot();
+    ASSERT_NE(s, nullptr);
+    *s = i;
+    q.push();
+  }
+  EXPECT_EQ(q.producer_slot(), nullptr);  // full
+  for (int i = 0; i < 3; ++i) {
+    int* s = q.consumer_slot();
+    ASSERT_NE(s, nullptr);
+    EXPECT_EQ(*s, i);
+    q.pop();
+  }
+  EXPECT_EQ(q.consumer_slot(), nullptr);  // empty
+  // Two threads, 200 000 values through 8 slots: every one arrives, in order.
+  SpscRing<long> r(8, [](long& x) { x = 0; });
+  constexpr long kN = 200000;
+  std::thread producer([&] {
+    for (long i = 0; i < kN;) {
+      if (long* s = r.producer_slot()) {
+        *s = i++;
+        r.push();
+      }
+    }
+  });
+  long expect = 0;
+  while (expect < kN) {
+    if (long* s = r.consumer_slot()) {
+      ASSERT_EQ(*s, expect);
+      ++expect;
+      r.pop();
+    }
+  }
+  producer.join();
+}
+
+TEST(Mailbox, GivesTheNewestValueOnceAcrossThreads) {
+  Mailbox<long> m;
+  EXPECT_EQ(m.take(), nullptr);
+  m.back() = 1;
+  m.publish();
+  m.back() = 2;
+  m.publish();
+  const long* v = m.take();
+  ASSERT_NE(v, nullptr);
+  EXPECT_EQ(*v, 2);  // the newest, not the first
+  EXPECT_EQ(m.take(), nullptr);  // once
+  // Across threads: values taken never go backwards and the last one arrives.
+  std::thread writer([&] {
+    for (long i = 3; i <= 100000; ++i) {
+      m.back() = i;
+      m.publish();
+    }
+  });
+  long last = 2;
+  while (last < 100000) {
+    if (const long* x = m.take()) {
+      ASSERT_GT(*x, last);
+      last = *x;
+    }
+  }
+  writer.join();
+}
+
+TEST(WindowMisfit, TheTrueCalibrationFitsBetterThanAPerturbedOne) {
+  const SimLog s = sim(Motion::kFigure8, 10.0, 3);
+  std::deque<Keyframe> kf;
+  for (std::size_t j = 0; j < s.t_mag.size(); j += 5) {
+    Keyframe k;
+    k.Bp = s.mag[j];
+    // truth attitude at the reading (IMU and magnetometer share the rate here)
+    k.q_init = s.q_es_imu[std::min(j, s.q_es_imu.size() - 1)];
+    kf.push_back(k);
+  }
+  const SimConfig c;
+  const double truth = window_misfit(kf, c.W, c.V);
+  EXPECT_LT(truth, 2.0 * c.sigma_m);  // noise only
+  EXPECT_GT(window_misfit(kf, c.W, c.V + Vec3d(3, 0, 0)), truth + 1.0);
+  Mat3d W = c.W;
+  W(0, 1) = W(1, 0) = W(0, 1) + 0.05;
+  EXPECT_GT(window_misfit(kf, W, c.V), truth + 0.5);
+  // Gauge-free: W·Bc is, so a scaled W fits as well.
+  EXPECT_NEAR(window_misfit(kf, 1.05 * c.W, c.V), truth, 1e-9);
+}
+
+TEST(OnlinePair, ReplayIsBitIdenticalRunToRun) {
+  const SimLog s = sim(Motion::kPhoneCall, 30.0, 2, 5.0);
+  const SensorLog log = to_sensor_log(s);
+  const ironcal::Run a = calibrate(log, online_options());
+  const ironcal::Run b = calibrate(log, online_options());
+  ASSERT_TRUE(a.result.usable) << a.result.message;
+  ASSERT_TRUE(a.result.hand_backs);
+  EXPECT_GT(a.result.hand_backs->applied, 10u);
+  EXPECT_EQ(a.result.W, b.result.W);
+  EXPECT_EQ(a.result.V, b.result.V);
+  EXPECT_EQ(*a.result.cov_wV, *b.result.cov_wV);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (a.result.has_cal[i]) {
+      ASSERT_EQ(a.result.cal[i], b.result.cal[i]) << "row " << i;
+    }
+  }
+  EXPECT_EQ(a.result.hand_backs->applied, b.result.hand_backs->applied);
+}
+
+TEST(OnlinePair, HandBackOffIsTheEkfAloneBitForBit) {
+  const SimLog s = sim(Motion::kWalking, 30.0, 4, 5.0);
+  const SensorLog log = to_sensor_log(s);
+  RunOptions ekf = online_options();
+  ekf.method = Method::kEkf;
+  const ironcal::Run e = calibrate(log, ekf);
+  const ironcal::Run p = calibrate(log, online_options(/*hand_back=*/false));
+  ASSERT_TRUE(p.result.hand_backs);
+  EXPECT_GT(p.result.hand_backs->solves, 100u);  // the window did run
+  EXPECT_EQ(p.result.hand_backs->applied, 0u);
+  EXPECT_EQ(p.result.W, e.result.W);
+  EXPECT_EQ(p.result.V, e.result.V);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (e.result.has_cal[i]) {
+      ASSERT_EQ(p.result.cal[i], e.result.cal[i]) << "row " << i;
+    }
+  }
+}
+
+TEST(OnlinePair, HandBackBeatsTheEkfAloneUnderGyroBias) {
+  // 0.5 °/s gyro bias, which the EKF has no state for and the window
+  // estimates: the pair's per-row output and final V are better.
+  double ekf_dir = 0, pair_dir = 0, ekf_V = 0, pair_V = 0;
+  for (std::uint32_t seed = 1; seed <= 2; ++seed) {
+    SimConfig c;
+    const SimLog s = sim(Motion::kPhoneCall, 40.0, seed, 0.0, 0.5);
+    const SensorLog log = to_sensor_log(s);
+    RunOptions ekf = online_options();
+    ekf.method = Method::kEkf;
+    const ironcal::Run e = calibrate(log, ekf);
+    const ironcal::Run p = calibrate(log, online_options());
+    ASSERT_TRUE(e.result.usable && p.result.usable);
+    ekf_dir += per_row_direction(log, e.result, 10.0);
+    pair_dir += per_row_direction(log, p.result, 10.0);
+    ekf_V += (e.result.V - c.V).norm();
+    pair_V += (p.result.V - c.V).norm();
+  }
+  EXPECT_LT(pair_dir, 0.9 * ekf_dir);
+  EXPECT_LT(pair_V, ekf_V);
+}
+
+TEST(OnlinePair, SolvesThatFitWorseThanTheEkfAreNotHandedBack) {
+  // A window made to trust a biased gyro (bias held at 0, rotations held
+  // exact): its attitudes drift by 1 °/s, and many of its solves fit the
+  // readings worse than the EKF's calibration does — refused. The rule
+  // judges each solve against the EKF as it is (which took the previous
+  // hand-backs), so a window biased consistently still leads the EKF a
+  // astray: measured 12 % worse per row than the EKF alone here (the bound
+  // below holds that figure, it does not bless it).
+  const SimLog s = sim(Motion::kFigure8, 40.0, 6, 0.0, 1.0);
+  const SensorLog log = to_sensor_log(s);
+  RunOptions o = online_options();
+  o.smoother.sigma_bias = 1e-7;
+  o.smoother.rotation_floor = 1e-6;
+  o.smoother.gyro_noise = 1e-6;
+  o.smoother.sigma_gravity = 10.0;  // no help from the accelerometer either
+  const ironcal::Run p = calibrate(log, o);
+  RunOptions ekf = online_options();
+  ekf.method = Method::kEkf;
+  const ironcal::Run e = calibrate(log, ekf);
+  ASSERT_TRUE(p.result.hand_backs);
+  const auto& h = *p.result.hand_backs;
+  EXPECT_GT(h.refused, h.solves / 5) << "solves " << h.solves << ", applied " << h.applied;
+  EXPECT_LT(per_row_direction(log, p.result, 5.0), 1.15 * per_row_direction(log, e.result, 5.0));
+}
+
+TEST(OnlinePair, AChangeOfSurroundingsStartsTheWindowAgain) {
+  // A magnet attached at 40 s: the change detector re-opens the EKF, the
+  // window restarts, hand-backs from before are not applied, and the end
+  // result is the new V.
+  SimConfig c;
+  c.motion = Motion::kPhoneCall;
+  c.duration = 90.0;
+  c.attach_time = 40.0;
+  c.V_before_attach = c.V + Vec3d(25, -15, 10);
+  c.seed = 3;
+  const SimLog s = simulate(c);
+  const SensorLog log = to_sensor_log(s);
+  const ironcal::Run p = calibrate(log, online_options());
+  ASSERT_TRUE(p.result.usable) << p.result.message;
+  EXPECT_FALSE(p.result.change_events.empty());
+  EXPECT_GT(p.result.hand_backs->applied, 10u);
+  EXPECT_LT((p.result.V - c.V).norm(), 1.0);
+}
+
+TEST(OnlineCalibrator, ThreadedStaysWithinSigmaOfReplay) {
+  const SimLog s = sim(Motion::kPhoneCall, 40.0, 7, 2.0);
+  OnlineConfig cfg;
+  cfg.worker = WorkerMode::kSynchronous;
+  OnlineCalibrator replay(cfg);
+  feed(replay, s, 0.0);
+  cfg.worker = WorkerMode::kThread;
+  OnlineCalibrator threaded(cfg);
+  feed(threaded, s, 10.0);  // 10× real time: the worker merges keyframes, drops none
+  const auto hr = replay.counts(), ht = threaded.counts();
+  EXPECT_GT(ht.applied, 10u);
+  EXPECT_EQ(ht.dropped, 0u);
+  EXPECT_EQ(ht.keyframes, hr.keyframes);
+  const Vec3d sV = replay.ekf().sigma_V();
+  const Vec3d dV = (threaded.ekf().V() - replay.ekf().V()).cwiseAbs();
+  for (int i = 0; i < 3; ++i) EXPECT_LT(dV[i], sV[i]) << i << ": " << dV.transpose() << " sigma " << sV.transpose();
+  const Mat3d sW = replay.ekf().sigma_W();
+  EXPECT_LT((threaded.ekf().W() - replay.ekf().W()).cwiseQuotient(sW).cwiseAbs().maxCoeff(), 1.0);
+}
+
+TEST(OnlineCalibrator, AWorkerFarBehindDropsKeyframesAndSaysSo) {
+  // As fast as possible into a one-keyframe queue: most keyframes find it
+  // full. Each is counted, their gyro links merged; the EKF never waits.
+  const SimLog s = sim(Motion::kFigure8, 30.0, 8);
+  OnlineConfig cfg;
+  cfg.queue_keyframes = 1;
+  OnlineCalibrator oc(cfg);
+  feed(oc, s, 0.0);
+  const auto h = oc.counts();
+  EXPECT_GT(h.dropped, 0u);
+  EXPECT_GT(h.keyframes, 0u);
+  EXPECT_TRUE(oc.ekf().W().allFinite() && oc.ekf().V().allFinite());
+  EXPECT_TRUE(oc.window_estimate().W.allFinite());
+}
+
+TEST(OnlineCalibrator, TheRealTimeSideAllocatesNothingWithTheWorkerRunning) {
+  if (!IRONCAL_COUNT_MALLOC) GTEST_SKIP() << "malloc belongs to the sanitizer here";
+  const SimLog s = sim(Motion::kPhoneCall, 30.0, 9, 2.0);
+  OnlineCalibrator oc;  // threaded
+  std::size_t j = 0, k = 0;
+  // Warm-up (the first samples start the filter and the EKF) not counted.
+  for (; k < 50; ++k) oc.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+  const long n = test::allocations_in([&] {
+    for (; k < s.t_imu.size(); ++k) {
+      oc.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+      for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) {
+        oc.update_mag(s.t_mag[j], s.mag[j]);
+        (void)oc.calibrate(s.mag[j]);
+      }
+      if (k % 20 == 0) std::this_thread::sleep_for(std::chrono::microseconds(500));  // let the worker keep up
+    }
+  });
+  oc.finish();
+  EXPECT_EQ(n, 0);
+  EXPECT_GT(oc.counts().applied, 5u);  // hand-backs were taken on the counted path
+}
+
+}  // namespace
+}  // namespace ironcal::smoother

@@ -1,0 +1,148 @@
+#!/usr/bin/env python3
+"""The online pair against the EKF alone and the window alone, per row, on whole logs, no flags.
+
+For each log, runs `ironcal calibrate LOG --method M --output ROWS.csv` for M in ekf, smoother and
+online (the pair; also online with --hand-back off) and scores each method's per-row (causal)
+output: the world-direction RMS (°) of W⁻¹(Bp − V), rotated into the world by the reference attitude,
+over the moving phase, and over its first 10 s. A log holding several calibrations (trial 34: magnet
+on, then off) is scored per part, each against its own mean world direction, pooled.
+
+Logs: the shared BROAD trials 02, 07 and 34, whole; simulated logs (`ironcal simulate`, 10 s rest
+then motion, each of phone_call, walking, figure8, seeds 1-2).
+
+Usage: python3 tools/online_study.py [--cli build/ironcal] [--data ../shared/data] [--jobs 2] [--sims 2]
+"""
+import argparse
+import concurrent.futures as cf
+import csv
+import math
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+METHODS = [("ekf", ()), ("smoother", ()), ("online", ()), ("online-off", ("--hand-back", "off"))]
+
+
+def quat_rot(q, v):
+    w, x, y, z = q[:, 0:1], q[:, 1:2], q[:, 2:3], q[:, 3:4]
+    u = np.hstack([x, y, z])
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def sq_angles(vec_world):
+    m = vec_world.mean(axis=0)
+    m /= np.linalg.norm(m)
+    n = vec_world / np.linalg.norm(vec_world, axis=1, keepdims=True)
+    a = np.arccos(np.clip(n @ m, -1, 1))
+    return np.degrees(a) ** 2
+
+
+def read_log(path, rest_before):
+    t, q, moving = [], [], []
+    with open(path) as f:
+        for r in csv.DictReader(f):
+            if not r.get("ref_qw") or not r.get("mx"):
+                continue
+            t.append(float(r["t"]))
+            q.append([float(r[k]) for k in ("ref_qw", "ref_qx", "ref_qy", "ref_qz")])
+            moving.append(r.get("moving", "1" if float(r["t"]) >= rest_before else "0") == "1")
+    return np.array(t), np.array(q), np.array(moving)
+
+
+def read_rows(path):
+    out = {}
+    with open(path) as f:
+        for r in csv.DictReader(f):
+            if r["cal_mx"] and r["status"] in ("used", "initialized"):
+                out[round(float(r["t"]), 6)] = [float(r[k]) for k in ("cal_mx", "cal_my", "cal_mz")]
+    return out
+
+
+def score(log, rows, parts):
+    """(RMS over the moving phase, RMS over its first 10 s), pooled over parts."""
+    t, q, moving = log
+    cal = read_rows(rows)
+    tot = [0.0, 0, 0.0, 0]
+    t_move = t[moving].min() if moving.any() else math.inf
+    for t0, t1 in parts:
+        sel = [i for i in range(len(t)) if moving[i] and t0 <= t[i] <= t1 and round(t[i], 6) in cal]
+        if len(sel) < 10:
+            continue
+        v = quat_rot(q[sel], np.array([cal[round(t[i], 6)] for i in sel]))
+        a2 = sq_angles(v)
+        ts = t[sel]
+        tot[0] += a2.sum()
+        tot[1] += len(sel)
+        # First 10 s of motion: of the log's motion (and of each later part's first rows).
+        first = ts < max(t_move, t0) + 10.0
+        tot[2] += a2[first].sum()
+        tot[3] += int(first.sum())
+    rms = lambda s, n: math.sqrt(s / n) if n else math.nan
+    return rms(tot[0], tot[1]), rms(tot[2], tot[3])
+
+
+def run(cli, path, method, extra, tmp):
+    rows = os.path.join(tmp, f"{os.path.basename(path)}.{method}.rows.csv")
+    m = "online" if method.startswith("online") else method
+    p = subprocess.run([cli, "calibrate", path, "--method", m, "--output", rows, *extra], capture_output=True,
+                       text=True)
+    if p.returncode not in (0, 3):
+        sys.stderr.write(p.stdout + p.stderr)
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cli", default="build/ironcal")
+    ap.add_argument("--data", default="../shared/data")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--sims", type=int, default=2, help="seeds per simulated motion (0: none)")
+    args = ap.parse_args()
+    tmp = tempfile.mkdtemp(prefix="online_study_")
+    logs = []  # (name, path, rest_before, parts)
+    b = os.path.join(args.data, "broad")
+    for name, parts in (("02_undisturbed_slow_rotation_B.csv", [(-1e9, 1e9)]),
+                        ("07_undisturbed_fast_rotation_B.csv", [(-1e9, 1e9)]),
+                        ("34_disturbed_attached_magnet_3cm.csv", [(46.0, 99.5), (100.5, 1e9)])):
+        if os.path.exists(os.path.join(b, name)):
+            logs.append((name[:2], os.path.join(b, name), 0.0, parts))
+    for motion in ("phone_call", "walking", "figure8"):
+        for seed in range(1, args.sims + 1):
+            path = os.path.join(tmp, f"sim_{motion}_{seed}.csv")
+            subprocess.run([args.cli, "simulate", path, "--motion", motion, "--duration", "120", "--rest-before",
+                            "10", "--seed", str(seed)], check=True)
+            logs.append((f"sim {motion} {seed}", path, 10.0, [(-1e9, 1e9)]))
+    jobs = {}
+    with cf.ThreadPoolExecutor(args.jobs) as ex:
+        for name, path, _, _ in logs:
+            for method, extra in METHODS:
+                jobs[(name, method)] = ex.submit(run, args.cli, path, method, extra, tmp)
+    print("Per-row world-direction RMS (deg) over the moving phase | over its first 10 s; no flags.\n")
+    print("| log | ekf | smoother | online | online, hand-back off | online vs better of ekf, smoother | "
+          "online vs ekf, first 10 s |")
+    print("|---|---|---|---|---|---|---|")
+    worse, first_short = [], []
+    for name, path, rest, parts in logs:
+        log = read_log(path, rest)
+        s = {m: score(log, jobs[(name, m)].result(), parts) for m, _ in METHODS}
+        better = min(s["ekf"][0], s["smoother"][0])
+        r_all = s["online"][0] / better
+        r_10 = s["online"][1] / s["ekf"][1]
+        if r_all > 1.0:
+            worse.append(name)
+        if r_10 > 0.8:
+            first_short.append(name)
+        cells = " | ".join(f"{s[m][0]:.2f} \\| {s[m][1]:.2f}" for m, _ in METHODS)
+        print(f"| {name} | {cells} | {r_all:.2f} | {r_10:.2f} |")
+    print(f"\ntargets: online <= better of ekf and smoother (ratio <= 1): "
+          f"{'met' if not worse else 'NOT MET on ' + ', '.join(worse)}; "
+          f"first 10 s at least 20 % better than ekf (ratio <= 0.8): "
+          f"{'met' if not first_short else 'NOT MET on ' + ', '.join(first_short)}")
+
+
+if __name__ == "__main__":
+    main()
