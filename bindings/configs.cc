@@ -153,6 +153,24 @@ void bind_configs(py::module_& m) {
   sc.def_readwrite("frontend", &smoother::SmootherConfig::frontend)
       .def_readwrite("estimate_time_offset", &smoother::SmootherConfig::estimate_time_offset)
       .def("validate", &smoother::SmootherConfig::validate);
+
+  py::enum_<smoother::WorkerMode>(m, "WorkerMode",
+                                  "Where the online pair's window runs: THREAD (a worker thread, the real-time\n"
+                                  "arrangement) or SYNCHRONOUS (in the caller's thread at each keyframe: the same\n"
+                                  "result run to run).")
+      .value("THREAD", smoother::WorkerMode::kThread)
+      .value("SYNCHRONOUS", smoother::WorkerMode::kSynchronous);
+  py::class_<smoother::OnlineConfig> oc(m, "OnlineConfig",
+                                        "The online pair (online.h): the EKF's config (calibrator), the window's\n"
+                                        "(smoother), hand_back, worker mode and queue length.");
+  config_class(oc);
+  oc.def_readwrite("calibrator", &smoother::OnlineConfig::calibrator)
+      .def_readwrite("smoother", &smoother::OnlineConfig::smoother)
+      .def_readwrite("estimate_time_offset", &smoother::OnlineConfig::estimate_time_offset)
+      .def_readwrite("hand_back", &smoother::OnlineConfig::hand_back)
+      .def_readwrite("worker", &smoother::OnlineConfig::worker)
+      .def_readwrite("queue_keyframes", &smoother::OnlineConfig::queue_keyframes)
+      .def("validate", &smoother::OnlineConfig::validate);
 }
 
 }  // namespace ironcal::py_bind

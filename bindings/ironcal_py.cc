@@ -89,11 +89,66 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_property_readonly("gyro_bias", [](const smoother::SlidingWindowSmoother& s) { return s.estimate().gyro_bias; })
       .def_property_readonly("has_estimate", &smoother::SlidingWindowSmoother::has_estimate);
 
+  py::class_<smoother::OnlineCalibrator>(
+      m, "OnlineCalibrator",
+      "The online pair (online.h): the EKF updates per sample, the Ceres window runs beside it (a worker\n"
+      "thread by default) and hands its W, V back. Units as Calibrator's. update_imu / update_mag never\n"
+      "block on the worker; feed() takes whole arrays (rows of a log) with the GIL released; finish() ends\n"
+      "the stream (waits for the worker's last solve and applies it).")
+      .def(py::init([](const py::object& config) {
+             if (config.is_none()) return new smoother::OnlineCalibrator();
+             return new smoother::OnlineCalibrator(config.cast<smoother::OnlineConfig>());
+           }),
+           py::arg("config") = py::none())
+      .def("update_imu", &smoother::OnlineCalibrator::update_imu, py::arg("t"), py::arg("gyr"), py::arg("acc"))
+      .def("update_mag", &smoother::OnlineCalibrator::update_mag, py::arg("t"), py::arg("mag"))
+      .def("feed",
+           [](smoother::OnlineCalibrator& oc, const py::object& t, const py::object& gyr, const py::object& acc,
+              const py::object& mag) {
+             const SensorLog log = make_log(t, gyr, acc, mag, py::none());
+             Eigen::MatrixXd cal = Eigen::MatrixXd::Constant(static_cast<Eigen::Index>(log.size()), 3, NAN);
+             {
+               py::gil_scoped_release release;
+               for (std::size_t i = 0; i < log.size(); ++i) {
+                 if (log.has_imu[i]) oc.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+                 if (!log.has_mag[i]) continue;
+                 oc.update_mag(log.t[i], log.mag[i]);
+                 if (oc.ekf().initialized()) cal.row(static_cast<Eigen::Index>(i)) = oc.calibrate(log.mag[i]).transpose();
+               }
+             }
+             return cal;
+           },
+           py::arg("t"), py::arg("gyr"), py::arg("acc"), py::arg("mag"),
+           "Rows of a log (as calibrate's arrays) in order; returns (N, 3) calibrated readings with the EKF's\n"
+           "calibration at each row (NaN where none).")
+      .def("finish", &smoother::OnlineCalibrator::finish, py::call_guard<py::gil_scoped_release>())
+      .def("calibrate", &smoother::OnlineCalibrator::calibrate, py::arg("mag"),
+           "W⁻¹(mag − V) in µT with the EKF's current calibration.")
+      .def_property_readonly("W", [](const smoother::OnlineCalibrator& c) { return c.ekf().W(); })
+      .def_property_readonly("V", [](const smoother::OnlineCalibrator& c) { return c.ekf().V(); })
+      .def_property_readonly("sigma_V", [](const smoother::OnlineCalibrator& c) { return c.ekf().sigma_V(); })
+      .def_property_readonly("covariance", [](const smoother::OnlineCalibrator& c) { return c.ekf().P(); })
+      .def_property_readonly("counts", [](const smoother::OnlineCalibrator& c) {
+        const CalibrationResult::HandBacks h = c.counts();
+        py::dict d;
+        d["keyframes"] = h.keyframes;
+        d["dropped"] = h.dropped;
+        d["waiting"] = h.waiting;
+        d["solves"] = h.solves;
+        d["offered"] = h.offered;
+        d["refused"] = h.refused;
+        d["failed"] = h.failed;
+        d["applied"] = h.applied;
+        d["stale"] = h.stale;
+        d["rejected"] = h.rejected;
+        return d;
+      }, "What went between the EKF and the window (the result's hand_backs).");
+
   m.def("_calibrate",
         [](const py::object& t, const py::object& gyr, const py::object& acc, const py::object& mag,
            const std::string& method, const CalibratorConfig& config, std::optional<double> mag_time_offset,
            const smoother::SmootherSettings& smoother_config, const py::object& ref_q, bool hold_reference,
-           bool history, bool inflate_sigma, bool unit_check, double t_start, double t_end) {
+           bool history, bool inflate_sigma, bool unit_check, double t_start, double t_end, bool hand_back) {
           const SensorLog whole = make_log(t, gyr, acc, mag, ref_q);
           RunOptions o;  // the command's defaults, changed only where asked
           o.method = method_from_name(method);
@@ -109,6 +164,7 @@ PYBIND11_MODULE(_ironcal, m) {
           o.unit_check = unit_check;
           o.t_start = t_start;
           o.t_end = t_end;
+          o.hand_back = hand_back;
           Run run;
           {
             py::gil_scoped_release release;

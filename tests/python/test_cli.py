@@ -321,7 +321,7 @@ def _json_equal(a, b, path=""):
         assert a == b and type(a) is type(b), f"{path}: {a!r} (command) != {b!r} (Python)"
 
 
-@pytest.mark.parametrize("method", ["ekf", "gyro-ekf", "ellipsoid", "smoother", "batch"])
+@pytest.mark.parametrize("method", ["ekf", "gyro-ekf", "ellipsoid", "smoother", "batch", "online"])
 def test_command_and_python_give_bit_identical_results_with_the_defaults(tmp_path, method):
     # No options beyond the method: the same defaults (time offset "auto"
     # included) through the same library entry, the same result description.

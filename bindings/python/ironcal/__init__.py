@@ -28,10 +28,13 @@ from ._ironcal import (  # noqa: F401  (re-exported)
     MagEkf,
     MahonyConfig,
     MahonyFilter,
+    OnlineCalibrator,
+    OnlineConfig,
     SlidingWindowSmoother,
     SmootherConfig,
     SmootherSettings,
     UpdateStatus,
+    WorkerMode,
     apply,
     ellipsoid_fit,
     export_parameters,
@@ -39,11 +42,12 @@ from ._ironcal import (  # noqa: F401  (re-exported)
 
 __all__ = [
     "Calibrator", "CalibratorConfig", "ChangeDetectionConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
-    "SlidingWindowSmoother", "SmootherConfig", "SmootherSettings", "UpdateStatus", "CalibrationResult", "Log",
+    "OnlineCalibrator", "OnlineConfig", "SlidingWindowSmoother", "SmootherConfig", "SmootherSettings", "UpdateStatus",
+    "WorkerMode", "CalibrationResult", "Log",
     "apply", "calibrate", "ellipsoid_fit", "export_parameters", "load_csv", "run_calibrator", "simulate",
 ]
 
-METHODS = ("ekf", "gyro-ekf", "ellipsoid", "smoother", "batch")
+METHODS = ("ekf", "gyro-ekf", "ellipsoid", "smoother", "batch", "online")
 
 
 class CalibrationResult:
@@ -124,10 +128,15 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
               smoother_config: Optional[SmootherSettings] = None, ref_q=None,
               hold_reference_attitude: bool = False, history: bool = False,
               inflate_sigma: bool = True, unit_check: bool = True,
-              t_start: Optional[float] = None, t_end: Optional[float] = None) -> CalibrationResult:
+              t_start: Optional[float] = None, t_end: Optional[float] = None,
+              hand_back: bool = True) -> CalibrationResult:
     """Calibrate a whole log; the per-sample loop runs in C++ with the GIL released.
 
-    method: "ekf", "gyro-ekf", "ellipsoid", "smoother" (sliding window) or "batch".
+    method: "ekf", "gyro-ekf", "ellipsoid", "smoother" (sliding window), "batch" or
+    "online" (the EKF with the window beside it, each window solve handed back;
+    run synchronously, the same result run to run; ``hand_backs`` counts them).
+    hand_back: online only — off runs the window beside the EKF without
+    changing it (the EKF alone's output).
     field_strength (µT): gauge |Bc| = F; otherwise det W = 1.
     mag_time_offset: seconds, or "auto" (the default, as the command's) to
     estimate it (EKF: search over candidates; smoother/batch: a solver unknown).
@@ -151,6 +160,8 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS} (got {method!r})")
+    if not hand_back and method != "online":
+        raise ValueError("hand_back goes with method='online'")
     cfg = config if config is not None else CalibratorConfig()
     if field_strength is not None:
         cfg.ekf.field_strength = float(field_strength)
@@ -168,7 +179,8 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
                          "mag_time_offset= (a SmootherSettings holds the rest)")
     d = _ironcal._calibrate(t, gyr, acc, mag, method, cfg, offset, sc, ref_q, bool(hold_reference_attitude),
                             bool(history), bool(inflate_sigma), bool(unit_check),
-                            -np.inf if t_start is None else float(t_start), np.inf if t_end is None else float(t_end))
+                            -np.inf if t_start is None else float(t_start), np.inf if t_end is None else float(t_end),
+                            bool(hand_back))
     return CalibrationResult(*d)
 
 

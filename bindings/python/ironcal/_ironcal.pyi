@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'ChangeDetectionConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'SlidingWindowSmoother', 'SmootherConfig', 'SmootherSettings', 'UpdateStatus', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
+__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'ChangeDetectionConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'OnlineCalibrator', 'OnlineConfig', 'SlidingWindowSmoother', 'SmootherConfig', 'SmootherSettings', 'UpdateStatus', 'WorkerMode', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
 class UpdateStatus:
     """
     What happened to one sample (every update returns one and counts it).
@@ -437,7 +437,6 @@ class SmootherSettings:
     Ceres smoother settings: keyframes, weights, loss, solver, window (smoother.h).
     """
     attach_readings: bool
-    hand_back: bool
     loss: Loss
     progress: bool
     def __init__(self, **kwargs) -> None:
@@ -529,6 +528,77 @@ class SmootherConfig(SmootherSettings):
     def __repr__(self) -> str:
         ...
     def validate(self) -> None:
+        ...
+class WorkerMode:
+    """
+    Where the online pair's window runs: THREAD (a worker thread, the real-time
+    arrangement) or SYNCHRONOUS (in the caller's thread at each keyframe: the same
+    result run to run).
+    
+    Members:
+    
+      THREAD
+    
+      SYNCHRONOUS
+    """
+    SYNCHRONOUS: typing.ClassVar[WorkerMode]
+    THREAD: typing.ClassVar[WorkerMode]
+    __members__: typing.ClassVar[dict[str, WorkerMode]]
+    @typing.overload
+    def __eq__(self, other: WorkerMode) -> bool:
+        ...
+    @typing.overload
+    def __eq__(self, other: typing.Any) -> bool:
+        ...
+    def __getstate__(self) -> int:
+        ...
+    def __hash__(self) -> int:
+        ...
+    def __index__(self) -> int:
+        ...
+    def __init__(self, value: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __int__(self) -> int:
+        ...
+    @typing.overload
+    def __ne__(self, other: WorkerMode) -> bool:
+        ...
+    @typing.overload
+    def __ne__(self, other: typing.Any) -> bool:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, state: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __str__(self) -> str:
+        ...
+    @property
+    def name(self) -> str:
+        ...
+    @property
+    def value(self) -> int:
+        ...
+class OnlineConfig:
+    """
+    The online pair (online.h): the EKF's config (calibrator), the window's
+    (smoother), hand_back, worker mode and queue length.
+    """
+    calibrator: CalibratorConfig
+    estimate_time_offset: bool
+    hand_back: bool
+    smoother: SmootherSettings
+    worker: WorkerMode
+    def __init__(self, **kwargs) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def queue_keyframes(self) -> int:
+        ...
+    @queue_keyframes.setter
+    def queue_keyframes(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class MahonyFilter:
     """
@@ -646,8 +716,6 @@ class SlidingWindowSmoother:
         ...
     def finish(self) -> None:
         ...
-    def hand_back(self) -> None:
-        ...
     def update_imu(self, t: typing.SupportsFloat | typing.SupportsIndex, gyr: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], acc: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
         ...
     def update_mag(self, t: typing.SupportsFloat | typing.SupportsIndex, mag: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
@@ -667,7 +735,48 @@ class SlidingWindowSmoother:
     @property
     def has_estimate(self) -> bool:
         ...
-def _calibrate(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: str, arg5: CalibratorConfig, arg6: typing.SupportsFloat | typing.SupportsIndex | None, arg7: SmootherSettings, arg8: typing.Any, arg9: bool, arg10: bool, arg11: bool, arg12: bool, arg13: typing.SupportsFloat | typing.SupportsIndex, arg14: typing.SupportsFloat | typing.SupportsIndex) -> tuple:
+class OnlineCalibrator:
+    """
+    The online pair (online.h): the EKF updates per sample, the Ceres window runs beside it (a worker
+    thread by default) and hands its W, V back. Units as Calibrator's. update_imu / update_mag never
+    block on the worker; feed() takes whole arrays (rows of a log) with the GIL released; finish() ends
+    the stream (waits for the worker's last solve and applies it).
+    """
+    def __init__(self, config: typing.Any = None) -> None:
+        ...
+    def calibrate(self, mag: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        """
+        W⁻¹(mag − V) in µT with the EKF's current calibration.
+        """
+    def feed(self, t: typing.Any, gyr: typing.Any, acc: typing.Any, mag: typing.Any) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]"]:
+        """
+        Rows of a log (as calibrate's arrays) in order; returns (N, 3) calibrated readings with the EKF's
+        calibration at each row (NaN where none).
+        """
+    def finish(self) -> None:
+        ...
+    def update_imu(self, t: typing.SupportsFloat | typing.SupportsIndex, gyr: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], acc: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
+        ...
+    def update_mag(self, t: typing.SupportsFloat | typing.SupportsIndex, mag: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
+        ...
+    @property
+    def V(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def W(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def counts(self) -> dict:
+        """
+        What went between the EKF and the window (the result's hand_backs).
+        """
+    @property
+    def covariance(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[12, 12]"]:
+        ...
+    @property
+    def sigma_V(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+def _calibrate(arg0: typing.Any, arg1: typing.Any, arg2: typing.Any, arg3: typing.Any, arg4: str, arg5: CalibratorConfig, arg6: typing.SupportsFloat | typing.SupportsIndex | None, arg7: SmootherSettings, arg8: typing.Any, arg9: bool, arg10: bool, arg11: bool, arg12: bool, arg13: typing.SupportsFloat | typing.SupportsIndex, arg14: typing.SupportsFloat | typing.SupportsIndex, arg15: bool) -> tuple:
     ...
 def _load_csv(arg0: str, arg1: collections.abc.Mapping[str, str], arg2: str | None, arg3: str | None, arg4: str | None, arg5: str | None, arg6: bool) -> dict:
     ...
