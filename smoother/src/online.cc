@@ -134,7 +134,7 @@ void SmootherWorker::deliver(const Keyframe& kf) {
 void SmootherWorker::take(const Keyframe& kf) {
   if (!window_ || kf.frontend.epoch != epoch_) {
     // Other surroundings (or the first keyframe): a window of its own.
-    window_ = std::make_unique<WindowSolver>(window_config_);
+    window_ = std::make_unique<WindowSolver>(window_config_, /*frontend_prior=*/true);
     epoch_ = kf.frontend.epoch;
   }
   window_->add(kf);

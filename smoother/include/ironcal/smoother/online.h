@@ -6,6 +6,8 @@
 //        ▲        (bounded SPSC queue)              │ solve, do-no-harm check
 //        └──────── W, V, cov (latest-value mailbox) ◀┘
 //
+// The window starts where the EKF knows V to 2 µT, from the EKF's posterior
+// on W, V (WindowSolver's frontend_prior), and restarts after a change.
 // The real-time side never blocks, locks or allocates: keyframes are built
 // in storage reserved once (KeyframeAssembler) and copied into preallocated
 // queue slots; a full queue drops the keyframe and merges its gyro link into

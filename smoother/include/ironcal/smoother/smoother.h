@@ -243,7 +243,16 @@ SmootherEstimate solve_batch(const SensorLog& log, const SmootherConfig& config,
 // or on the online pair's worker (online.h).
 class WindowSolver {
  public:
-  explicit WindowSolver(const SmootherConfig& config);
+  // frontend_prior: the prior on W, V is the frontend EKF's posterior at the
+  // window's first keyframe (FrontendSnapshot::cov_wV) instead of the
+  // config's — the online pair's choice: its window takes over from the EKF
+  // without a jump (from the config's prior its first solves, on half a
+  // second of data, diverged: 15° per-row error for 2 s on a simulated
+  // phone call, handed to the EKF). The window alone keeps the config's
+  // prior: the EKF's posterior carries the EKF's own errors with a tight
+  // covariance (0.5 °/s gyro bias: the window's V 3.4 µT off the batch's
+  // when started from it, within 0.25σ from the config's prior).
+  explicit WindowSolver(const SmootherConfig& config, bool frontend_prior = false);
   ~WindowSolver();
   WindowSolver(const WindowSolver&) = delete;
   WindowSolver& operator=(const WindowSolver&) = delete;
@@ -267,6 +276,7 @@ class WindowSolver {
   struct Impl;
   void marginalize_oldest();
   SmootherConfig config_;
+  bool frontend_prior_;
   std::unique_ptr<Impl> impl_;
   std::deque<Keyframe> kf_;
   long solves_ = 0;
