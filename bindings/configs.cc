@@ -170,6 +170,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("hand_back", &smoother::OnlineConfig::hand_back)
       .def_readwrite("worker", &smoother::OnlineConfig::worker)
       .def_readwrite("queue_keyframes", &smoother::OnlineConfig::queue_keyframes)
+      .def_readwrite("worker_nice", &smoother::OnlineConfig::worker_nice)
       .def("validate", &smoother::OnlineConfig::validate);
 }
 

@@ -31,7 +31,7 @@ import numpy as np
 
 TABLE2 = ("0.9880,1.0344,0.9800,-0.0373,0.0009,-0.0154", "-8.3567,-11.7763,-70.5351")
 STRONG = ("0.9255,0.9693,1.0152,-0.0401,-0.0212,-0.0635", "25,-20,24")  # eigenvalues 0.88-1.06, |V| 40 µT
-METHODS = ["ekf", "gyro-ekf", "ellipsoid", "smoother", "batch"]
+METHODS = ["ekf", "gyro-ekf", "ellipsoid", "smoother", "batch", "online"]
 F_LAB = 44.3
 
 

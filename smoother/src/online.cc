@@ -5,6 +5,12 @@
 #include <stdexcept>
 #include <string>
 
+#ifdef __linux__
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+#endif
+
 #include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
 
@@ -13,6 +19,9 @@ namespace ironcal::smoother {
 void OnlineConfig::validate() const {
   calibrator.validate();
   smoother.validate();
+  if (worker_nice < -20 || worker_nice > 19) {
+    throw std::invalid_argument("OnlineConfig.worker_nice must be in -20..19 (got " + std::to_string(worker_nice) + ")");
+  }
   if (queue_keyframes < 1) {
     throw std::invalid_argument("OnlineConfig.queue_keyframes must be >= 1 (got " + std::to_string(queue_keyframes) +
                                 ")");
@@ -170,6 +179,11 @@ void SmootherWorker::solve_and_offer() {
 }
 
 void SmootherWorker::run() {
+#ifdef __linux__
+  // Lower priority than the real-time thread: when the cores are contended,
+  // the scheduler gives way to it (a nice value is per thread on Linux).
+  if (config_.worker_nice != 0) setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), config_.worker_nice);
+#endif
   for (;;) {
     bool got = false;
     while (Keyframe* k = queue_.consumer_slot()) {

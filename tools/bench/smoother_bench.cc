@@ -12,7 +12,9 @@
 //       4: the worker is then busy most of the time), per-row latency of the
 //       real-time calls (median, p99, p99.9, max) for the EKF alone
 //       (Calibrator) and for the pair with its worker thread running, in
-//       the same run, alternating three times.
+//       the same run, alternating twice; over all rows (the EKF's
+//       start-up window solves included) and over the rows where the EKF
+//       runs recursively (after its start-up window).
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -79,8 +81,9 @@ int sim_batch(double minutes, int repeats) {
 
 // One paced replay of rows [0, n): the latency (ns) of each row's
 // real-time calls. step(i) makes them.
-template <typename Step>
-std::vector<double> paced(const SensorLog& log, std::size_t n, double speed, Step&& step) {
+template <typename Step, typename Recursive>
+std::vector<double> paced(const SensorLog& log, std::size_t n, double speed, Step&& step, Recursive&& recursive,
+                          std::vector<double>* lat_recursive) {
   std::vector<double> lat;
   lat.reserve(n);
   const auto start = std::chrono::steady_clock::now();
@@ -91,6 +94,7 @@ std::vector<double> paced(const SensorLog& log, std::size_t n, double speed, Ste
     const auto t0 = std::chrono::steady_clock::now();
     step(i);
     lat.push_back(std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count());
+    if (recursive()) lat_recursive->push_back(lat.back());
   }
   return lat;
 }
@@ -100,15 +104,15 @@ int latency(const std::string& path, double speed, double seconds) {
   std::size_t n = 0;
   while (n < log.size() && log.t[n] - log.t[0] <= seconds) ++n;
   std::printf("latency: %s, first %.0f s (%zu rows) at %.1fx real time\n", path.c_str(), seconds, n, speed);
-  std::vector<double> alone, pair;
+  std::vector<double> alone, pair, alone_rec, pair_rec;
   CalibrationResult::HandBacks last;
-  for (int rep = 0; rep < 3; ++rep) {
+  for (int rep = 0; rep < 2; ++rep) {
     {
       Calibrator cal;
       const auto l = paced(log, n, speed, [&](std::size_t i) {
         if (log.has_imu[i]) cal.update_imu(log.t[i], log.gyr[i], log.acc[i]);
         if (log.has_mag[i]) cal.update_mag(log.t[i], log.mag[i]);
-      });
+      }, [&] { return cal.ekf().initialized() && !cal.ekf().state().in_init_window; }, &alone_rec);
       alone.insert(alone.end(), l.begin(), l.end());
     }
     {
@@ -116,7 +120,7 @@ int latency(const std::string& path, double speed, double seconds) {
       const auto l = paced(log, n, speed, [&](std::size_t i) {
         if (log.has_imu[i]) oc.update_imu(log.t[i], log.gyr[i], log.acc[i]);
         if (log.has_mag[i]) oc.update_mag(log.t[i], log.mag[i]);
-      });
+      }, [&] { return oc.ekf().initialized() && !oc.ekf().state().in_init_window; }, &pair_rec);
       oc.finish();
       pair.insert(pair.end(), l.begin(), l.end());
       last = oc.counts();
@@ -128,7 +132,12 @@ int latency(const std::string& path, double speed, double seconds) {
   };
   line("ekf alone", alone);
   line("pair with worker", pair);
-  std::printf("latency ratio pair/alone: median %.2f, p99 %.2f, p99.9 %.2f; last run: %llu keyframes, %llu dropped, "
+  line("ekf alone, recursive rows", alone_rec);
+  line("pair with worker, recursive rows", pair_rec);
+  std::printf("latency ratio pair/alone, recursive rows: median %.2f, p99 %.2f, p99.9 %.2f\n",
+              pct(pair_rec, 0.5) / pct(alone_rec, 0.5), pct(pair_rec, 0.99) / pct(alone_rec, 0.99),
+              pct(pair_rec, 0.999) / pct(alone_rec, 0.999));
+  std::printf("latency ratio pair/alone, all rows: median %.2f, p99 %.2f, p99.9 %.2f; last run: %llu keyframes, %llu dropped, "
               "%llu solves, %llu handed back\n",
               pct(pair, 0.5) / pct(alone, 0.5), pct(pair, 0.99) / pct(alone, 0.99), pct(pair, 0.999) / pct(alone, 0.999),
               static_cast<unsigned long long>(last.keyframes), static_cast<unsigned long long>(last.dropped),

@@ -600,6 +600,12 @@ class OnlineConfig:
     @queue_keyframes.setter
     def queue_keyframes(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
+    @property
+    def worker_nice(self) -> int:
+        ...
+    @worker_nice.setter
+    def worker_nice(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
 class MahonyFilter:
     """
     Improved Mahony filter, one IMU sample at a time.

@@ -111,6 +111,10 @@ struct OnlineConfig {
   bool hand_back = true;
   WorkerMode worker = WorkerMode::kThread;
   int queue_keyframes = 64;  // keyframes waiting for the worker at most (kThread)
+  // kThread, Linux: the worker thread's nice value (0–19 without
+  // privileges): above the real-time thread's, so that on contended cores
+  // the scheduler gives way to the EKF.
+  int worker_nice = 10;
   void validate() const;     // throws std::invalid_argument
   SmootherConfig window_config() const;
 };
