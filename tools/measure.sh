@@ -53,12 +53,6 @@ text "Whole logs, no flags: the per-row (causal) output's world-direction RMS ov
      "its first 10 s (the script's docstring says how each log is scored)."
 run python3 tools/online_study.py --cli "$B" --data "$data" --jobs 2 --sims 1
 
-section "The online pair: the real-time thread's latency with the worker running"
-text "Rows of the first 120 s of trial 02 replayed at 4x real time (the worker busy most of the time);" \
-     "per-row time of the real-time calls, the EKF alone and the pair alternating in one run. Recursive" \
-     "rows: after the EKF's start-up window (whose solves dominate the tail of all rows)."
-run build/ironcal_bench_smoother --latency "$data/broad/02_undisturbed_slow_rotation_B.csv" 4 120
-
 section "The paper's experiments (ironcal reproduce)"
 run "$B" reproduce --data tests/data
 

@@ -21,8 +21,8 @@
 // with the attitudes it was estimated with: the window's own, and the
 // filter's for the EKF (the rotations its innovations use). Judged with
 // the filter's attitudes for both, the EKF's calibration — fitted to those
-// very rotations, their errors included — won 90 % of the comparisons,
-// though the window's was better against the reference attitude. After a change of the surroundings (the change
+// very rotations, their errors included — won 90 % of the comparisons
+// (docs/design.md, "The online pair"). After a change of the surroundings (the change
 // detector re-opened or rolled back the EKF) the window starts again, and a
 // hand-back solved before the change is not applied.
 //
