@@ -135,6 +135,7 @@ PYBIND11_MODULE(_ironcal, m) {
         d["dropped"] = h.dropped;
         d["waiting"] = h.waiting;
         d["solves"] = h.solves;
+        d["warming"] = h.warming;
         d["offered"] = h.offered;
         d["refused"] = h.refused;
         d["failed"] = h.failed;

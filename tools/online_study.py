@@ -4,8 +4,9 @@
 For each log, runs `ironcal calibrate LOG --method M --output ROWS.csv` for M in ekf, smoother and
 online (the pair; also online with --hand-back off) and scores each method's per-row (causal)
 output: the world-direction RMS (°) of W⁻¹(Bp − V), rotated into the world by the reference attitude,
-over the moving phase, and over its first 10 s. A log holding several calibrations (trial 34: magnet
-on, then off) is scored per part, each against its own mean world direction, pooled.
+over the moving phase, and over its first 10 s, on the same rows for every method (each distinct valid
+reading, whether or not the method's gate used it). A log holding several calibrations (trial 34:
+magnet on, then off) is scored per part, each against its own mean world direction, pooled.
 
 Logs: the shared BROAD trials 02, 07 and 34, whole; simulated logs (`ironcal simulate`, 10 s rest
 then motion, each of phone_call, walking, figure8, seeds 1-2).
@@ -53,19 +54,23 @@ def read_log(path, rest_before):
     return np.array(t), np.array(q), np.array(moving)
 
 
+# Distinct, valid readings: every method outputs a calibrated value for them, whatever it then did with
+# the reading (a gate's or the field-range check's skip is the method's choice, not the row's).
+SCORED = ("used", "initialized", "gated_disturbance", "skipped_implausible_field")
+
+
 def read_rows(path):
     out = {}
     with open(path) as f:
         for r in csv.DictReader(f):
-            if r["cal_mx"] and r["status"] in ("used", "initialized"):
+            if r["cal_mx"] and r["status"] in SCORED:
                 out[round(float(r["t"]), 6)] = [float(r[k]) for k in ("cal_mx", "cal_my", "cal_mz")]
     return out
 
 
-def score(log, rows, parts):
-    """(RMS over the moving phase, RMS over its first 10 s), pooled over parts."""
+def score(log, cal, parts):
+    """(RMS over the moving phase, RMS over its first 10 s), pooled over parts; cal: {t: reading}."""
     t, q, moving = log
-    cal = read_rows(rows)
     tot = [0.0, 0, 0.0, 0]
     t_move = t[moving].min() if moving.any() else math.inf
     for t0, t1 in parts:
@@ -128,7 +133,10 @@ def main():
     worse, first_short = [], []
     for name, path, rest, parts in logs:
         log = read_log(path, rest)
-        s = {m: score(log, jobs[(name, m)].result(), parts) for m, _ in METHODS}
+        cals = {m: read_rows(jobs[(name, m)].result()) for m, _ in METHODS}
+        # The same rows for every method.
+        common = set.intersection(*(set(c) for c in cals.values()))
+        s = {m: score(log, {k: v for k, v in cals[m].items() if k in common}, parts) for m, _ in METHODS}
         better = min(s["ekf"][0], s["smoother"][0])
         r_all = s["online"][0] / better
         r_10 = s["online"][1] / s["ekf"][1]

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Builds the C++ suites with AddressSanitizer and UndefinedBehaviorSanitizer
-# (build-asan/) and runs them. Any report fails the run.
+# (build-asan/) and runs them. Any report fails the run. Left out: the
+# install test, and whole-log accuracy tests that take minutes under the
+# sanitizers (the online pair's concurrent code runs in OnlineCalibrator.*).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 flags="-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g -O1"
@@ -11,4 +13,4 @@ cmake --build "$root/build-asan" -j "$(nproc)"
 cd "$root/build-asan"
 # detect_leaks: Ceres/glog keep some allocations for the process lifetime.
 ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-  ctest --output-on-failure -j "$(nproc)" -E "InstallConsumer|BatchAndWindowBeatTheEkf"
+  ctest --output-on-failure -j "$(nproc)" -E "InstallConsumer|BatchAndWindowBeatTheEkf|OnlinePair\."

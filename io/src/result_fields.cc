@@ -161,6 +161,7 @@ std::vector<Field> describe_result(const CalibrationResult& r, const std::string
                        {"dropped", "", count(h.dropped)},
                        {"waiting", "", count(h.waiting)},
                        {"solves", "", count(h.solves)},
+                       {"warming", "", count(h.warming)},
                        {"offered", "", count(h.offered)},
                        {"refused", "", count(h.refused)},
                        {"failed", "", count(h.failed)},

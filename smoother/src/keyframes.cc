@@ -47,7 +47,7 @@ bool used_imu(UpdateStatus s) {
 }
 }  // namespace
 
-FrontendSnapshot snapshot_of(const Calibrator& frontend, bool with_cov) {
+FrontendSnapshot snapshot_of(const Calibrator& frontend) {
   FrontendSnapshot f;
   const MagEkf& ekf = frontend.ekf();
   f.converged = ekf.converged();
@@ -64,10 +64,6 @@ FrontendSnapshot snapshot_of(const Calibrator& frontend, bool with_cov) {
   }
   f.gyro_bias = frontend.filter().state().gyro_bias;
   f.epoch = frontend.changes(ChangeEvent::Kind::kReopened) + frontend.changes(ChangeEvent::Kind::kRolledBack);
-  if (with_cov && f.converged) {
-    f.cov_wV = ekf.P().bottomRightCorner<9, 9>();
-    f.has_cov = f.cov_wV.allFinite();
-  }
   return f;
 }
 
@@ -125,7 +121,7 @@ bool KeyframeAssembler::mag(double t, const Vec3d& Bp, UpdateStatus s, const Cal
   const bool completed = pending_;
   if (completed) {
     std::swap(cur_, done_);  // swaps the readings' storage too: no allocation
-    complete(frontend);
+    done_.frontend = snapshot_of(frontend);
   }
   Keyframe& k = cur_;
   k.readings.clear();
@@ -160,16 +156,8 @@ const Keyframe* KeyframeAssembler::flush(const Calibrator& frontend) {
   if (!pending_) return nullptr;
   pending_ = false;
   std::swap(cur_, done_);
-  complete(frontend);
+  done_.frontend = snapshot_of(frontend);
   return &done_;
-}
-
-void KeyframeAssembler::complete(const Calibrator& frontend) {
-  const std::uint64_t epoch =
-      frontend.changes(ChangeEvent::Kind::kReopened) + frontend.changes(ChangeEvent::Kind::kRolledBack);
-  const bool first_converged = epoch != cov_epoch_ && frontend.ekf().converged();
-  done_.frontend = snapshot_of(frontend, first_converged);
-  if (first_converged) cov_epoch_ = epoch;
 }
 
 KeyframeBuilder::KeyframeBuilder(const SmootherConfig& config)

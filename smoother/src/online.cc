@@ -143,7 +143,7 @@ void SmootherWorker::deliver(const Keyframe& kf) {
 void SmootherWorker::take(const Keyframe& kf) {
   if (!window_ || kf.frontend.epoch != epoch_) {
     // Other surroundings (or the first keyframe): a window of its own.
-    window_ = std::make_unique<WindowSolver>(window_config_, /*frontend_prior=*/true);
+    window_ = std::make_unique<WindowSolver>(window_config_);
     epoch_ = kf.frontend.epoch;
   }
   window_->add(kf);
@@ -155,6 +155,14 @@ void SmootherWorker::solve_and_offer() {
   window_->solve();
   solves_.fetch_add(1, std::memory_order_relaxed);
   if (!config_.hand_back) return;
+  // Until the window holds a whole window length it knows less than the
+  // EKF it would replace (its first solves, on half a second of data, went
+  // 15° astray on a simulated phone call).
+  if (window_->keyframes().back().t - window_->keyframes().front().t <
+      window_config_.window_length - 1.5 / window_config_.keyframe_rate) {
+    warming_.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
   const SmootherEstimate e = window_->estimate();
   if (!e.usable || !e.cov_wV) {
     failed_.fetch_add(1, std::memory_order_relaxed);
@@ -224,6 +232,7 @@ CalibrationResult::HandBacks SmootherWorker::counts() const {
   c.dropped = dropped_;
   c.waiting = waiting_.load(std::memory_order_relaxed);
   c.solves = solves_.load(std::memory_order_relaxed);
+  c.warming = warming_.load(std::memory_order_relaxed);
   c.offered = offered_.load(std::memory_order_relaxed);
   c.refused = refused_.load(std::memory_order_relaxed);
   c.failed = failed_.load(std::memory_order_relaxed);

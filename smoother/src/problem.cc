@@ -4,7 +4,6 @@
 #include <cmath>
 #include <thread>
 
-#include <Eigen/Eigenvalues>
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 
@@ -52,33 +51,16 @@ double init_globals(const SmootherConfig& c, const FrontendSnapshot& f, const Ke
 }
 
 void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge,
-                          bool estimate_offset, const FrontendSnapshot* ekf_prior) {
+                          bool estimate_offset) {
   const EkfConfig& e = c.frontend.ekf;
-  if (ekf_prior && ekf_prior->has_cov) {
-    // Square-root information of the EKF's covariance. Directions of
-    // (numerically) zero variance are the output gauge's, which the gauge
-    // residual below holds; they are left out rather than given an
-    // information of 1e20.
-    auto* p = new WVPrior;
-    p->mean << soft_iron_params(ekf_prior->W), ekf_prior->V;
-    const Eigen::SelfAdjointEigenSolver<CovWV> eig(0.5 * (ekf_prior->cov_wV + ekf_prior->cov_wV.transpose()));
-    const double lmax = eig.eigenvalues().maxCoeff();
-    p->S.setZero();
-    for (int i = 0; i < 9; ++i) {
-      const double l = eig.eigenvalues()[i];
-      if (l > 1e-9 * lmax) p->S.row(i) = eig.eigenvectors().col(i).transpose() / std::sqrt(l);
-    }
-    P.AddResidualBlock(new ceres::AutoDiffCostFunction<WVPrior, 9, 6, 3>(p), nullptr, g.w.data(), g.V.data());
-  } else {
-    auto* pw = new DiagonalPrior<6>;
-    pw->mean = e.w0;
-    pw->inv_sigma << Vec3d::Constant(1.0 / e.sigma_w0_diag), Vec3d::Constant(1.0 / e.sigma_w0_offdiag);
-    P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<6>, 6, 6>(pw), nullptr, g.w.data());
-    auto* pV = new DiagonalPrior<3>;
-    pV->mean = e.V0;
-    pV->inv_sigma = Vec3d::Constant(1.0 / e.sigma_V0);
-    P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<3>, 3, 3>(pV), nullptr, g.V.data());
-  }
+  auto* pw = new DiagonalPrior<6>;
+  pw->mean = e.w0;
+  pw->inv_sigma << Vec3d::Constant(1.0 / e.sigma_w0_diag), Vec3d::Constant(1.0 / e.sigma_w0_offdiag);
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<6>, 6, 6>(pw), nullptr, g.w.data());
+  auto* pV = new DiagonalPrior<3>;
+  pV->mean = e.V0;
+  pV->inv_sigma = Vec3d::Constant(1.0 / e.sigma_V0);
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<3>, 3, 3>(pV), nullptr, g.V.data());
   auto* pb = new DiagonalPrior<3>;
   pb->mean.setZero();
   pb->inv_sigma = Vec3d::Constant(1.0 / c.sigma_bias);

@@ -43,12 +43,9 @@ ceres::Problem::Options problem_options();
 double init_globals(const SmootherConfig& c, const FrontendSnapshot& frontend, const Keyframe& kf,
                     const Eigen::Quaterniond& q, Globals* g);
 
-// Priors on w, V, b, δ and the gauges, added once. The prior on w, V is
-// the config's (EkfConfig's w0, V0 and σ), or where ekf_prior is given (a
-// FrontendSnapshot with has_cov) the frontend EKF's posterior in its place:
-// it already holds the config's prior and everything the EKF learnt.
+// Priors on w, V, b, δ and the gauges, added once.
 void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge,
-                          bool estimate_offset, const FrontendSnapshot* ekf_prior = nullptr);
+                          bool estimate_offset);
 
 // Residuals of one keyframe: magnetometer, gravity, and the gyro link to
 // `prev` (when kf.linked and prev is not null).

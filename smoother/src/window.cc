@@ -63,8 +63,7 @@ struct WindowSolver::Impl {
   double yaw = 0.0;  // frontend heading → magnetic-north heading
 };
 
-WindowSolver::WindowSolver(const SmootherConfig& config, bool frontend_prior)
-    : config_(config), frontend_prior_(frontend_prior), impl_(new Impl(config)) {
+WindowSolver::WindowSolver(const SmootherConfig& config) : config_(config), impl_(new Impl(config)) {
   config_.validate();
 }
 
@@ -80,8 +79,7 @@ void WindowSolver::add(const Keyframe& kf) {
   }
   if (!m.started) {
     m.yaw = init_globals(config_, kf.frontend, kf, kf.q_init, &m.g);
-    add_global_residuals(m.problem, config_, m.g, /*heading_gauge=*/true, config_.estimate_time_offset,
-                         frontend_prior_ ? &kf.frontend : nullptr);
+    add_global_residuals(m.problem, config_, m.g, /*heading_gauge=*/true, config_.estimate_time_offset);
     m.started = true;
   }
   const Vec3d b(m.g.b[0], m.g.b[1], m.g.b[2]);

@@ -87,7 +87,8 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
     std::cout << "\n  window beside the EKF: " << h.keyframes << " keyframes (" << h.waiting
               << " before the EKF knew V to 2 uT";
     if (h.dropped) std::cout << ", " << h.dropped << " dropped: worker behind";
-    std::cout << "), " << h.solves << " solves, " << h.applied << " handed back";
+    std::cout << "), " << h.solves << " solves (" << h.warming << " while the window filled), " << h.applied
+              << " handed back";
     if (h.refused) std::cout << ", " << h.refused << " refused (fit worse than the EKF's)";
     if (h.failed) std::cout << ", " << h.failed << " without covariance";
     if (h.stale) std::cout << ", " << h.stale << " from before a change";

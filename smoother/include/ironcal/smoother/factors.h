@@ -165,23 +165,4 @@ struct DiagonalPrior {
   }
 };
 
-// A Gaussian prior on [w (6), V (3)] in square-root information form,
-// r = S·([w; V] − mean): the frontend EKF's posterior where the window
-// starts (rows of S for directions the EKF did not inform are zero).
-struct WVPrior {
-  Eigen::Matrix<double, 9, 1> mean;
-  Eigen::Matrix<double, 9, 9> S;
-  template <typename T>
-  bool operator()(const T* w, const T* V, T* r) const {
-    T d[9];
-    for (int i = 0; i < 6; ++i) d[i] = w[i] - T(mean[i]);
-    for (int i = 0; i < 3; ++i) d[6 + i] = V[i] - T(mean[6 + i]);
-    for (int i = 0; i < 9; ++i) {
-      r[i] = T(0.0);
-      for (int j = 0; j < 9; ++j) r[i] += T(S(i, j)) * d[j];
-    }
-    return true;
-  }
-};
-
 }  // namespace ironcal::smoother

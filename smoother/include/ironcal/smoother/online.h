@@ -6,8 +6,9 @@
 //        ▲        (bounded SPSC queue)              │ solve, do-no-harm check
 //        └──────── W, V, cov (latest-value mailbox) ◀┘
 //
-// The window starts where the EKF knows V to 2 µT, from the EKF's posterior
-// on W, V (WindowSolver's frontend_prior), and restarts after a change.
+// The window starts where the EKF knows V to 2 µT (from the EKF's W, V and
+// the config's prior, as the window alone), hands back only once it holds
+// a whole window length, and restarts after a change.
 // The real-time side never blocks, locks or allocates: keyframes are built
 // in storage reserved once (KeyframeAssembler) and copied into preallocated
 // queue slots; a full queue drops the keyframe and merges its gyro link into
@@ -180,7 +181,7 @@ class SmootherWorker : public OnlineCompanion {
   // Real-time side.
   std::uint64_t keyframes_ = 0, dropped_ = 0, applied_ = 0, stale_ = 0, rejected_ = 0;
   // Worker side.
-  std::atomic<std::uint64_t> waiting_{0}, solves_{0}, offered_{0}, refused_{0}, failed_{0};
+  std::atomic<std::uint64_t> waiting_{0}, solves_{0}, warming_{0}, offered_{0}, refused_{0}, failed_{0};
 };
 
 // The pair as one object for a navigation stack: update_imu / update_mag on

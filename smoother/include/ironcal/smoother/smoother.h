@@ -105,17 +105,11 @@ struct FrontendSnapshot {
   Mat3d W_out = Mat3d::Identity();
   Vec3d V_out = Vec3d::Zero();
   Vec3d gyro_bias = Vec3d::Zero();  // rad/s, the filter's
-  // The EKF's covariance of [w, V] (output gauge), where it is converged:
-  // set on the first such keyframe of an epoch only (the window's start
-  // takes it as its prior on W, V — what the EKF learnt before the window —
-  // and computing it costs the real-time side a 12×12 gauge mapping).
-  bool has_cov = false;
-  CovWV cov_wV = CovWV::Zero();
   // Re-openings and rollbacks of the change detector so far: keyframes of
   // another epoch belong to other surroundings.
   std::uint64_t epoch = 0;
 };
-FrontendSnapshot snapshot_of(const Calibrator& frontend, bool with_cov = false);
+FrontendSnapshot snapshot_of(const Calibrator& frontend);
 
 // One keyframe: a magnetometer epoch and what the IMU says up to it.
 struct Keyframe {
@@ -160,7 +154,6 @@ class KeyframeAssembler {
 
  private:
   void integrate_to(double t, const Vec3d& gyr);
-  void complete(const Calibrator& frontend);  // done_ gets its FrontendSnapshot
   double keyframe_rate_;
   bool attach_readings_;
   bool have_kf_ = false;
@@ -172,8 +165,6 @@ class KeyframeAssembler {
   Mat3d J_b_ = Mat3d::Zero();
   Keyframe cur_, done_;
   std::uint64_t attached_ = 0, decimated_ = 0;
-  // The epoch whose first converged keyframe carried the EKF's covariance.
-  std::uint64_t cov_epoch_ = ~std::uint64_t{0};
 };
 
 // A frontend Calibrator and the keyframes of its stream (the batch's and
@@ -243,16 +234,7 @@ SmootherEstimate solve_batch(const SensorLog& log, const SmootherConfig& config,
 // or on the online pair's worker (online.h).
 class WindowSolver {
  public:
-  // frontend_prior: the prior on W, V is the frontend EKF's posterior at the
-  // window's first keyframe (FrontendSnapshot::cov_wV) instead of the
-  // config's — the online pair's choice: its window takes over from the EKF
-  // without a jump (from the config's prior its first solves, on half a
-  // second of data, diverged: 15° per-row error for 2 s on a simulated
-  // phone call, handed to the EKF). The window alone keeps the config's
-  // prior: the EKF's posterior carries the EKF's own errors with a tight
-  // covariance (0.5 °/s gyro bias: the window's V 3.4 µT off the batch's
-  // when started from it, within 0.25σ from the config's prior).
-  explicit WindowSolver(const SmootherConfig& config, bool frontend_prior = false);
+  explicit WindowSolver(const SmootherConfig& config);
   ~WindowSolver();
   WindowSolver(const WindowSolver&) = delete;
   WindowSolver& operator=(const WindowSolver&) = delete;
@@ -276,7 +258,6 @@ class WindowSolver {
   struct Impl;
   void marginalize_oldest();
   SmootherConfig config_;
-  bool frontend_prior_;
   std::unique_ptr<Impl> impl_;
   std::deque<Keyframe> kf_;
   long solves_ = 0;
