@@ -1,6 +1,7 @@
 // The online pair (smoother/online.h): the EKF with the window beside it.
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <thread>
 
 #include <gmock/gmock.h>
@@ -219,8 +220,8 @@ TEST(OnlinePair, SolvesThatFitWorseThanTheEkfAreNotHandedBack) {
   // readings worse than the EKF's calibration does — refused. The rule
   // judges each solve against the EKF as it is (which took the previous
   // hand-backs), so a window biased consistently still leads the EKF a
-  // astray: measured 12 % worse per row than the EKF alone here (the bound
-  // below holds that figure, it does not bless it).
+  // astray: measured 4 % worse per row than the EKF alone here, 238 of 766
+  // solves refused (the bound below holds that figure, it does not bless it).
   const SimLog s = sim(Motion::kFigure8, 40.0, 6, 0.0, 1.0);
   const SensorLog log = to_sensor_log(s);
   RunOptions o = online_options();
@@ -235,7 +236,10 @@ TEST(OnlinePair, SolvesThatFitWorseThanTheEkfAreNotHandedBack) {
   ASSERT_TRUE(p.result.hand_backs);
   const auto& h = *p.result.hand_backs;
   EXPECT_GT(h.refused, h.solves / 5) << "solves " << h.solves << ", applied " << h.applied;
-  EXPECT_LT(per_row_direction(log, p.result, 5.0), 1.15 * per_row_direction(log, e.result, 5.0));
+  const double ratio = per_row_direction(log, p.result, 5.0) / per_row_direction(log, e.result, 5.0);
+  std::printf("per-row world direction, pair / EKF alone: %.3f (%llu of %llu solves refused)\n", ratio,
+              static_cast<unsigned long long>(h.refused), static_cast<unsigned long long>(h.solves));
+  EXPECT_LT(ratio, 1.1);
 }
 
 TEST(OnlinePair, AChangeOfSurroundingsStartsTheWindowAgain) {
@@ -265,7 +269,9 @@ TEST(OnlineCalibrator, ThreadedStaysWithinSigmaOfReplay) {
   feed(replay, s, 0.0);
   cfg.worker = WorkerMode::kThread;
   OnlineCalibrator threaded(cfg);
-  feed(threaded, s, 10.0);  // 10× real time: the worker merges keyframes (and drops some if slowed down)
+  // 10× real time (2× under the sanitizers, which slow the worker ~5×): the
+  // worker merges keyframes, and drops some if slowed down.
+  feed(threaded, s, IRONCAL_COUNT_MALLOC ? 10.0 : 2.0);
   const auto hr = replay.counts(), ht = threaded.counts();
   EXPECT_GT(ht.applied, 10u);
   EXPECT_LT(ht.dropped, hr.keyframes / 20);

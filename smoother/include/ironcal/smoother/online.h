@@ -22,7 +22,7 @@
 // with the attitudes it was estimated with: the window's own, and the
 // filter's for the EKF (the rotations its innovations use). Judged with
 // the filter's attitudes for both, the EKF's calibration — fitted to those
-// very rotations, their errors included — won 90 % of the comparisons
+// very rotations, their errors included — wins almost every comparison
 // (docs/design.md, "The online pair"). After a change of the surroundings (the change
 // detector re-opened or rolled back the EKF) the window starts again, and a
 // hand-back solved before the change is not applied.
