@@ -24,14 +24,10 @@ import tempfile
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from check_defaults import quat_rot  # noqa: E402
+
 METHODS = [("ekf", ()), ("smoother", ()), ("online", ()), ("online-off", ("--hand-back", "off"))]
-
-
-def quat_rot(q, v):
-    w, x, y, z = q[:, 0:1], q[:, 1:2], q[:, 2:3], q[:, 3:4]
-    u = np.hstack([x, y, z])
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
 
 
 def sq_angles(vec_world):
