@@ -49,9 +49,8 @@ double per_row_direction(const SensorLog& log, const CalibrationResult& r, doubl
 }
 
 // Feeds a simulated log to an OnlineCalibrator in time order, pacing the
-// rows at `speed` × real time (0: as fast as possible); returns the
-// per-sample latencies (ns) of the real-time calls when asked.
-void feed(OnlineCalibrator& oc, const SimLog& s, double speed, std::vector<double>* latency = nullptr) {
+// rows at `speed` × real time (0: as fast as possible).
+void feed(OnlineCalibrator& oc, const SimLog& s, double speed) {
   const auto start = std::chrono::steady_clock::now();
   std::size_t j = 0;
   for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
@@ -59,10 +58,8 @@ void feed(OnlineCalibrator& oc, const SimLog& s, double speed, std::vector<doubl
       const auto due = start + std::chrono::duration<double>((s.t_imu[k] - s.t_imu[0]) / speed);
       while (std::chrono::steady_clock::now() < due) std::this_thread::yield();
     }
-    const auto t0 = std::chrono::steady_clock::now();
     oc.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
     for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) oc.update_mag(s.t_mag[j], s.mag[j]);
-    if (latency) latency->push_back(std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count());
   }
   oc.finish();
 }
