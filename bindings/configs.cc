@@ -168,6 +168,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("smoother", &smoother::OnlineConfig::smoother)
       .def_readwrite("estimate_time_offset", &smoother::OnlineConfig::estimate_time_offset)
       .def_readwrite("hand_back", &smoother::OnlineConfig::hand_back)
+      .def_readwrite("warm_up", &smoother::OnlineConfig::warm_up)
       .def_readwrite("worker", &smoother::OnlineConfig::worker)
       .def_readwrite("queue_keyframes", &smoother::OnlineConfig::queue_keyframes)
       .def_readwrite("worker_nice", &smoother::OnlineConfig::worker_nice)

@@ -1,5 +1,6 @@
 #include "ironcal/smoother/online.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -21,6 +22,10 @@ void OnlineConfig::validate() const {
   smoother.validate();
   if (worker_nice < -20 || worker_nice > 19) {
     throw std::invalid_argument("OnlineConfig.worker_nice must be in -20..19 (got " + std::to_string(worker_nice) + ")");
+  }
+  if (!(std::isfinite(warm_up) && warm_up >= 0.0)) {
+    throw std::invalid_argument("OnlineConfig.warm_up must be a finite number of seconds >= 0 (got " +
+                                std::to_string(warm_up) + ")");
   }
   if (queue_keyframes < 1) {
     throw std::invalid_argument("OnlineConfig.queue_keyframes must be >= 1 (got " + std::to_string(queue_keyframes) +
@@ -155,11 +160,9 @@ void SmootherWorker::solve_and_offer() {
   window_->solve();
   solves_.fetch_add(1, std::memory_order_relaxed);
   if (!config_.hand_back) return;
-  // Until the window holds a whole window length it knows less than the
-  // EKF it would replace (its first solves, on half a second of data, went
-  // 15° astray on a simulated phone call).
+  // On too little data the window knows less than the EKF it would replace.
   if (window_->keyframes().back().t - window_->keyframes().front().t <
-      window_config_.window_length - 1.5 / window_config_.keyframe_rate) {
+      std::min(config_.warm_up, window_config_.window_length - 1.5 / window_config_.keyframe_rate)) {
     warming_.fetch_add(1, std::memory_order_relaxed);
     return;
   }

@@ -110,6 +110,12 @@ struct OnlineConfig {
   // Off: the window runs and is reported, the EKF is never changed (its
   // output is then the EKF alone's, bit for bit).
   bool hand_back = true;
+  // Seconds of keyframes the window must span before its solves are handed
+  // back (at most the window length). Its first solves, on half a second of
+  // data, went 15° astray on a simulated phone call; from about 3 s on the
+  // window alone beats the EKF over the first seconds of motion on the
+  // shared trials (docs/measurements.md, "online pair").
+  double warm_up = 3.0;
   WorkerMode worker = WorkerMode::kThread;
   int queue_keyframes = 64;  // keyframes waiting for the worker at most (kThread)
   // kThread, Linux: the worker thread's nice value (0–19 without
