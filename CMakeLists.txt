@@ -101,6 +101,12 @@ if(IRONCAL_BUILD_PYTHON)
   target_compile_options(_ironcal PRIVATE ${IRONCAL_WARNINGS})
   if(SKBUILD)
     install(TARGETS _ironcal LIBRARY DESTINATION ironcal)
+    # The C++ command inside the package: the installed `ironcal` command
+    # (ironcal.command) runs it on CSV logs and on the rows it reads from
+    # flight logs, so both give the same results, reports and files.
+    if(IRONCAL_BUILD_TOOLS)
+      install(TARGETS ironcal RUNTIME DESTINATION ironcal/_bin)
+    endif()
     install(DIRECTORY bindings/python/ironcal/ DESTINATION ironcal FILES_MATCHING PATTERN "*.py" PATTERN "*.pyi" PATTERN "py.typed")
   endif()
 endif()

@@ -70,7 +70,8 @@ const CommandSpec kCalibrate{
      {"plot", "DIR", "plots (and their data) into DIR, created if missing"},
      {"stream", "on|off", "online methods: row by row, bounded memory (default off)"},
      {"export", "fusion=F.h,matlab=F.m,ardupilot=F.parm,px4=F.params", "the calibration in other tools' forms"},
-     {"export-unusable", "on|off", "write the exports even for an unusable result, marked (default off)"}}};
+     {"export-unusable", "on|off", "write the exports even for an unusable result, marked (default off)"},
+     {"log-name", "NAME", "the log's name in the summary, JSON and plots (default: LOG.csv)"}}};
 
 const CommandSpec kDistort{"distort", "IN.csv OUT.csv",
                            "Apply a soft/hard-iron distortion to a log's magnetometer (default: the paper's Table 2).",
@@ -241,11 +242,11 @@ int calibrate_stream(const std::string& path, const RunOptions& opt, const CsvLa
   std::cerr << "ironcal: streamed " << rows << " rows (" << rows_out << " in the time range"
             << (out.is_open() ? ", each written to the output)" : ")")
             << (reader.report().truncated_last_line ? "; truncated last line dropped" : "") << "\n";
-  print_summary(r, path);
+  print_summary(r, a.get("log-name", path));
   if (a.has("json")) {
     std::ofstream js(a.get("json"));
     if (!js) throw std::invalid_argument(a.get("json") + ": cannot write");
-    write_result_json(js, r, path);
+    write_result_json(js, r, a.get("log-name", path));
   }
   return r.usable ? kExitOk : kExitUnusable;
 }
@@ -359,11 +360,12 @@ int cmd_calibrate(int argc, char** argv) {
   const CalibrationResult& r = run.result;
   const SensorLog& log = run.rows(whole);
   if (opt.progress) std::fprintf(stderr, isatty(fileno(stderr)) ? "\r  calibrating: 100 %%\n" : "  calibrating: done\n");
-  print_summary(r, a.pos[0]);
+  const std::string name = a.get("log-name", a.pos[0]);
+  print_summary(r, name);
   if (a.has("json")) {
     std::ofstream out(a.get("json"));
     if (!out) throw std::invalid_argument(a.get("json") + ": cannot write");
-    write_result_json(out, r, a.pos[0]);
+    write_result_json(out, r, name);
   }
   if (a.has("output")) write_output_csv(a.get("output"), log, r);
   if (a.has("export")) {
@@ -376,7 +378,7 @@ int cmd_calibrate(int argc, char** argv) {
   }
   if (a.has("plot")) {
     const std::string dir = a.get("plot");
-    write_plot_data(dir, a.pos[0], log, r);
+    write_plot_data(dir, name, log, r);
     const char* py = std::getenv("IRONCAL_PYTHON");
     const std::string cmd = std::string(py ? py : "python3") + " -m ironcal.plot '" + dir + "'";
     std::cout.flush();

@@ -328,6 +328,11 @@ def test_command_and_python_give_bit_identical_results_with_the_defaults(tmp_pat
     import ironcal
 
     log = ROOT / "tests" / "data" / "broad02_slow_rotation_35-85s.csv"
+    if method in ("smoother", "online"):  # a solve per keyframe: the first 25 s (of 50) keep the suite short
+        lines = log.read_text().splitlines(keepends=True)
+        piece = tmp_path / "piece.csv"
+        piece.write_text("".join(lines[0:1] + [ln for ln in lines[1:] if float(ln.split(",", 1)[0]) < 60.0]))
+        log = piece
     p = run("calibrate", log, "--method", method, "--json", tmp_path / "r.json", "--output", tmp_path / "rows.csv",
             rc=None)
     assert p.returncode in (0, 3), p.stderr

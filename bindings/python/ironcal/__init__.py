@@ -44,7 +44,7 @@ __all__ = [
     "Calibrator", "CalibratorConfig", "ChangeDetectionConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
     "OnlineCalibrator", "OnlineConfig", "SlidingWindowSmoother", "SmootherConfig", "SmootherSettings", "UpdateStatus",
     "WorkerMode", "CalibrationResult", "Log",
-    "apply", "calibrate", "ellipsoid_fit", "export_parameters", "load_csv", "run_calibrator", "simulate",
+    "apply", "calibrate", "ellipsoid_fit", "export_parameters", "load_csv", "load_log", "load_logs", "run_calibrator", "simulate",
 ]
 
 METHODS = ("ekf", "gyro-ekf", "ellipsoid", "smoother", "batch", "online")
@@ -112,7 +112,8 @@ class CalibrationResult:
 
 @dataclass
 class Log:
-    """A log as arrays (see the module docstring); ``ref_q`` (N, 4) or None."""
+    """A log as arrays (see the module docstring); ``ref_q`` (N, 4) or None;
+    ``info``: where the readings came from (flight logs: see `ironcal.logs`)."""
 
     t: np.ndarray
     gyr: np.ndarray
@@ -120,6 +121,7 @@ class Log:
     mag: np.ndarray
     ref_q: Optional[np.ndarray] = None
     truth: dict = field(default_factory=dict)  # simulated logs: W, V, m_e
+    info: dict = field(default_factory=dict)
 
 
 def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[CalibratorConfig] = None,
@@ -220,3 +222,6 @@ def load_csv(path: str, columns: Optional[dict] = None, time_unit: Optional[str]
                            bool(unit_check))
     ref = d["ref_q"]
     return Log(d["t"], d["gyr"], d["acc"], d["mag"], None if np.isnan(ref).all() else ref)
+
+
+from .logs import load_log, load_logs  # noqa: E402  (the readers use Log and load_csv above)

@@ -1,0 +1,114 @@
+"""ROS 1 and ROS 2 bags (sqlite3 and MCAP), read with `rosbags`' AnyReader.
+
+``sensor_msgs/Imu`` (``angular_velocity`` rad/s, ``linear_acceleration``
+m/s²) and ``sensor_msgs/MagneticField`` (tesla), each reading at its
+``header.stamp``. Topics are given (``{"imu": TOPIC, "mag": TOPIC or
+[TOPICS]}``) or found by message type: the IMU topic with the most messages,
+every magnetometer topic (one log each, the device named by its topic).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ._streams import Stream
+
+IMU_TYPES = ("sensor_msgs/msg/Imu", "sensor_msgs/Imu")
+MAG_TYPES = ("sensor_msgs/msg/MagneticField", "sensor_msgs/MagneticField")
+TESLA = 1e6  # µT per T
+
+
+def _bag_path(path: str, fmt: str) -> Path:
+    p = Path(path)
+    # A ROS 2 bag is its directory; given its .db3 / .mcap file, its folder.
+    return p.parent if fmt == "ros2" and p.is_file() else p
+
+
+def read(path: str, fmt: str, topics: dict) -> list:
+    from rosbags.highlevel import AnyReader
+
+    unknown = set(topics) - {"imu", "mag"}
+    if unknown:
+        raise ValueError(f"topics takes 'imu' and 'mag' (got {', '.join(sorted(unknown))})")
+    try:
+        reader = AnyReader([_bag_path(os.fspath(path), fmt)])
+        reader.open()
+    except Exception as e:  # rosbags raises its own errors for broken bags
+        raise ValueError(f"{path}: not a readable ROS bag ({e})") from e
+    try:
+        return _read(reader, path, fmt, topics)
+    finally:
+        reader.close()
+
+
+def _pick(reader, types, given, what):
+    conns = [c for c in reader.connections if c.msgtype in types]
+    if given is not None:
+        names = [given] if isinstance(given, str) else list(given)
+        chosen = [c for c in reader.connections if c.topic in names]
+        missing = set(names) - {c.topic for c in chosen}
+        if missing:
+            raise ValueError(f"no {what} topic {', '.join(sorted(missing))} (topics of that type: "
+                             f"{', '.join(sorted({c.topic for c in conns})) or 'none'})")
+        bad = [c.topic for c in chosen if c.msgtype not in types]
+        if bad:
+            raise ValueError(f"topic {', '.join(bad)} is not a {types[0]}")
+        return chosen
+    if not conns:
+        raise ValueError(f"no {types[0]} topic in the bag")
+    return conns
+
+
+def _read(reader, path, fmt, topics):
+    imu_conns = _pick(reader, IMU_TYPES, topics.get("imu"), "IMU")
+    counts = {}
+    for c in imu_conns:
+        counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+    imu_topic = max(counts, key=counts.get) if topics.get("imu") is None else topics["imu"]
+    imu_conns = [c for c in imu_conns if c.topic == imu_topic]
+    mag_conns = _pick(reader, MAG_TYPES, topics.get("mag"), "magnetometer")
+    want = imu_conns + mag_conns
+    imu_t, imu_v = [], []
+    mags: dict = {c.topic: ([], []) for c in mag_conns}
+    stamp_zero = 0
+    for conn, bag_time, raw in reader.messages(connections=want):
+        msg = reader.deserialize(raw, conn.msgtype)
+        st = msg.header.stamp
+        ns = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+        if ns == 0:  # no stamp: the time it was recorded
+            ns, stamp_zero = int(bag_time), stamp_zero + 1
+        if conn.msgtype in IMU_TYPES:
+            w, a = msg.angular_velocity, msg.linear_acceleration
+            imu_t.append(ns)
+            imu_v.append((w.x, w.y, w.z, a.x, a.y, a.z))
+        else:
+            f = msg.magnetic_field
+            mags[conn.topic][0].append(ns)
+            mags[conn.topic][1].append((f.x * TESLA, f.y * TESLA, f.z * TESLA))
+    if not imu_t:
+        raise ValueError(f"{path}: no messages on {imu_topic}")
+    imu = Stream(imu_topic, np.asarray(imu_t, dtype=np.int64), np.asarray(imu_v, dtype=np.float64), 1e-9)
+    imu = _sorted(imu)
+    out = []
+    for topic, (t, v) in mags.items():
+        if not t:
+            continue
+        mag = _sorted(Stream(topic, np.asarray(t, dtype=np.int64), np.asarray(v, dtype=np.float64), 1e-9))
+        info = {"format": fmt, "device": topic, "mag_source": topic, "mag_rate_hz": round(mag.rate_hz, 2),
+                "imu_source": imu_topic, "imu_rate_hz": round(imu.rate_hz, 2),
+                "other_sources": {t2: n for t2, n in counts.items() if t2 != imu_topic},
+                "calibration_parameters": None, "units": "tesla (x1e6 to uT); header.stamp ns",
+                "undone": "nothing (ROS messages carry what the driver published)",
+                "stamps_missing": stamp_zero, "gps": None}
+        out.append({"imu": imu, "mag": mag, "info": info})
+    if not out:
+        raise ValueError(f"{path}: no messages on {', '.join(mags)}")
+    return out
+
+
+def _sorted(s: Stream) -> Stream:
+    # Bags are in recording order; header stamps may interleave differently.
+    order = np.argsort(s.ticks, kind="stable")
+    return Stream(s.name, s.ticks[order], s.values[order], s.tick, s.device, s.meta)
