@@ -68,6 +68,11 @@ done
 section "Speed: benchmarks beside VQF, filterpy, SciPy and GTSAM"
 run tools/bench/run.sh "${quick[@]}"
 
+section "Reading flight logs: an hour per format"
+text "\`ironcal.load_logs\` on a simulated hour (200 Hz IMU, 100 Hz magnetometer) written in each format;" \
+     "target: under 20 s each."
+run python3 tools/bench/read_logs.py --minutes 60
+
 section "Python against the command"
 run python3 tools/bench/python_vs_cli.py
 

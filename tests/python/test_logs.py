@@ -197,6 +197,8 @@ def test_ros_bags_give_the_trials_rows(trial, tmp_path, version, storage):
     assert np.allclose(lg.mag, trial.mag, rtol=1e-15, atol=0)
     with pytest.raises(ValueError, match="no IMU topic /nope"):
         logs.load_logs(path, topics={"imu": "/nope"})
+    p = ironcal_cmd("calibrate", path, "--time-unit", "ms", rc=1)
+    assert "--time-unit is for CSV logs" in p.stderr
 
 
 # ---- the world magnetic model -----------------------------------------------------

@@ -36,6 +36,7 @@ import numpy as np
 
 _OWN = {"magnetometer", "imu-topic", "mag-topic", "location", "date", "vehicle-params"}
 _PATH_OPTIONS = ("json", "output", "plot", "vehicle-params")
+_CSV_LAYOUT = {"columns", "time-unit", "gyro-unit", "acc-unit", "mag-unit"}
 
 
 def binary() -> str:
@@ -173,6 +174,11 @@ def calibrate_flight_log(path: str, opts: list) -> int:
 
     own = {k: v for k, v in opts if k in _OWN}
     passed = [(k, v) for k, v in opts if k not in _OWN]
+    layout = [k for k, _ in passed if k in _CSV_LAYOUT]
+    if layout:
+        print(f"ironcal: --{layout[0]} is for CSV logs; a {path} reader knows its format's units and fields",
+              file=sys.stderr)
+        return 1
     topics = {}
     if "imu-topic" in own:
         topics["imu"] = own["imu-topic"]

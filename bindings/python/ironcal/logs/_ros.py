@@ -70,35 +70,51 @@ def _read(reader, path, fmt, topics):
     imu_conns = [c for c in imu_conns if c.topic == imu_topic]
     mag_conns = _pick(reader, MAG_TYPES, topics.get("mag"), "magnetometer")
     want = imu_conns + mag_conns
-    imu_t, imu_v = [], []
-    mags: dict = {c.topic: ([], []) for c in mag_conns}
+    # Arrays sized from the bag's message counts (grown if an index
+    # undercounts), filled in place: lists of tuples cost a third of the read.
+    n_imu = sum(c.msgcount for c in imu_conns)
+    imu_t = np.zeros(max(n_imu, 1), dtype=np.int64)
+    imu_v = np.zeros((len(imu_t), 6))
+    mag_topics = sorted({c.topic for c in mag_conns})
+    mags = {}
+    for tp in mag_topics:
+        n = max(sum(c.msgcount for c in mag_conns if c.topic == tp), 1)
+        mags[tp] = [np.zeros(n, dtype=np.int64), np.zeros((n, 3)), 0]
+    i = 0
     stamp_zero = 0
+    deserialize = reader.deserialize
     for conn, bag_time, raw in reader.messages(connections=want):
-        msg = reader.deserialize(raw, conn.msgtype)
+        msg = deserialize(raw, conn.msgtype)
         st = msg.header.stamp
-        ns = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+        ns = st.sec * 1_000_000_000 + st.nanosec
         if ns == 0:  # no stamp: the time it was recorded
-            ns, stamp_zero = int(bag_time), stamp_zero + 1
+            ns, stamp_zero = bag_time, stamp_zero + 1
         if conn.msgtype in IMU_TYPES:
             w, a = msg.angular_velocity, msg.linear_acceleration
-            imu_t.append(ns)
-            imu_v.append((w.x, w.y, w.z, a.x, a.y, a.z))
+            if i == len(imu_t):
+                imu_t, imu_v = np.resize(imu_t, 2 * i), np.resize(imu_v, (2 * i, 6))
+            imu_t[i] = ns
+            imu_v[i] = (w.x, w.y, w.z, a.x, a.y, a.z)
+            i += 1
         else:
             f = msg.magnetic_field
-            mags[conn.topic][0].append(ns)
-            mags[conn.topic][1].append((f.x * TESLA, f.y * TESLA, f.z * TESLA))
-    if not imu_t:
+            m = mags[conn.topic]
+            if m[2] == len(m[0]):
+                m[0], m[1] = np.resize(m[0], 2 * m[2]), np.resize(m[1], (2 * m[2], 3))
+            m[0][m[2]] = ns
+            m[1][m[2]] = (f.x, f.y, f.z)
+            m[2] += 1
+    if i == 0:
         raise ValueError(f"{path}: no messages on {imu_topic}")
-    imu = Stream(imu_topic, np.asarray(imu_t, dtype=np.int64), np.asarray(imu_v, dtype=np.float64), 1e-9)
-    imu = _sorted(imu)
+    imu = _sorted(Stream(imu_topic, imu_t[:i], imu_v[:i], 1e-9))
     out = []
-    for topic, (t, v) in mags.items():
-        if not t:
+    for topic, (t, v, n) in mags.items():
+        if n == 0:
             continue
-        mag = _sorted(Stream(topic, np.asarray(t, dtype=np.int64), np.asarray(v, dtype=np.float64), 1e-9))
+        mag = _sorted(Stream(topic, t[:n], v[:n] * TESLA, 1e-9))
         info = {"format": fmt, "device": topic, "mag_source": topic, "mag_rate_hz": round(mag.rate_hz, 2),
                 "imu_source": imu_topic, "imu_rate_hz": round(imu.rate_hz, 2),
-                "other_sources": {t2: n for t2, n in counts.items() if t2 != imu_topic},
+                "other_sources": {t2: k for t2, k in counts.items() if t2 != imu_topic},
                 "calibration_parameters": None, "units": "tesla (x1e6 to uT); header.stamp ns",
                 "undone": "nothing (ROS messages carry what the driver published)",
                 "stamps_missing": stamp_zero, "gps": None}
