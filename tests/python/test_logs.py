@@ -185,7 +185,7 @@ def test_a_dataflash_log_cut_mid_message_reads_every_whole_message(trial, tmp_pa
 # ---- ROS ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("version,storage", [(1, None), (2, "sqlite3"), (2, "mcap")])
-def test_ros_bags_give_the_trials_rows(trial, tmp_path, version, storage):
+def test_ros_bags_give_the_trials_rows(trial, tmp_path, monkeypatch, version, storage):
     path = tmp_path / ("trial.bag" if version == 1 else f"trial_{storage}")
     fw.write_ros(path, trial, version, storage or "sqlite3")
     assert logs.detect_format(path) == f"ros{version}"
@@ -197,6 +197,13 @@ def test_ros_bags_give_the_trials_rows(trial, tmp_path, version, storage):
     assert np.allclose(lg.mag, trial.mag, rtol=1e-15, atol=0)
     with pytest.raises(ValueError, match="no IMU topic /nope"):
         logs.load_logs(path, topics={"imu": "/nope"})
+    # A long bag is read by two processes, each a stretch of its time: the same rows.
+    from ironcal.logs import _ros
+
+    monkeypatch.setattr(_ros, "_PARALLEL_FROM", 0)
+    two = logs.load_log(path, jobs=2)
+    for k in ("t", "gyr", "acc", "mag"):
+        assert np.array_equal(getattr(two, k), getattr(lg, k), equal_nan=True), k
     p = ironcal_cmd("calibrate", path, "--time-unit", "ms", rc=1)
     assert "--time-unit is for CSV logs" in p.stderr
 

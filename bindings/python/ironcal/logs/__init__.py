@@ -45,13 +45,15 @@ def detect_format(path: Union[str, os.PathLike]) -> str:
 
 
 def load_logs(path: Union[str, os.PathLike], format: Optional[str] = None, topics: Optional[dict] = None,
-              **csv_options) -> list:
+              jobs: Optional[int] = None, **csv_options) -> list:
     """Every magnetometer of a log, each as an `ironcal.Log` with the IMU rows
     merged in (t in s from the log's first used reading; ``info["t0"]`` is
     that reading's time in the format's tick).
 
     format: one of FORMATS (default: from the content). topics: ROS bags —
     {"imu": TOPIC, "mag": TOPIC or [TOPICS]} (default: found by message type).
+    jobs: ROS bags — processes that deserialize a long bag (default: the
+    cores this process may use; 1 inside a worker that has one core).
     csv_options: `ironcal.load_csv`'s (columns, units, unit_check)."""
     from .. import Log, load_csv
 
@@ -72,7 +74,9 @@ def load_logs(path: Union[str, os.PathLike], format: Optional[str] = None, topic
         entries = reader.read(path)
     else:
         from . import _ros as reader
-        entries = reader.read(path, fmt, topics or {})
+        if jobs is None:
+            jobs = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        entries = reader.read(path, fmt, topics or {}, max(1, int(jobs)))
     from ._streams import merge
 
     logs = []

@@ -26,21 +26,47 @@ def _bag_path(path: str, fmt: str) -> Path:
     return p.parent if fmt == "ros2" and p.is_file() else p
 
 
-def read(path: str, fmt: str, topics: dict) -> list:
+def _open(bag: Path):
     from rosbags.highlevel import AnyReader
 
+    reader = AnyReader([bag])
+    reader.open()
+    return reader
+
+
+def read(path: str, fmt: str, topics: dict, jobs: int = 1) -> list:
+    """jobs > 1: a long bag is deserialized in that many processes, each a
+    stretch of its time (rosbags' per-message deserialization is ~80 % of
+    the read)."""
     unknown = set(topics) - {"imu", "mag"}
     if unknown:
         raise ValueError(f"topics takes 'imu' and 'mag' (got {', '.join(sorted(unknown))})")
+    bag = _bag_path(os.fspath(path), fmt)
     try:
-        reader = AnyReader([_bag_path(os.fspath(path), fmt)])
-        reader.open()
+        reader = _open(bag)
     except Exception as e:  # rosbags raises its own errors for broken bags
         raise ValueError(f"{path}: not a readable ROS bag ({e})") from e
     try:
-        return _read(reader, path, fmt, topics)
+        imu_topic, mag_topics, counts = _choose(reader, topics)
+        total = sum(c.msgcount for c in reader.connections if c.topic in {imu_topic, *mag_topics})
+        if jobs > 1 and total > _PARALLEL_FROM:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            # integer ns (a float at 1.6e18 ns is 256 ns coarse)
+            lo, hi = int(reader.start_time), int(reader.end_time) + 1
+            edges = [lo + (hi - lo) * k // jobs for k in range(jobs + 1)]
+            spans = [(bag, imu_topic, mag_topics, a, b) for a, b in zip(edges[:-1], edges[1:])]
+            with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as ex:
+                parts = list(ex.map(_collect_span, spans))
+        else:
+            parts = [_collect(reader, imu_topic, mag_topics, None, None)]
     finally:
         reader.close()
+    return _assemble(parts, path, fmt, imu_topic, mag_topics, counts)
+
+
+_PARALLEL_FROM = 200_000  # messages; below, starting processes costs more than it saves
 
 
 def _pick(reader, types, given, what):
@@ -61,21 +87,34 @@ def _pick(reader, types, given, what):
     return conns
 
 
-def _read(reader, path, fmt, topics):
+def _choose(reader, topics):
     imu_conns = _pick(reader, IMU_TYPES, topics.get("imu"), "IMU")
     counts = {}
     for c in imu_conns:
         counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
     imu_topic = max(counts, key=counts.get) if topics.get("imu") is None else topics["imu"]
-    imu_conns = [c for c in imu_conns if c.topic == imu_topic]
-    mag_conns = _pick(reader, MAG_TYPES, topics.get("mag"), "magnetometer")
-    want = imu_conns + mag_conns
+    mag_topics = sorted({c.topic for c in _pick(reader, MAG_TYPES, topics.get("mag"), "magnetometer")})
+    return imu_topic, mag_topics, counts
+
+
+def _collect_span(args):
+    bag, imu_topic, mag_topics, start, stop = args
+    reader = _open(bag)
+    try:
+        return _collect(reader, imu_topic, mag_topics, start, stop)
+    finally:
+        reader.close()
+
+
+def _collect(reader, imu_topic, mag_topics, start, stop):
+    """(imu ticks, imu values, {topic: [ticks, values µT·1e-6, n]}, stamps
+    missing) of the messages recorded in [start, stop) (None: all)."""
+    imu_conns = [c for c in reader.connections if c.topic == imu_topic]
+    mag_conns = [c for c in reader.connections if c.topic in mag_topics]
     # Arrays sized from the bag's message counts (grown if an index
-    # undercounts), filled in place: lists of tuples cost a third of the read.
-    n_imu = sum(c.msgcount for c in imu_conns)
-    imu_t = np.zeros(max(n_imu, 1), dtype=np.int64)
+    # undercounts), filled in place.
+    imu_t = np.zeros(max(sum(c.msgcount for c in imu_conns), 1), dtype=np.int64)
     imu_v = np.zeros((len(imu_t), 6))
-    mag_topics = sorted({c.topic for c in mag_conns})
     mags = {}
     for tp in mag_topics:
         n = max(sum(c.msgcount for c in mag_conns if c.topic == tp), 1)
@@ -83,7 +122,7 @@ def _read(reader, path, fmt, topics):
     i = 0
     stamp_zero = 0
     deserialize = reader.deserialize
-    for conn, bag_time, raw in reader.messages(connections=want):
+    for conn, bag_time, raw in reader.messages(connections=imu_conns + mag_conns, start=start, stop=stop):
         msg = deserialize(raw, conn.msgtype)
         st = msg.header.stamp
         ns = st.sec * 1_000_000_000 + st.nanosec
@@ -104,14 +143,21 @@ def _read(reader, path, fmt, topics):
             m[0][m[2]] = ns
             m[1][m[2]] = (f.x, f.y, f.z)
             m[2] += 1
-    if i == 0:
+    return imu_t[:i], imu_v[:i], {tp: (m[0][:m[2]], m[1][:m[2]]) for tp, m in mags.items()}, stamp_zero
+
+
+def _assemble(parts, path, fmt, imu_topic, mag_topics, counts):
+    imu_t = np.concatenate([p[0] for p in parts])
+    if len(imu_t) == 0:
         raise ValueError(f"{path}: no messages on {imu_topic}")
-    imu = _sorted(Stream(imu_topic, imu_t[:i], imu_v[:i], 1e-9))
+    imu = _sorted(Stream(imu_topic, imu_t, np.concatenate([p[1] for p in parts]), 1e-9))
+    stamp_zero = sum(p[3] for p in parts)
     out = []
-    for topic, (t, v, n) in mags.items():
-        if n == 0:
+    for topic in mag_topics:
+        t = np.concatenate([p[2][topic][0] for p in parts])
+        if len(t) == 0:
             continue
-        mag = _sorted(Stream(topic, t[:n], v[:n] * TESLA, 1e-9))
+        mag = _sorted(Stream(topic, t, np.concatenate([p[2][topic][1] for p in parts]) * TESLA, 1e-9))
         info = {"format": fmt, "device": topic, "mag_source": topic, "mag_rate_hz": round(mag.rate_hz, 2),
                 "imu_source": imu_topic, "imu_rate_hz": round(imu.rate_hz, 2),
                 "other_sources": {t2: k for t2, k in counts.items() if t2 != imu_topic},
@@ -120,7 +166,7 @@ def _read(reader, path, fmt, topics):
                 "stamps_missing": stamp_zero, "gps": None}
         out.append({"imu": imu, "mag": mag, "info": info})
     if not out:
-        raise ValueError(f"{path}: no messages on {', '.join(mags)}")
+        raise ValueError(f"{path}: no messages on {', '.join(mag_topics)}")
     return out
 
 

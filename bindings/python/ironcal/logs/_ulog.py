@@ -18,10 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._px4 import Px4MagCalibration, find_calibration
+from ._px4 import GAUSS, Px4MagCalibration, find_calibration
 from ._streams import Stream
 
-GAUSS = 100.0  # µT per gauss
 _INVALID_RELATIVE = 0x7FFFFFFF  # PX4's RELATIVE_TIMESTAMP_INVALID
 
 
