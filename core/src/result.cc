@@ -256,4 +256,14 @@ void mark_not_usable(CalibrationResult* r, const std::string& why) {
   r->quality.reasons = {why};
 }
 
+void report_prior(const SensorLog& log, const CalibrationOptions& options, const std::string& why,
+                  CalibrationResult* r) {
+  const EkfConfig& e = options.config.ekf;
+  const Mat3d W0 = soft_iron_matrix(e.w0.data());
+  r->W = e.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
+  r->V = e.V0;
+  finish_result(log, options, r);
+  mark_not_usable(r, why);
+}
+
 }  // namespace ironcal

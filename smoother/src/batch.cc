@@ -137,7 +137,7 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
   run.estimate = solve(kfs, builder, config, fix_attitude_to_reference);
   const SmootherEstimate& e = run.estimate;
   if (!e.usable) {
-    mark_not_usable(&r, e.message);
+    report_prior(log, options, e.message, &r);
     return run;
   }
   copy_estimate(e, &r);

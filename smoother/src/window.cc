@@ -259,10 +259,12 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
   run.estimate = sw.estimate();
   const SmootherEstimate& e = run.estimate;
   if (!sw.has_estimate()) {
-    mark_not_usable(&r, sw.keyframes_waiting() > 0
-                            ? "the window never started: the frontend EKF never knew V to 2 uT (" +
-                                  std::to_string(sw.keyframes_waiting()) + " keyframes waited; too little rotation)"
-                            : "the window never solved (" + e.message + ")");
+    report_prior(log, options,
+                 sw.keyframes_waiting() > 0
+                     ? "the window never started: the frontend EKF never knew V to 2 uT (" +
+                           std::to_string(sw.keyframes_waiting()) + " keyframes waited; too little rotation)"
+                     : "the window never solved (" + e.message + ")",
+                 &r);
     return run;
   }
   copy_estimate(e, &r);

@@ -321,3 +321,16 @@ def test_the_command_with_the_field_model_as_the_gauge(tmp_path):
     assert p.returncode == 0, p.stderr
     assert _json(tmp_path / "c.json")["field_strength"] == pytest.approx(
         field_model.expected_field(45.2, 5.7, 0.0, "2023-01-01")["field_strength"], rel=1e-9)
+
+
+def test_a_window_that_never_starts_reports_the_prior_on_the_data_not_zeros(tmp_path):
+    # The simulated flight barely turns: the smoother's frontend never knows V
+    # to 2 µT; the result is the prior, with the data's field strength and RMS.
+    path = next(p for p in ulogs() if p.name == "sample_px4_events.ulg")
+    ironcal_cmd("calibrate", path, "--json", tmp_path / "ekf.json", rc=3)
+    p = ironcal_cmd("calibrate", path, "--method", "smoother", "--json", tmp_path / "sw.json", rc=3)
+    ekf, sw = _json(tmp_path / "ekf.json"), _json(tmp_path / "sw.json")
+    assert "the window never started" in sw["message"]
+    assert sw["field_strength"] == pytest.approx(ekf["field_strength"], rel=1e-9) and sw["field_strength"] > 40
+    assert sw["rms_before"] == pytest.approx(ekf["rms_before"], rel=1e-12) and sw["rms_before"] > 0
+    assert "field strength 0.000" not in p.stdout

@@ -176,6 +176,12 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
 // Ends a result that has no estimate: usable = false, the reason as message
 // and as the quality report's verdict.
 void mark_not_usable(CalibrationResult* r, const std::string& why);
+// A method that produced no estimate at all (a window that never started, a
+// batch that never solved): the prior W0, V0 reported on the data like any
+// other result (field strength, RMS, quality figures), then marked not
+// usable with the reason.
+void report_prior(const SensorLog& log, const CalibrationOptions& options, const std::string& why,
+                  CalibrationResult* r);
 
 // The output invariant, one rule for every method and path (whole-log,
 // streamed, Python): why an estimate must not be reported as a calibration
