@@ -253,9 +253,9 @@ def test_the_command_on_every_ulog_ends_usable_or_not_with_a_reason(path, tmp_pa
     out = tmp_path / "r.json"
     p = ironcal_cmd("calibrate", path, "--json", out)
     assert p.returncode in (0, 3), p.stderr
-    for lg in logs.load_logs(path):
-        several = len(logs.load_logs(path)) > 1
-        r = _json(command._per_device(str(out), lg.info["device"], several))
+    found = logs.load_logs(path)
+    for lg in found:
+        r = _json(command._per_device(str(out), lg.info["device"], len(found) > 1))
         assert r["source"]["device"] == lg.info["device"] and r["source"]["mag_source"]
         assert r["usable"] or r["message"]
         assert "magnetometer" in p.stdout and "undone" in p.stdout
