@@ -80,3 +80,12 @@ if(IRONCAL_BUILD_TOOLS)
   add_test(NAME SoakShort COMMAND ironcal_soak --hours 0.1 --report-hours 0.05)
   set_tests_properties(SoakShort PROPERTIES TIMEOUT 300)
 endif()
+
+# Every program the tests run, without the benchmarks (tools/sanitize.sh
+# builds only these).
+add_custom_target(ironcal_test_programs)
+add_dependencies(ironcal_test_programs
+  ${IRONCAL_CPP_TESTS} smoother_test online_test factors_test fuzz_regression_test)
+if(IRONCAL_BUILD_TOOLS)
+  add_dependencies(ironcal_test_programs ironcal ironcal_soak)
+endif()

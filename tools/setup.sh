@@ -21,7 +21,7 @@ py=${PYTHON:-python3}
 need_py=0
 "$py" - 2>/dev/null <<'PY' || need_py=1
 import importlib, sys
-for m in ("numpy", "scipy", "pytest", "pybind11", "scikit_build_core", "matplotlib", "pybind11_stubgen"):
+for m in ("numpy", "scipy", "pytest", "pybind11", "scikit_build_core", "matplotlib", "pybind11_stubgen", "xdist"):
     importlib.import_module(m)
 import pybind11
 # Pinned: the committed type stubs are this version's output.
@@ -29,7 +29,7 @@ sys.exit(0 if pybind11.__version__ == "3.1.0" else 1)
 PY
 if [ "$need_py" -eq 1 ]; then
   echo "setup: installing Python packages"
-  PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q "numpy>=1.24" scipy pytest "pybind11==3.1.0" scikit-build-core matplotlib "pybind11-stubgen==3.0.0"
+  PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q "numpy>=1.24" scipy pytest "pybind11==3.1.0" scikit-build-core matplotlib "pybind11-stubgen==3.0.0" pytest-xdist
 fi
 # The ironcal Python package itself, built by scikit-build-core from the same
 # CMake project (incremental: the build tree is kept in build/python).
