@@ -383,6 +383,10 @@ _FLIGHT_HELP = __doc__.split("Options for flight logs (every other option is the
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("fleet", "simulate-fleet"):
+        from . import fleet_command
+
+        return fleet_command.main(argv)
     if len(argv) >= 2 and argv[0] == "calibrate":
         pos, opts = _split(argv[1:])
         if ("help", None) in opts:
