@@ -173,6 +173,37 @@ PYBIND11_MODULE(_ironcal, m) {
           }
           return result_for_python(run, run.rows(whole), "");
         });
+  m.def("_calibrate_joint",
+        [](const py::list& logs, const std::vector<std::string>& names, const CalibratorConfig& config,
+           std::optional<double> mag_time_offset, const smoother::SmootherSettings& smoother_config, bool inflate_sigma,
+           bool unit_check) {
+          std::vector<SensorLog> in;
+          for (std::size_t j = 0; j < logs.size(); ++j) {
+            const py::tuple l = logs[j].cast<py::tuple>();
+            if (l.size() != 5) fail("each log must be (t, gyr, acc, mag, ref_q)");
+            try {
+              in.push_back(make_log(l[0], l[1], l[2], l[3], l[4]));
+            } catch (const std::invalid_argument& e) {
+              fail(names.at(j) + ": " + e.what());
+            }
+          }
+          RunOptions o;
+          o.method = Method::kBatch;
+          o.config = config;
+          if (mag_time_offset) {
+            o.estimate_time_offset = false;
+            o.config.mag_time_offset = *mag_time_offset;
+          }
+          o.smoother = smoother_config;
+          o.inflate_sigma = inflate_sigma;
+          o.unit_check = unit_check;
+          Run run;
+          {
+            py::gil_scoped_release release;
+            run = calibrate_joint(in, names, o);
+          }
+          return result_for_python(run, *run.in_range, "");
+        });
   m.def("_run_calibrator", [](const py::object& t, const py::object& gyr, const py::object& acc,
                               const py::object& mag, const CalibratorConfig& config) {
     return run_calibrator_history(make_log(t, gyr, acc, mag, py::none()), config);

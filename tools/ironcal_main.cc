@@ -72,7 +72,8 @@ const CommandSpec kCalibrate{
      {"stream", "on|off", "online methods: row by row, bounded memory (default off)"},
      {"export", "fusion=F.h,matlab=F.m,ardupilot=F.parm,px4=F.params", "the calibration in other tools' forms"},
      {"export-unusable", "on|off", "write the exports even for an unusable result, marked (default off)"},
-     {"log-name", "NAME", "the log's name in the summary, JSON and plots (default: LOG.csv)"}}};
+     {"log-name", "NAME", "the log's name in the summary, JSON and plots (default: LOG.csv)"},
+     {"joint", "on|off", "several logs of one device (LOG.csv LOG2.csv ...), one W, V: the batch over all"}}};
 
 const CommandSpec kDistort{"distort", "IN.csv OUT.csv",
                            "Apply a soft/hard-iron distortion to a log's magnetometer (default: the paper's Table 2).",
@@ -254,12 +255,20 @@ int calibrate_stream(const std::string& path, const RunOptions& opt, const CsvLa
 
 int cmd_calibrate(int argc, char** argv) {
   const Args a = parse_args(kCalibrate, argc, argv, 2);
-  if (a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv");
+  const bool joint = a.on("joint", false);
+  if (joint && a.pos.size() < 2) throw UsageError("--joint on needs two or more logs");
+  if (!joint && a.pos.size() != 1) throw UsageError("calibrate needs exactly one LOG.csv (several of one device: --joint on)");
   RunOptions opt;
   try {
-    opt.method = method_from_name(a.get("method", "ekf"));
+    opt.method = method_from_name(a.get("method", joint ? "batch" : "ekf"));
   } catch (const std::invalid_argument& e) {
     throw UsageError(std::string("--method: ") + e.what());
+  }
+  if (joint && opt.method != Method::kBatch) throw UsageError("--joint on is solved by --method batch");
+  if (joint) {
+    for (const char* k : {"t-start", "t-end", "reference-attitude", "stream"}) {
+      if (a.has(k)) throw UsageError(std::string("--joint on takes whole logs: no --") + k);
+    }
   }
   if (a.has("field-strength")) opt.config.ekf.field_strength = a.number("field-strength");
   // "auto" (RunOptions' default) estimates the offset; a number is held.
@@ -324,13 +333,18 @@ int cmd_calibrate(int argc, char** argv) {
     }
     return calibrate_stream(a.pos[0], opt, layout, a);
   }
-  CsvReadReport rep;
-  const SensorLog whole = read_log_csv(a.pos[0], &rep, layout);
-  if (rep.truncated_last_line) std::cerr << "ironcal: warning: " << a.pos[0] << ": truncated last line dropped\n";
-  if (rep.time_unit != "s" || rep.gyro_unit != "rad/s" || rep.acc_unit != "m/s^2" || rep.mag_unit != "uT") {
-    std::cerr << "ironcal: units read as time " << rep.time_unit << ", gyro " << rep.gyro_unit << ", accelerometer "
-              << rep.acc_unit << ", magnetometer " << rep.mag_unit << " (converted to s, rad/s, m/s^2, uT)\n";
+  std::vector<SensorLog> logs;
+  for (const std::string& path : a.pos) {
+    CsvReadReport rep;
+    logs.push_back(read_log_csv(path, &rep, layout));
+    if (rep.truncated_last_line) std::cerr << "ironcal: warning: " << path << ": truncated last line dropped\n";
+    if (rep.time_unit != "s" || rep.gyro_unit != "rad/s" || rep.acc_unit != "m/s^2" || rep.mag_unit != "uT") {
+      std::cerr << "ironcal: " << (joint ? path + ": " : "") << "units read as time " << rep.time_unit << ", gyro "
+                << rep.gyro_unit << ", accelerometer " << rep.acc_unit << ", magnetometer " << rep.mag_unit
+                << " (converted to s, rad/s, m/s^2, uT)\n";
+    }
   }
+  const SensorLog& whole = logs[0];
   if (a.has("t-start")) opt.t_start = a.number("t-start");
   if (a.has("t-end")) opt.t_end = a.number("t-end");
   if (a.has("reference-attitude")) {
@@ -341,7 +355,9 @@ int cmd_calibrate(int argc, char** argv) {
   }
   // Progress on long logs, on stderr: updated in place on a terminal, a line
   // per 10 % otherwise; the batch reports its iterations.
-  if (whole.size() > 200000 && opt.method != Method::kEllipsoid) {
+  std::size_t rows = 0;
+  for (const SensorLog& l : logs) rows += l.size();
+  if (rows > 200000 && opt.method != Method::kEllipsoid) {
     const bool tty = isatty(fileno(stderr));
     opt.progress = [tty, last = -1](double f) mutable {
       const int pct = static_cast<int>(100.0 * f);
@@ -356,17 +372,21 @@ int cmd_calibrate(int argc, char** argv) {
   }
   Run run;
   try {
-    run = calibrate(whole, opt);
+    run = joint ? calibrate_joint(logs, a.pos, opt) : calibrate(whole, opt);
   } catch (const UnitError& e) {
+    if (joint) throw;
     throw std::invalid_argument(a.pos[0] + ": " + e.what() +
                                 " (--time-unit, --gyro-unit, --acc-unit, --mag-unit; --unit-check off)");
   } catch (const std::invalid_argument& e) {
+    if (joint) throw;  // names the log itself
     throw std::invalid_argument(a.pos[0] + ": " + e.what());
   }
   const CalibrationResult& r = run.result;
   const SensorLog& log = run.rows(whole);
   if (opt.progress) std::fprintf(stderr, isatty(fileno(stderr)) ? "\r  calibrating: 100 %%\n" : "  calibrating: done\n");
-  const std::string name = a.get("log-name", a.pos[0]);
+  std::string joint_name = "joint calibration of";
+  for (const std::string& p : a.pos) joint_name += " " + p;
+  const std::string name = a.get("log-name", joint ? joint_name : a.pos[0]);
   print_summary(r, name);
   if (a.has("json")) {
     std::ofstream out(a.get("json"));

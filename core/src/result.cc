@@ -195,6 +195,10 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     if (r.cov_wV) *r.cov_wV *= k2;
     if (r.sigma_mag_time_offset) *r.sigma_mag_time_offset *= k;
     if (r.sigma_gyro_bias) *r.sigma_gyro_bias *= k;
+    for (CalibrationResult::LogPart& p : r.joint_logs) {
+      if (p.sigma_mag_time_offset) *p.sigma_mag_time_offset *= k;
+      if (p.sigma_gyro_bias) *p.sigma_gyro_bias *= k;
+    }
   }
 
   r.world_rms_angle_after = world_rms(Bc);

@@ -171,6 +171,21 @@ std::vector<Field> describe_result(const CalibrationResult& r, const std::string
   } else {
     add("hand_backs", "", Value::null());
   }
+  {
+    std::vector<Value> parts;
+    for (const CalibrationResult::LogPart& p : r.joint_logs) {
+      parts.push_back(Value::object({{"log", "", Value::string(p.name)},
+                                     {"rows", "rows", count(p.rows)},
+                                     {"keyframes", "", count(p.keyframes)},
+                                     {"gyro_bias", "rad/s", Value::vector(p.gyro_bias)},
+                                     {"sigma_gyro_bias", "rad/s", opt_vec(p.sigma_gyro_bias)},
+                                     {"mag_time_offset", "s", Value::number(p.mag_time_offset)},
+                                     {"sigma_mag_time_offset", "s", opt_num(p.sigma_mag_time_offset)},
+                                     {"earth_field", "uT", Value::vector(p.earth_field)},
+                                     {"rms_after", "uT", Value::number(p.rms_after)}}));
+    }
+    add("joint_logs", "", Value::list(std::move(parts)));
+  }
   add("judged_from_s", "s", std::isfinite(r.t_judged_from) ? Value::number(r.t_judged_from) : Value::null());
   add("rms_before", "uT", Value::number(r.rms_before));
   add("rms_after", "uT", Value::number(r.rms_after));

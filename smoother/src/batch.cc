@@ -1,7 +1,10 @@
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <deque>
+#include <stdexcept>
+#include <string>
 
 #include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
@@ -37,45 +40,84 @@ std::vector<Keyframe> keyframes_of(const SensorLog& log, KeyframeBuilder& builde
   return kfs;
 }
 
-SmootherEstimate solve(const std::vector<Keyframe>& all, const KeyframeBuilder& builder,
-                       const SmootherConfig& c, bool oracle) {
+// One log's keyframes and the frontend that screened them.
+struct LogKeyframes {
+  const std::vector<Keyframe>* kfs = nullptr;
+  const KeyframeBuilder* builder = nullptr;
+};
+
+// The batch over one or several logs: one W, V shared by all, each log with
+// its own attitudes, gyro bias, time offset and earth field (its own
+// heading gauge; its own |m_e| = F when F is given, det W = 1 once when
+// not). For one log, the residuals are added in the same order as always.
+// est gets W, V, their σ and log 0's globals; *parts (when given) each log's.
+SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const SmootherConfig& c, bool oracle,
+                            std::vector<CalibrationResult::LogPart>* parts) {
   SmootherEstimate est;
-  std::vector<Keyframe> kfs;
-  for (const auto& k : all) {
-    if (!oracle || k.q_ref) kfs.push_back(k);
+  std::vector<std::vector<Keyframe>> kfs(logs_in.size());
+  std::size_t total = 0;
+  for (std::size_t j = 0; j < logs_in.size(); ++j) {
+    for (const auto& k : *logs_in[j].kfs) {
+      if (!oracle || k.q_ref) kfs[j].push_back(k);
+    }
+    total += kfs[j].size();
   }
-  if (kfs.size() < 10) {
-    est.message = "too few keyframes (" + std::to_string(kfs.size()) + ") for the smoother";
-    return est;
+  for (std::size_t j = 0; j < kfs.size(); ++j) {
+    if (kfs[j].size() < 10) {
+      est.message = "too few keyframes (" + std::to_string(kfs[j].size()) + ") for the smoother" +
+                    (kfs.size() > 1 ? " in log " + std::to_string(j + 1) : "");
+      return est;
+    }
   }
   Shared sh(c);
   ceres::Problem P(problem_options());
-  Globals g;
-  std::deque<KeyframeBlocks> blocks(kfs.size());
-  // Initial attitudes: the filter's, turned about up so that the field's
-  // initial east component is zero (the heading gauge).
-  // What the frontend knew at the end of the log: its final estimate.
-  const FrontendSnapshot f = snapshot_of(builder.frontend());
-  const InverseModel model(f.W_out, f.V_out);
-  const double yaw = init_globals(c, f, kfs.front(), kfs.front().q_init, &g);
-  const Eigen::Quaterniond turn(Eigen::AngleAxisd(yaw, Vec3d::UnitZ()));
-  Vec3d m_sum = Vec3d::Zero();
-  for (std::size_t k = 0; k < kfs.size(); ++k) {
-    const Eigen::Quaterniond q = oracle ? *kfs[k].q_ref : turn * kfs[k].q_init;
-    blocks[k].q = from_quat(q);
-    m_sum += q * model(kfs[k].Bp);
+  std::deque<Globals> g(kfs.size());
+  std::deque<KeyframeBlocks> blocks(total);
+  // Initial values: W, V from the first frontend that knew V to 2 µT (else
+  // the first log's); each log's attitudes those of its filter, turned about
+  // up so that its field's initial east component is zero (the heading gauge).
+  std::size_t ref = 0;
+  for (std::size_t j = 0; j < kfs.size(); ++j) {
+    if (snapshot_of(logs_in[j].builder->frontend()).converged) {
+      ref = j;
+      break;
+    }
   }
-  Vec3d m0 = m_sum / static_cast<double>(kfs.size());
-  if (!oracle) m0.x() = 0.0;
-  for (int i = 0; i < 3; ++i) g.m_e[i] = m0[i];
-  add_global_residuals(P, c, g, /*heading_gauge=*/!oracle, c.estimate_time_offset && !oracle);
-  for (std::size_t k = 0; k < kfs.size(); ++k) {
-    Keyframe kf = kfs[k];
-    if (oracle) kf.linked = false;
-    add_keyframe_residuals(P, c, kf, blocks[k], k > 0 ? &blocks[k - 1] : nullptr, g, sh);
-    if (oracle) P.SetParameterBlockConstant(blocks[k].q.data());
+  const FrontendSnapshot f_ref = snapshot_of(logs_in[ref].builder->frontend());
+  const InverseModel model(f_ref.W_out, f_ref.V_out);
+  std::size_t first = 0;
+  for (std::size_t j = 0; j < kfs.size(); ++j) {
+    if (j > 0) g[j].shared = &g[0];
+    const double yaw = init_globals(c, f_ref, kfs[j].front(), kfs[j].front().q_init, &g[j]);
+    const Vec3d b = snapshot_of(logs_in[j].builder->frontend()).gyro_bias;
+    for (int i = 0; i < 3; ++i) g[j].b[i] = b[i];
+    const Eigen::Quaterniond turn(Eigen::AngleAxisd(yaw, Vec3d::UnitZ()));
+    Vec3d m_sum = Vec3d::Zero();
+    for (std::size_t k = 0; k < kfs[j].size(); ++k) {
+      const Eigen::Quaterniond q = oracle ? *kfs[j][k].q_ref : turn * kfs[j][k].q_init;
+      blocks[first + k].q = from_quat(q);
+      m_sum += q * model(kfs[j][k].Bp);
+    }
+    Vec3d m0 = m_sum / static_cast<double>(kfs[j].size());
+    if (!oracle) m0.x() = 0.0;
+    for (int i = 0; i < 3; ++i) g[j].m_e[i] = m0[i];
+    first += kfs[j].size();
   }
-  if (oracle) P.SetParameterBlockConstant(g.b.data());
+  const bool offset = c.estimate_time_offset && !oracle;
+  add_calibration_priors(P, c, g[0]);
+  for (Globals& gj : g) add_log_priors(P, c, gj, /*heading_gauge=*/!oracle, offset);
+  add_determinant_gauge(P, c, g[0]);
+  first = 0;
+  for (std::size_t j = 0; j < kfs.size(); ++j) {
+    for (std::size_t k = 0; k < kfs[j].size(); ++k) {
+      Keyframe kf = kfs[j][k];
+      if (oracle) kf.linked = false;
+      add_keyframe_residuals(P, c, kf, blocks[first + k], k > 0 ? &blocks[first + k - 1] : nullptr, g[j], sh);
+      if (oracle) P.SetParameterBlockConstant(blocks[first + k].q.data());
+    }
+    if (oracle) P.SetParameterBlockConstant(g[j].b.data());
+    first += kfs[j].size();
+  }
 
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
@@ -96,21 +138,68 @@ SmootherEstimate solve(const std::vector<Keyframe>& all, const KeyframeBuilder& 
   est.solver.final_cost = summary.final_cost;
   est.solver.converged = summary.termination_type == ceres::CONVERGENCE;
   est.solver.message = summary.message;
-  fill_globals(c, g, &est);
-  est.keyframes = kfs.size();
-  for (std::size_t k = 0; k < kfs.size(); ++k) {
-    est.t.push_back(kfs[k].t);
-    est.q_es.push_back(to_quat(blocks[k].q));
+  fill_globals(c, g[0], &est);
+  est.keyframes = total;
+  first = 0;
+  for (std::size_t j = 0; j < kfs.size(); ++j) {
+    for (std::size_t k = 0; k < kfs[j].size(); ++k) {
+      est.t.push_back(kfs[j][k].t);
+      est.q_es.push_back(to_quat(blocks[first + k].q));
+    }
+    first += kfs[j].size();
+    if (parts) {
+      CalibrationResult::LogPart p;
+      p.keyframes = kfs[j].size();
+      p.gyro_bias = Vec3d(g[j].b[0], g[j].b[1], g[j].b[2]);
+      p.mag_time_offset = g[j].dt;
+      p.earth_field = Vec3d(g[j].m_e[0], g[j].m_e[1], g[j].m_e[2]);
+      parts->push_back(p);
+    }
   }
   if (!summary.IsSolutionUsable()) {
     est.message = "solver failed: " + summary.message;
     return est;
   }
-  if (!global_covariance(P, blocks, g, c.estimate_time_offset && !oracle, &est, resolve_threads(c.num_threads))) {
-    est.message = "covariance not computable (the problem is rank deficient)";
+  const int threads = resolve_threads(c.num_threads);
+  bool have_cov = false;
+  if (kfs.size() == 1) {
+    have_cov = global_covariance(P, blocks, g[0], offset, &est, threads);
+  } else {
+    std::vector<Globals*> gp;
+    for (Globals& gj : g) gp.push_back(&gj);
+    Eigen::MatrixXd C;
+    have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
+    if (have_cov) {
+      const Eigen::Matrix<double, 9, 9> cwv = C.topLeftCorner<9, 9>();
+      est.cov_wV = cwv;
+      const Vec6d sw = cwv.topLeftCorner<6, 6>().diagonal().cwiseMax(0.0).cwiseSqrt();
+      est.sigma_W = soft_iron_matrix(sw.data());
+      est.sigma_V = Vec3d(cwv.bottomRightCorner<3, 3>().diagonal().cwiseMax(0.0).cwiseSqrt());
+      const int per = offset ? 7 : 6;
+      for (std::size_t j = 0; j < kfs.size(); ++j) {
+        const int at = 9 + per * static_cast<int>(j);
+        const Vec3d sb = C.block<3, 3>(at, at).diagonal().cwiseMax(0.0).cwiseSqrt();
+        const std::optional<double> sd =
+            offset ? std::optional<double>(std::sqrt(std::max(0.0, C(at + 6, at + 6)))) : std::nullopt;
+        if (j == 0) {
+          est.sigma_bias = sb;
+          est.sigma_time_offset = sd;
+        }
+        if (parts) {
+          (*parts)[j].sigma_gyro_bias = sb;
+          (*parts)[j].sigma_mag_time_offset = sd;
+        }
+      }
+    }
   }
+  if (!have_cov) est.message = "covariance not computable (the problem is rank deficient)";
   est.usable = true;
   return est;
+}
+
+SmootherEstimate solve(const std::vector<Keyframe>& all, const KeyframeBuilder& builder, const SmootherConfig& c,
+                       bool oracle) {
+  return solve_logs({LogKeyframes{&all, &builder}}, c, oracle, nullptr);
 }
 
 }  // namespace
@@ -149,6 +238,91 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
     }
   }
   finish_smoother_result(log, options, e, builder.decimated(), &r);
+  return run;
+}
+
+SensorLog one_after_another(const std::vector<SensorLog>& logs, std::vector<std::size_t>* start) {
+  SensorLog all;
+  double t_next = 0.0;
+  for (const SensorLog& lg : logs) {
+    if (start) start->push_back(all.size());
+    if (lg.size() == 0) continue;
+    const double shift = t_next - lg.t.front();
+    for (std::size_t i = 0; i < lg.size(); ++i) {
+      all.push_back(lg.t[i] + shift, lg.has_imu[i] ? &lg.gyr[i] : nullptr, lg.has_imu[i] ? &lg.acc[i] : nullptr,
+                    lg.has_mag[i] ? &lg.mag[i] : nullptr, lg.has_ref[i] ? &lg.ref_q_es[i] : nullptr);
+    }
+    t_next = all.t.back() + 1.0;
+  }
+  return all;
+}
+
+SmootherRun calibrate_logs_joint(const std::vector<SensorLog>& logs, const std::vector<std::string>& names,
+                                 const CalibrationOptions& options, const SmootherConfig& config_in) {
+  if (logs.size() < 2) throw std::invalid_argument("a joint calibration needs at least two logs");
+  if (names.size() != logs.size()) throw std::invalid_argument("a joint calibration needs one name per log");
+  for (std::size_t j = 0; j < logs.size(); ++j) {
+    try {
+      check_log(logs[j], options);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(names[j] + ": " + e.what());
+    }
+    if (logs[j].size() == 0) throw std::invalid_argument(names[j] + ": no rows");
+  }
+  SmootherConfig config = config_in;
+  config.frontend = options.config;
+  std::vector<std::size_t> start;
+  const SensorLog all = one_after_another(logs, &start);
+  SmootherRun run;
+  CalibrationResult& r = run.result;
+  r = new_result(all, Method::kBatch, options.config.ekf.field_strength);
+  std::deque<KeyframeBuilder> builders;
+  std::vector<std::vector<Keyframe>> kfs(logs.size());
+  std::vector<LogKeyframes> in;
+  std::uint64_t decimated = 0;
+  for (std::size_t j = 0; j < logs.size(); ++j) {
+    builders.emplace_back(config);
+    CalibrationResult part = new_result(logs[j], Method::kBatch, options.config.ekf.field_strength);
+    kfs[j] = keyframes_of(logs[j], builders.back(), &part);
+    std::copy(part.mag_status.begin(), part.mag_status.end(), r.mag_status.begin() + static_cast<long>(start[j]));
+    std::copy(part.imu_status.begin(), part.imu_status.end(), r.imu_status.begin() + static_cast<long>(start[j]));
+    for (int k = 0; k < kNumUpdateStatus; ++k) {
+      r.mag_counts.n[k] += builders.back().frontend().mag_stats().n[k];
+      r.imu_counts.n[k] += builders.back().frontend().filter().stats().n[k];
+    }
+    decimated += builders.back().decimated();
+    in.push_back(LogKeyframes{&kfs[j], &builders.back()});
+  }
+  run.estimate = solve_logs(in, config, false, &r.joint_logs);
+  const SmootherEstimate& e = run.estimate;
+  for (std::size_t j = 0; j < r.joint_logs.size(); ++j) {
+    r.joint_logs[j].name = names[j];
+    r.joint_logs[j].rows = logs[j].size();
+  }
+  if (!e.usable) {
+    report_prior(all, options, e.message, &r);
+    return run;
+  }
+  copy_estimate(e, &r);
+  const InverseModel model(r.W, r.V);
+  for (std::size_t j = 0; j < logs.size(); ++j) {
+    double ss = 0.0;
+    std::size_t n = 0;
+    const double F = r.joint_logs[j].earth_field.norm();
+    for (std::size_t i = 0; i < logs[j].size(); ++i) {
+      const std::size_t at = start[j] + i;
+      if (!all.has_mag[at] || !all.mag[at].allFinite()) continue;
+      r.cal[at] = model(all.mag[at]);
+      r.has_cal[at] = 1;
+      if (r.mag_status[at] == UpdateStatus::kUsed) {
+        const double d = r.cal[at].norm() - F;
+        ss += d * d;
+        ++n;
+      }
+    }
+    r.joint_logs[j].rms_after = n > 0 ? std::sqrt(ss / static_cast<double>(n)) : 0.0;
+  }
+  finish_smoother_result(all, options, e, decimated, &r);
   return run;
 }
 

@@ -63,4 +63,22 @@ Run calibrate(const SensorLog& whole, const RunOptions& options) {
   return run;
 }
 
+Run calibrate_joint(const std::vector<SensorLog>& logs, const std::vector<std::string>& names,
+                    const RunOptions& options) {
+  if (options.method != Method::kBatch) throw std::invalid_argument("a joint calibration is solved by the batch method");
+  if (std::isfinite(options.t_start) || std::isfinite(options.t_end) || options.hold_reference_attitude) {
+    throw std::invalid_argument("a joint calibration takes whole logs (no time range, no held reference attitude)");
+  }
+  smoother::SmootherConfig sc;
+  static_cast<smoother::SmootherSettings&>(sc) = options.smoother;
+  sc.frontend = options.config;
+  sc.estimate_time_offset = options.estimate_time_offset;
+  smoother::SmootherRun s = smoother::calibrate_logs_joint(logs, names, options, sc);
+  Run run;
+  run.result = std::move(s.result);
+  run.estimate = std::move(s.estimate);
+  run.in_range = smoother::one_after_another(logs);
+  return run;
+}
+
 }  // namespace ironcal

@@ -50,17 +50,19 @@ double init_globals(const SmootherConfig& c, const FrontendSnapshot& f, const Ke
   return yaw;
 }
 
-void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge,
-                          bool estimate_offset) {
+void add_calibration_priors(ceres::Problem& P, const SmootherConfig& c, Globals& g) {
   const EkfConfig& e = c.frontend.ekf;
   auto* pw = new DiagonalPrior<6>;
   pw->mean = e.w0;
   pw->inv_sigma << Vec3d::Constant(1.0 / e.sigma_w0_diag), Vec3d::Constant(1.0 / e.sigma_w0_offdiag);
-  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<6>, 6, 6>(pw), nullptr, g.w.data());
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<6>, 6, 6>(pw), nullptr, g.w_block());
   auto* pV = new DiagonalPrior<3>;
   pV->mean = e.V0;
   pV->inv_sigma = Vec3d::Constant(1.0 / e.sigma_V0);
-  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<3>, 3, 3>(pV), nullptr, g.V.data());
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<DiagonalPrior<3>, 3, 3>(pV), nullptr, g.V_block());
+}
+
+void add_log_priors(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge, bool estimate_offset) {
   auto* pb = new DiagonalPrior<3>;
   pb->mean.setZero();
   pb->inv_sigma = Vec3d::Constant(1.0 / c.sigma_bias);
@@ -74,14 +76,24 @@ void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g
     P.AddResidualBlock(new ceres::AutoDiffCostFunction<HeadingGauge, 1, 3>(new HeadingGauge), nullptr,
                        g.m_e.data());
   }
-  if (e.field_strength) {
+  if (c.frontend.ekf.field_strength) {
     P.AddResidualBlock(new ceres::AutoDiffCostFunction<FieldStrengthGauge, 1, 3>(
-                           new FieldStrengthGauge{*e.field_strength}),
+                           new FieldStrengthGauge{*c.frontend.ekf.field_strength}),
                        nullptr, g.m_e.data());
-  } else {
-    P.AddResidualBlock(new ceres::AutoDiffCostFunction<UnitDeterminantGauge, 1, 6>(new UnitDeterminantGauge),
-                       nullptr, g.w.data());
   }
+}
+
+void add_determinant_gauge(ceres::Problem& P, const SmootherConfig& c, Globals& g) {
+  if (c.frontend.ekf.field_strength) return;
+  P.AddResidualBlock(new ceres::AutoDiffCostFunction<UnitDeterminantGauge, 1, 6>(new UnitDeterminantGauge),
+                     nullptr, g.w_block());
+}
+
+void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge,
+                          bool estimate_offset) {
+  add_calibration_priors(P, c, g);
+  add_log_priors(P, c, g, heading_gauge, estimate_offset);
+  add_determinant_gauge(P, c, g);
 }
 
 void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Keyframe& kf,
@@ -90,8 +102,8 @@ void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Ke
   auto add_mag = [&](const Vec3d& Bp, const Vec3d& gyr, const Eigen::Quaterniond& dq, const Mat3d& J) {
     const MagReadingResidual f{MagAttitudeResidual{Bp, 1.0 / c.frontend.ekf.sigma_m}, gyr,
                                Eigen::Vector4d(dq.w(), dq.x(), dq.y(), dq.z()), J};
-    return P.AddResidualBlock(new MagReadingCost(f), sh.loss.get(), blocks.q.data(), g.m_e.data(), g.w.data(), g.V.data(),
-                              g.b.data(), &g.dt);
+    return P.AddResidualBlock(new MagReadingCost(f), sh.loss.get(), blocks.q.data(), g.m_e.data(), g.w_block(),
+                              g.V_block(), g.b.data(), &g.dt);
   };
   blocks.mag = add_mag(kf.Bp, kf.gyr, Eigen::Quaterniond::Identity(), Mat3d::Zero());
   for (const AttachedReading& a : kf.readings) blocks.attached.push_back(add_mag(a.Bp, a.gyr, a.dq, a.J_b));
@@ -121,14 +133,33 @@ int resolve_threads(int n) {
 
 bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, Globals& g, bool estimate_offset,
                        SmootherEstimate* est, int num_threads) {
+  Eigen::MatrixXd C_all;
+  if (!joint_covariance(P, kf, {&g}, estimate_offset, num_threads, &C_all)) return false;
+  // Globals in order w (6), V (3), b (3), m_e (3)[, dt (1)].
+  Eigen::Matrix<double, 9, 9> C = C_all.topLeftCorner<9, 9>();
+  est->cov_wV = C;
+  const Vec6d sw = C.topLeftCorner<6, 6>().diagonal().cwiseMax(0.0).cwiseSqrt();
+  est->sigma_W = soft_iron_matrix(sw.data());
+  est->sigma_V = Vec3d(C.bottomRightCorner<3, 3>().diagonal().cwiseMax(0.0).cwiseSqrt());
+  est->sigma_bias = Vec3d(C_all.block<3, 3>(9, 9).diagonal().cwiseMax(0.0).cwiseSqrt());
+  if (estimate_offset) est->sigma_time_offset = std::sqrt(std::max(0.0, C_all(15, 15)));
+  return true;
+}
+
+bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, const std::vector<Globals*>& logs,
+                      bool estimate_offset, int num_threads, Eigen::MatrixXd* C) {
   // Marginal covariance of the globals by the Schur complement of the
   // Gauss-Newton information H = JᵀJ (tangent space, robust loss applied, as
   // ceres::Covariance): Σ_gg = (H_gg − H_agᵀ·H_aa⁻¹·H_ag)⁻¹, with H_aa the
   // attitude block — sparse (a chain through the gyro residuals), so a
   // sparse Cholesky solves it in linear time. (ceres::Covariance's sparse QR
   // of the whole problem took 0.95 s of a 10-minute batch.)
-  std::vector<double*> globals = {g.w.data(), g.V.data(), g.b.data(), g.m_e.data()};
-  if (estimate_offset) globals.push_back(&g.dt);
+  std::vector<double*> globals = {logs[0]->w_block(), logs[0]->V_block()};
+  for (Globals* g : logs) {
+    globals.push_back(g->b.data());
+    globals.push_back(g->m_e.data());
+    if (estimate_offset) globals.push_back(&g->dt);
+  }
   std::vector<double*> blocks;
   for (const KeyframeBlocks& k : kf) {
     double* q = const_cast<double*>(k.q.data());
@@ -185,22 +216,14 @@ bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, 
   }
   const Eigen::LDLT<Eigen::MatrixXd> sl(0.5 * (S + S.transpose()));
   if (sl.info() != Eigen::Success || !sl.isPositive() || sl.vectorD().minCoeff() <= 0.0) return false;
-  const Eigen::MatrixXd C_all = sl.solve(Eigen::MatrixXd::Identity(n_g, n_g));
-  if (!C_all.allFinite()) return false;
-  // Globals in order w (6), V (3), b (3), m_e (3)[, dt (1)].
-  Eigen::Matrix<double, 9, 9> C = C_all.topLeftCorner<9, 9>();
-  est->cov_wV = C;
-  const Vec6d sw = C.topLeftCorner<6, 6>().diagonal().cwiseMax(0.0).cwiseSqrt();
-  est->sigma_W = soft_iron_matrix(sw.data());
-  est->sigma_V = Vec3d(C.bottomRightCorner<3, 3>().diagonal().cwiseMax(0.0).cwiseSqrt());
-  est->sigma_bias = Vec3d(C_all.block<3, 3>(9, 9).diagonal().cwiseMax(0.0).cwiseSqrt());
-  if (estimate_offset) est->sigma_time_offset = std::sqrt(std::max(0.0, C_all(15, 15)));
-  return true;
+  *C = sl.solve(Eigen::MatrixXd::Identity(n_g, n_g));
+  return C->allFinite();
 }
 
 void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* est) {
-  est->W = soft_iron_matrix(g.w.data());
-  est->V = Vec3d(g.V[0], g.V[1], g.V[2]);
+  est->W = soft_iron_matrix(g.w_block());
+  const double* V = g.V_block();
+  est->V = Vec3d(V[0], V[1], V[2]);
   est->gyro_bias = Vec3d(g.b[0], g.b[1], g.b[2]);
   est->time_offset = g.dt;
   est->m_e = Vec3d(g.m_e[0], g.m_e[1], g.m_e[2]);

@@ -13,13 +13,20 @@
 
 namespace ironcal::smoother::detail {
 
-// The blocks every keyframe shares.
+// The blocks every keyframe of a log shares.
 struct Globals {
   std::array<double, 3> m_e{};  // µT, ENU
   std::array<double, 6> w{};
   std::array<double, 3> V{};
   std::array<double, 3> b{};    // rad/s
   double dt = 0.0;              // s, magnetometer time offset
+  // Several logs of one device solved together share one W, V: those of
+  // `shared` (the first log's Globals), not this struct's own w, V.
+  Globals* shared = nullptr;
+  double* w_block() { return shared ? shared->w.data() : w.data(); }
+  double* V_block() { return shared ? shared->V.data() : V.data(); }
+  const double* w_block() const { return shared ? shared->w.data() : w.data(); }
+  const double* V_block() const { return shared ? shared->V.data() : V.data(); }
 };
 
 struct KeyframeBlocks {
@@ -46,6 +53,13 @@ double init_globals(const SmootherConfig& c, const FrontendSnapshot& frontend, c
 // Priors on w, V, b, δ and the gauges, added once.
 void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge,
                           bool estimate_offset);
+// The same in parts, for several logs sharing W, V: the priors on w, V
+// (once); a log's priors on b, δ, its heading gauge and, given a field
+// strength, its |m_e| = F (per log); det W = 1 when no field strength is
+// given (once). add_global_residuals is the three in this order.
+void add_calibration_priors(ceres::Problem& P, const SmootherConfig& c, Globals& g);
+void add_log_priors(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge, bool estimate_offset);
+void add_determinant_gauge(ceres::Problem& P, const SmootherConfig& c, Globals& g);
 
 // Residuals of one keyframe: magnetometer, gravity, and the gyro link to
 // `prev` (when kf.linked and prev is not null).
@@ -65,6 +79,11 @@ std::array<double, 4> from_quat(const Eigen::Quaterniond& q);
 // (which keeps them by address), so the result is the same run to run.
 bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, Globals& g, bool estimate_offset,
                        SmootherEstimate* est, int num_threads = 1);
+// The same for logs sharing W, V (logs[0] owns them; the attitudes of all
+// in kf): the marginal covariance of [w (6), V (3), then per log b (3),
+// m_e (3)[, δ (1)]] into *C.
+bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, const std::vector<Globals*>& logs,
+                      bool estimate_offset, int num_threads, Eigen::MatrixXd* C);
 
 // SmootherConfig::num_threads: 0 means all cores.
 int resolve_threads(int n);

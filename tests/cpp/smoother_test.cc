@@ -289,5 +289,72 @@ TEST(SmootherConfig, ValidateAndTooLittleData) {
   EXPECT_THAT(r.result.message, ::testing::HasSubstr("too few keyframes"));
 }
 
+
+// The same readings seen by the sensor mounted turned 90° about z: the
+// log's rotation about the sensor's x axis becomes one about its y axis.
+SensorLog turned_about_z(const SensorLog& log) {
+  const Mat3d R = Eigen::AngleAxisd(M_PI / 2.0, Vec3d::UnitZ()).toRotationMatrix();
+  SensorLog out;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    const Vec3d g = R * log.gyr[i], a = R * log.acc[i], m = R * log.mag[i];
+    out.push_back(log.t[i], log.has_imu[i] ? &g : nullptr, log.has_imu[i] ? &a : nullptr,
+                  log.has_mag[i] ? &m : nullptr);
+  }
+  return out;
+}
+
+TEST(SmootherJoint, TwoGentleLogsDetermineWhatNeitherDoesAlone) {
+  // Each log turns about one sensor axis only (x, then y), so each alone
+  // leaves that axis's column of W poorly determined; the two together do
+  // not. No field strength: the det W = 1 gauge, once for both.
+  const Mat3d W = paper_table2_W();
+  const Vec3d V = paper_table2_V();
+  const SensorLog A = test::distort(broad02(), W, V);
+  const SensorLog B = test::distort(turned_about_z(broad02()), W, V);
+  const SmootherRun a = calibrate_log_batch(A, CalibrationOptions(), SmootherConfig());
+  const SmootherRun b = calibrate_log_batch(B, CalibrationOptions(), SmootherConfig());
+  const SmootherRun j = calibrate_logs_joint({A, B}, {"A", "B"}, CalibrationOptions(), SmootherConfig());
+  ASSERT_TRUE(a.result.usable && b.result.usable);
+  ASSERT_TRUE(j.result.usable) << j.result.message;
+  EXPECT_NEAR(j.result.W.determinant(), 1.0, 1e-3);
+  // σ of the column each log alone turns about: measured 0.021 → 0.005.
+  ASSERT_TRUE(j.result.sigma_W && a.result.sigma_W && b.result.sigma_W);
+  EXPECT_LT((*j.result.sigma_W)(0, 0), 0.4 * (*a.result.sigma_W)(0, 0));
+  EXPECT_LT((*j.result.sigma_W)(1, 1), 0.4 * (*b.result.sigma_W)(1, 1));
+  ASSERT_TRUE(j.result.quality.heading_sigma_rms && a.result.quality.heading_sigma_rms);
+  EXPECT_LT(*j.result.quality.heading_sigma_rms, 0.7 * *a.result.quality.heading_sigma_rms);
+  EXPECT_EQ(j.result.quality.verdict, "good");
+  EXPECT_NE(a.result.quality.verdict, "good");
+  // V against the distortion of the trial's own small offset V0 (its
+  // rotated copy carries R·V0 instead: the two disagree by ~0.5 µT).
+  const SmootherRun own = calibrate_log_batch(broad02(), options(44.3), SmootherConfig());
+  EXPECT_LT((j.result.V - (W * own.estimate.V + V)).norm(), 1.0);
+  // Each log its own globals: B's gyro bias is A's turned.
+  ASSERT_EQ(j.result.joint_logs.size(), 2u);
+  EXPECT_EQ(j.result.joint_logs[1].name, "B");
+  EXPECT_EQ(j.result.joint_logs[1].rows, B.size());
+  const Mat3d R = Eigen::AngleAxisd(M_PI / 2.0, Vec3d::UnitZ()).toRotationMatrix();
+  EXPECT_LT((j.result.joint_logs[1].gyro_bias - R * j.result.joint_logs[0].gyro_bias).norm(), 0.002);  // rad/s
+  ASSERT_TRUE(j.result.joint_logs[0].sigma_gyro_bias && j.result.joint_logs[1].sigma_mag_time_offset);
+  for (const auto& p : j.result.joint_logs) {
+    EXPECT_NEAR(p.earth_field.norm(), j.result.field_strength, 0.5);
+    EXPECT_LT(p.rms_after, 1.0);
+  }
+  // Per-row output over both logs, one after the other.
+  EXPECT_EQ(j.result.cal.size(), A.size() + B.size());
+}
+
+TEST(SmootherJoint, NeedsTwoLogsAndNamesABadOne) {
+  EXPECT_THROW(calibrate_logs_joint({broad02()}, {"A"}, CalibrationOptions(), SmootherConfig()), std::invalid_argument);
+  SensorLog bad = broad02();
+  bad.mag.pop_back();  // columns of different lengths
+  try {
+    calibrate_logs_joint({broad02(), bad}, {"good.csv", "bad.csv"}, CalibrationOptions(), SmootherConfig());
+    FAIL() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.csv"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace ironcal::smoother

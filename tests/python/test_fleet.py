@@ -232,3 +232,74 @@ def test_fleet_command_end_to_end(small_fleet, tmp_path):
     assert p.returncode == 0 and (tmp_path / "sim" / "manifest.csv").exists()
     p = ironcal_cmd("simulate-fleet", str(tmp_path / "sim"), "--devices", "0")
     assert p.returncode == 1 and "at least 1" in p.stderr
+
+
+def turned_pair(tmp_path):
+    """The shipped trial 02 piece (it turns about the sensor's x axis only)
+    and the same readings from a sensor mounted turned 90 deg about z (it
+    turns about y), both distorted with the same W, V: each alone leaves a
+    column of W poorly determined, the two together do not."""
+    import ironcal
+
+    src = ironcal.load_csv(SAMPLE_CSV)
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    W = np.array([[1.1, 0.05, -0.02], [0.05, 0.95, 0.03], [-0.02, 0.03, 1.02]])
+    V = np.array([-8.0, 12.0, -30.0])
+    paths = []
+    os.makedirs(tmp_path / "dev", exist_ok=True)
+    for k, rot in enumerate((np.eye(3), R)):
+        lg = ironcal.Log(src.t, src.gyr @ rot.T, src.acc @ rot.T, (src.mag @ rot.T) @ W.T + V)
+        path = str(tmp_path / "dev" / f"log{k}.csv")
+        from ironcal.command import write_rows_csv
+
+        write_rows_csv(path, lg)
+        paths.append(path)
+    return paths, W, V
+
+
+def test_joint_calibration_determines_what_no_single_gentle_log_does(tmp_path, cluster):
+    import ironcal
+
+    paths, W, V = turned_pair(tmp_path)
+    res = fleet.calibrate_many([str(tmp_path / "dev")], ["--method", "batch"], out=str(tmp_path / "out"),
+                               client=cluster, progress=False, device_pattern=r"/(dev)/", joint=True)
+    alone = {r["path"]: r for r in res.rows}
+    assert all(alone[p]["verdict"] != "good" for p in paths)
+    assert len(res.joint) == 1
+    j = res.joint[0]
+    assert j["logs"] == 2 and j["verdict"] == "good" and not j["error"]
+    assert j["sigma_W11"] < 0.5 * alone[paths[0]]["sigma_W11"]
+    assert j["sigma_W22"] < 0.5 * alone[paths[1]]["sigma_W22"]
+    assert os.path.exists(tmp_path / "out" / "joint.parquet")
+    assert res.devices["dev"]["joint"][0]["logs"] == 2
+    # The Python API: the same problem, the same answer as the command's.
+    logs = [ironcal.load_csv(p) for p in paths]
+    r = ironcal.calibrate_joint(logs, names=paths)
+    assert [p["log"] for p in r.joint_logs] == paths
+    assert np.allclose(r.V, [j["V_x"], j["V_y"], j["V_z"]], atol=1e-6)
+    assert r.cal.shape[0] == sum(lg.t.size for lg in logs)
+    # A rerun finds the joint result stored.
+    again = fleet.calibrate_many([str(tmp_path / "dev")], ["--method", "batch"], out=str(tmp_path / "out"),
+                                 client=cluster, progress=False, device_pattern=r"/(dev)/", joint=True)
+    assert again.computed == 0 and again.joint[0]["V_x"] == j["V_x"]
+
+
+def test_joint_from_the_command(tmp_path):
+    paths, W, V = turned_pair(tmp_path)
+    p = ironcal_cmd("calibrate", *paths, "--joint", "on", "--json", str(tmp_path / "j.json"))
+    assert p.returncode == 0, p.stderr
+    doc = json.load(open(tmp_path / "j.json"))
+    assert doc["method"] == "batch" and len(doc["joint_logs"]) == 2
+    assert doc["quality"]["verdict"] == "good"
+    p = ironcal_cmd("calibrate", *paths, "--joint", "on", "--method", "ekf")
+    assert p.returncode == 1 and "batch" in p.stderr
+    p = ironcal_cmd("calibrate", paths[0], "--joint", "on")
+    assert p.returncode == 1 and "two or more" in p.stderr
+    # A flight log (one magnetometer) with a CSV: named in the result.
+    p = ironcal_cmd("calibrate", SAMPLE_ULOG, paths[0], "--joint", "on", "--json", str(tmp_path / "f.json"))
+    assert p.returncode in (0, 3), p.stderr
+    doc = json.load(open(tmp_path / "f.json"))
+    assert doc["joint_logs"][0]["log"] == f"{SAMPLE_ULOG} [magnetometer 262144]"
+    assert doc["joint_logs"][0]["source"]["format"] == "ulog" and doc["joint_logs"][1]["log"] == paths[0]
+    p = ironcal_cmd("calibrate", SAMPLE_ULOG, paths[0], "--joint", "on", "--magnetometer", "7")
+    assert p.returncode == 1 and "no magnetometer 7" in p.stderr

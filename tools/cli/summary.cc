@@ -82,6 +82,12 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
               << " iterations, cost " << r.solver->initial_cost << " -> " << r.solver->final_cost << ", "
               << r.solver->time_s << " s" << (r.solver->converged ? "" : " (not converged)");
   }
+  for (const CalibrationResult::LogPart& p : r.joint_logs) {
+    std::cout << "\n  log " << p.name << ": " << p.rows << " rows, " << p.keyframes << " keyframes, field "
+              << p.earth_field.norm() << " uT, RMS residual " << p.rms_after << " uT, time offset "
+              << p.mag_time_offset * 1000.0 << " ms, gyro bias [" << p.gyro_bias[0] * 57.29578 << ", "
+              << p.gyro_bias[1] * 57.29578 << ", " << p.gyro_bias[2] * 57.29578 << "] deg/s";
+  }
   if (r.hand_backs) {
     const auto& h = *r.hand_backs;
     std::cout << "\n  window beside the EKF: " << h.keyframes << " keyframes (" << h.waiting

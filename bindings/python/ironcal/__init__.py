@@ -44,7 +44,7 @@ __all__ = [
     "Calibrator", "CalibratorConfig", "ChangeDetectionConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
     "OnlineCalibrator", "OnlineConfig", "SlidingWindowSmoother", "SmootherConfig", "SmootherSettings", "UpdateStatus",
     "WorkerMode", "CalibrationResult", "Log",
-    "apply", "calibrate", "ellipsoid_fit", "export_parameters", "load_csv", "load_log", "load_logs", "run_calibrator", "simulate",
+    "apply", "calibrate", "calibrate_joint", "ellipsoid_fit", "export_parameters", "load_csv", "load_log", "load_logs", "run_calibrator", "simulate",
 ]
 
 METHODS = ("ekf", "gyro-ekf", "ellipsoid", "smoother", "batch", "online")
@@ -207,6 +207,42 @@ def simulate(scenario: str = "figure8", duration: float = 60.0, seed: int = 1, i
                            None if V is None else np.asarray(V, dtype=float), float(field_strength),
                            float(sigma_m))
     return Log(d["t"], d["gyr"], d["acc"], d["mag"], d["ref_q"], {"W": d["W"], "V": d["V"], "m_e": d["m_e"]})
+
+
+def calibrate_joint(logs, names=None, config: Optional[CalibratorConfig] = None,
+                    field_strength: Optional[float] = None, mag_time_offset: Union[float, str, None] = None,
+                    smoother_config: Optional[SmootherSettings] = None, inflate_sigma: bool = True,
+                    unit_check: bool = True) -> CalibrationResult:
+    """Several logs of one device, one calibration: the batch over all of
+    them with one W, V, each log with its own attitudes, gyro bias, time
+    offset and earth field (``joint_logs``: one dict per log). It determines
+    what logs too gentle alone do not, and says so through the covariance
+    (``sigma_W``, ``sigma_V``, the quality report). logs: `Log` objects (or
+    (t, gyr, acc, mag[, ref_q]) tuples); names label them (default log1 ...).
+    The per-row arrays cover the logs one after the other, each starting 1 s
+    after the previous one ends. Other arguments as `calibrate`'s."""
+    items = []
+    for lg in logs:
+        if isinstance(lg, Log):
+            items.append((lg.t, lg.gyr, lg.acc, lg.mag, lg.ref_q))
+        else:
+            lg = tuple(lg)
+            items.append(lg + (None,) * (5 - len(lg)))
+    names = [f"log{k + 1}" for k in range(len(items))] if names is None else [str(n) for n in names]
+    if len(names) != len(items):
+        raise ValueError(f"{len(names)} names for {len(items)} logs")
+    cfg = config if config is not None else CalibratorConfig()
+    if field_strength is not None:
+        cfg.ekf.field_strength = float(field_strength)
+    if mag_time_offset is None or isinstance(mag_time_offset, str):
+        if mag_time_offset not in (None, "auto"):
+            raise ValueError(f"mag_time_offset must be a number or 'auto' (got {mag_time_offset!r})")
+        offset = None
+    else:
+        offset = float(mag_time_offset)
+    sc = smoother_config if smoother_config is not None else SmootherSettings()
+    d = _ironcal._calibrate_joint(items, names, cfg, offset, sc, bool(inflate_sigma), bool(unit_check))
+    return CalibrationResult(*d)
 
 
 def load_csv(path: str, columns: Optional[dict] = None, time_unit: Optional[str] = None,

@@ -381,6 +381,65 @@ _FLIGHT_HELP = __doc__.split("Options for flight logs (every other option is the
     "Several magnetometers")[0]
 
 
+def calibrate_joint_flight_logs(paths: list, opts: list) -> int:
+    """``calibrate A B ... --joint on`` where some log is a flight log: each
+    log's magnetometer (--magnetometer, else its only one) written to a
+    temporary CSV, the C++ command's joint batch over them, the JSON's log
+    names and sources those of the flight logs."""
+    from . import logs
+
+    own = {k: v for k, v in opts if k in _OWN}
+    bad = [k for k in own if k not in ("magnetometer",)] + [k for k, _ in opts if k in _CSV_LAYOUT]
+    if bad:
+        print(f"ironcal: --{bad[0]} is not taken by a joint calibration of flight logs", file=sys.stderr)
+        return 1
+    passed = [(k, v) for k, v in opts if k not in _OWN]
+    want = own.get("magnetometer")
+    with tempfile.TemporaryDirectory(prefix="ironcal-") as tmp:
+        csvs, names, sources = [], [], []
+        for k, path in enumerate(paths):
+            try:
+                found = logs.load_logs(path)
+            except (ValueError, OSError) as e:
+                print(f"ironcal: {e}", file=sys.stderr)
+                return 2
+            chosen = [lg for lg in found if want is None or str(lg.info.get("device")) == want]
+            if len(chosen) != 1:
+                have = ", ".join(str(lg.info.get("device")) for lg in found)
+                print(f"ironcal: {path}: {'no' if not chosen else 'several'} magnetometer"
+                      f"{' ' + want if want else 's'} ({have}); choose one with --magnetometer", file=sys.stderr)
+                return 1
+            lg = chosen[0]
+            dev = lg.info.get("device")
+            csv = os.path.join(tmp, f"log{k}.csv")
+            write_rows_csv(csv, lg)
+            csvs.append(csv)
+            names.append(path if dev is None or lg.info.get("format") == "csv" else f"{path} [magnetometer {dev}]")
+            sources.append(source_report(lg) if lg.info.get("format") != "csv" else {"format": "csv"})
+        user_json = dict(passed).get("json")
+        own_json = os.path.join(tmp, "result.json")
+        args = []
+        for k, v in passed:
+            if k != "json":
+                args += [f"--{k}"] + ([] if v is None else [v])
+        cmd = [binary(), "calibrate", *csvs, "--log-name", "joint calibration of " + " ".join(names), *args,
+               "--json", own_json]
+        p = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
+        out = p.stdout
+        for c, n in zip(csvs, names):
+            out = out.replace(c, n)
+        sys.stdout.write(out)
+        if user_json and os.path.exists(own_json):
+            with open(own_json) as f:
+                res = json.load(f)
+            for part, n, src in zip(res.get("joint_logs", []), names, sources):
+                part["log"] = n
+                part["source"] = src
+            with open(user_json, "w") as f:
+                json.dump(res, f, indent=2)
+        return p.returncode
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("fleet", "simulate-fleet"):
@@ -389,6 +448,15 @@ def main(argv=None) -> int:
         return fleet_command.main(argv)
     if len(argv) >= 2 and argv[0] == "calibrate":
         pos, opts = _split(argv[1:])
+        if dict(opts).get("joint") == "on" and len(pos) >= 2 and all(os.path.exists(p) for p in pos):
+            from .logs import detect_format
+
+            try:
+                if any(detect_format(p) != "csv" for p in pos):
+                    return calibrate_joint_flight_logs(pos, opts)
+            except ValueError as e:
+                print(f"ironcal: {e}", file=sys.stderr)
+                return 2
         if ("help", None) in opts:
             rc = subprocess.run([binary(), "calibrate", "--help"]).returncode
             print("\nflight logs (ULog, DataFlash, ROS 1/2 bags), read by the Python package:" + _FLIGHT_HELP.rstrip())

@@ -222,8 +222,9 @@ def _table_rows(entry: LogEntry, digest: str, key: str, rec: dict) -> list:
 
 
 class _Progress:
-    def __init__(self, total: int, enabled: bool):
+    def __init__(self, total: int, enabled: bool, what: str = "calibrate"):
         self.total, self.done, self.failed, self.enabled = total, 0, 0, enabled
+        self.what = "logs" if what == "calibrate" else "joint calibrations"
         self.t0 = time.perf_counter()
 
     def step(self, failed: bool) -> None:
@@ -234,8 +235,8 @@ class _Progress:
         width = 30
         n = int(width * self.done / max(1, self.total))
         rate = 60.0 * self.done / max(1e-9, time.perf_counter() - self.t0)
-        sys.stderr.write(f"\rfleet: [{'#' * n}{'.' * (width - n)}] {self.done}/{self.total} logs, "
-                         f"{self.failed} failed, {rate:.1f} logs/min")
+        sys.stderr.write(f"\rfleet: [{'#' * n}{'.' * (width - n)}] {self.done}/{self.total} {self.what}, "
+                         f"{self.failed} failed, {rate:.1f}/min")
         if self.done == self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -272,17 +273,60 @@ class FleetResult:
     computed: int          # logs calibrated by this run
     skipped: int           # logs whose result was already there
     wall_s: float
+    joint: list = dataclasses.field(default_factory=list)  # joint=True: one row per group, JOINT_COLUMNS
+
+
+def _record(out: str, sub: str, key: str, rec: dict) -> None:
+    """Written whole or not at all (a rename), as soon as it arrives."""
+    tmp = os.path.join(out, sub, key + ".json.part")
+    with open(tmp, "w") as fh:
+        json.dump(rec, fh)
+    os.replace(tmp, os.path.join(out, sub, key + ".json"))
+
+
+def _stored(out: str, sub: str, key: str) -> Optional[dict]:
+    """A record a previous run finished (not a timeout, not a lost worker)."""
+    have = os.path.join(out, sub, key + ".json")
+    if not os.path.exists(have):
+        return None
+    with open(have) as f:
+        rec = json.load(f)
+    return rec if rec.get("final", True) else None
+
+
+def _run(client, tasks: list, progress, what: str) -> dict:
+    """tasks: (key, function, args); {key: record} as each finishes."""
+    from distributed import as_completed
+
+    futs = {client.submit(fn, *args, key=f"{what}-{key}", pure=False, retries=progress["retries"]): key
+            for key, fn, args in tasks}
+    bar = _Progress(len(tasks), progress["on"], what)
+    done = {}
+    for f in as_completed(futs):
+        key = futs[f]
+        try:
+            rec = f.result()
+        except Exception as err:  # KilledWorker, a lost connection ...
+            rec = {"error": f"{type(err).__name__}: {err}", "docs": [], "final": False,
+                   "exit_code": None, "run_time_s": None, "worker": None}
+        done[key] = rec
+        progress["store"](key, rec)
+        bar.step(bool(rec.get("error")))
+    return done
 
 
 def calibrate_many(logs, options: Sequence[str] = (), out: str = "fleet", client=None, scheduler: Optional[str] = None,
                    security=None, workers: Optional[int] = None, timeout: Optional[float] = 600.0,
                    device_pattern: Optional[str] = None, progress: bool = True, threads: int = 1,
-                   retries: int = 0) -> FleetResult:
+                   retries: int = 0, joint: bool = False) -> FleetResult:
     """Calibrate every log with the same ``calibrate`` options (a list of
     command-line words, e.g. ``["--method", "batch"]``) on Dask; see the
     module's description. ``threads``: Ceres threads per task (one per
-    worker thread). ``retries``: Dask's retries of a task whose worker died."""
-    from distributed import Client, as_completed
+    worker thread). ``retries``: Dask's retries of a task whose worker died.
+    ``joint``: then, per device (and magnetometer), one calibration from its
+    logs together (`joint_groups`; ``ironcal calibrate A B ... --joint on``)
+    into OUT/joint.parquet, OUT/joint.csv and the device report."""
+    from distributed import Client
 
     options = list(options)
     given = {o[2:] for o in options if o.startswith("--")}
@@ -290,10 +334,13 @@ def calibrate_many(logs, options: Sequence[str] = (), out: str = "fleet", client
     if bad:
         raise ValueError(f"--{bad[0]}: calibrate_many writes each log's JSON itself (OUT/results); "
                          "per-log files are not taken")
+    if "joint" in given:
+        raise ValueError("--joint: calibrate_many calibrates each log alone, then (joint=True) each device's together")
     if "threads" not in given:
         options += ["--threads", str(threads)]
     entries = expand(logs, device_pattern)
-    os.makedirs(os.path.join(out, "results"), exist_ok=True)
+    for sub in ("results", "joint"):
+        os.makedirs(os.path.join(out, sub), exist_ok=True)
     t_start = time.perf_counter()
     todo, records = [], {}
     for e in entries:
@@ -303,84 +350,176 @@ def calibrate_many(logs, options: Sequence[str] = (), out: str = "fleet", client
             records[e.path] = (e, None, None, {"error": f"cannot read: {err}", "docs": [], "final": True})
             continue
         key = result_key(digest, options)
-        have = os.path.join(out, "results", key + ".json")
-        if os.path.exists(have):
-            with open(have) as f:
-                rec = json.load(f)
-            if rec.get("final", True):
-                records[e.path] = (e, digest, key, rec)
-                continue
-        todo.append((e, digest, key))
+        rec = _stored(out, "results", key)
+        if rec is not None:
+            records[e.path] = (e, digest, key, rec)
+        else:
+            todo.append((e, digest, key))
 
     own_cluster = own_client = None
-    if todo:
-        if client is None:
-            if scheduler:
-                client = own_client = Client(scheduler, security=security)
-            else:
-                own_cluster = local_cluster(workers)
-                client = own_client = Client(own_cluster)
+    joint_rows = []
+    try:
+        def connect():
+            nonlocal client, own_client, own_cluster
+            if client is None:
+                if scheduler:
+                    client = own_client = Client(scheduler, security=security)
+                else:
+                    own_cluster = local_cluster(workers)
+                    client = own_client = Client(own_cluster)
+                if progress:
+                    print(f"fleet: scheduler {client.scheduler.address}; dashboard "
+                          f"{client.dashboard_link or 'not available (pip install bokeh)'}", file=sys.stderr)
+            return client
+
+        if todo:
             if progress:
-                print(f"fleet: {len(todo)} logs to calibrate ({len(records)} already done) on {client.scheduler.address}"
-                      f"; dashboard {client.dashboard_link or 'not available (pip install bokeh)'}", file=sys.stderr)
-        bar = _Progress(len(todo), progress)
-        try:
-            futs = {}
-            for e, digest, key in todo:
-                f = client.submit(calibrate_one, e.path, options, timeout, key=f"calibrate-{key}", pure=False,
-                                  retries=retries)
-                futs[f] = (e, digest, key)
-            for f in as_completed(futs):
-                e, digest, key = futs[f]
-                try:
-                    rec = f.result()
-                except Exception as err:  # KilledWorker, a lost connection ...
-                    rec = {"error": f"{type(err).__name__}: {err}", "docs": [], "final": False,
-                           "exit_code": None, "run_time_s": None, "worker": None}
+                print(f"fleet: {len(todo)} logs to calibrate ({len(records)} already done)", file=sys.stderr)
+            by_key = {key: (e, digest) for e, digest, key in todo}
+
+            def store(key, rec):
+                e, digest = by_key[key]
                 rec["path"], rec["options"] = e.path, options
-                tmp = os.path.join(out, "results", key + ".json.part")
-                with open(tmp, "w") as fh:
-                    json.dump(rec, fh)
-                os.replace(tmp, os.path.join(out, "results", key + ".json"))
+                _record(out, "results", key, rec)
                 records[e.path] = (e, digest, key, rec)
-                bar.step(bool(rec.get("error")))
-        finally:
-            if own_client is not None:
-                own_client.close()
-            if own_cluster is not None:
-                own_cluster.close()
-    rows = []
-    for e in entries:
-        if e.path in records:
-            e0, digest, key, rec = records[e.path]
-            rows += _table_rows(e0, digest, key, rec)
-    report = device_report(rows)
+
+            _run(connect(), [(key, calibrate_one, (e.path, options, timeout)) for e, digest, key in todo],
+                 {"on": progress, "retries": retries, "store": store}, "calibrate")
+        rows = []
+        for e in entries:
+            if e.path in records:
+                e0, digest, key, rec = records[e.path]
+                rows += _table_rows(e0, digest, key, rec)
+        report = device_report(rows)
+        if joint:
+            joint_rows = _joint_step(rows, report, options, out, connect, timeout, progress, retries)
+    finally:
+        if own_client is not None:
+            own_client.close()
+        if own_cluster is not None:
+            own_cluster.close()
+    for r in joint_rows:
+        rep = report.get(r["group"])
+        if rep is not None:
+            rep.setdefault("joint", []).append({k: r[k] for k in ("logs", "paths", "usable", "verdict", "V_x", "V_y",
+                                                                  "V_z", "sigma_V_x", "sigma_V_y", "sigma_V_z",
+                                                                  "error")})
     table, csv_path = write_table(rows, out)
+    if joint:
+        write_table(joint_rows, out, "joint", JOINT_COLUMNS)
     with open(os.path.join(out, "devices.json"), "w") as f:
         json.dump(report, f, indent=2)
     return FleetResult(rows, table, csv_path, report, len(todo), len(entries) - len(todo),
-                       time.perf_counter() - t_start)
+                       time.perf_counter() - t_start, joint_rows)
 
 
-def write_table(rows: list, out: str) -> tuple:
-    """OUT/fleet.parquet (pyarrow) and OUT/fleet.csv, columns COLUMNS."""
+JOINT_COLUMNS = ["group", "device", "magnetometer", "logs", "paths"] + [c for c in COLUMNS if c not in (
+    "path", "content_hash", "device", "magnetometer", "worker")]
+
+
+def joint_groups(rows: list, report: dict) -> list:
+    """What a fleet calibrates jointly: per device (and magnetometer), the
+    logs that gave a result (usable or not: a gentle log adds what it
+    determines), in path order, split where the device report found a
+    change of calibration confirmed by a later log; each stretch of two or
+    more logs is one group."""
+    groups = {}
+    for r in rows:
+        if r.get("error") or r.get("device") is None:
+            continue
+        name = str(r.get("device")) + (f"/{r['magnetometer']}" if r.get("magnetometer") else "")
+        groups.setdefault(name, []).append(r)
+    out = []
+    for name, rs in groups.items():
+        cuts = {c["path"] for c in (report.get(name) or {}).get("changes", []) if c.get("confirmed")}
+        stretch = []
+        for r in rs:
+            if r["path"] in cuts and stretch:
+                out.append((name, stretch))
+                stretch = []
+            stretch.append(r)
+        out.append((name, stretch))
+    return [(n, s) for n, s in out if len(s) >= 2]
+
+
+def calibrate_joint_paths(paths: list, options: Sequence[str], magnetometer: Optional[str],
+                          timeout: Optional[float]) -> dict:
+    """``ironcal calibrate P1 P2 ... --joint on`` in a child process (as
+    `calibrate_one`). Runs on a worker."""
+    extra = ["--joint", "on"] + (["--magnetometer", magnetometer] if magnetometer else [])
+    return calibrate_one(paths[0], list(paths[1:]) + list(options) + extra, timeout)
+
+
+def _joint_step(rows, report, options, out, connect, timeout, progress, retries) -> list:
+    # The joint problem is the batch's: other methods' options are dropped.
+    opts, skip = [], False
+    for o in options:
+        if skip:
+            skip = False
+            continue
+        if o == "--method":
+            skip = True
+            continue
+        opts.append(o)
+    groups = joint_groups(rows, report)
+    tasks, recs, meta = [], {}, {}
+    for name, rs in groups:
+        paths = [r["path"] for r in rs]
+        mag = rs[0].get("magnetometer")
+        key = hashlib.sha256("\0".join([VERSION_KEY, "joint", mag or ""] + [r["content_hash"] for r in rs] + opts)
+                             .encode()).hexdigest()[:24]
+        meta[key] = (name, rs)
+        rec = _stored(out, "joint", key)
+        if rec is not None:
+            recs[key] = rec
+        else:
+            tasks.append((key, calibrate_joint_paths, (paths, opts, mag, timeout)))
+    if tasks:
+        if progress:
+            print(f"fleet: {len(tasks)} joint calibrations ({len(recs)} already done)", file=sys.stderr)
+
+        def store(key, rec):
+            rec["paths"], rec["options"] = [r["path"] for r in meta[key][1]], opts
+            _record(out, "joint", key, rec)
+            recs[key] = rec
+
+        _run(connect(), tasks, {"on": progress, "retries": retries, "store": store}, "joint")
+    out_rows = []
+    for key, (name, rs) in meta.items():
+        rec = recs[key]
+        base = {"group": name, "device": rs[0].get("device"), "magnetometer": rs[0].get("magnetometer"),
+                "logs": len(rs), "paths": ";".join(r["path"] for r in rs), "exit_code": rec.get("exit_code"),
+                "run_time_s": rec.get("run_time_s"), "error": rec.get("error"), "key": key}
+        doc = rec["docs"][0] if rec.get("docs") else None
+        row = dict({c: None for c in JOINT_COLUMNS}, **base)
+        if doc is not None:
+            row.update({k: v for k, v in _rows_of(doc).items() if k in JOINT_COLUMNS and k != "magnetometer"})
+        else:
+            row["usable"] = False
+        out_rows.append(row)
+    return out_rows
+
+
+def write_table(rows: list, out: str, name: str = "fleet", columns: Sequence[str] = COLUMNS) -> tuple:
+    """OUT/NAME.parquet (pyarrow) and OUT/NAME.csv, in the columns given."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    cols = {c: [r.get(c) for r in rows] for c in COLUMNS}
+    cols = {c: [r.get(c) for r in rows] for c in columns}
     types = {c: pa.string() for c in ("path", "content_hash", "device", "magnetometer", "method", "verdict",
-                                      "reasons", "error", "worker", "key")}
+                                      "reasons", "error", "worker", "key", "group", "paths")}
     types["usable"] = pa.bool_()
     types["exit_code"] = pa.int32()
-    t = pa.table({c: pa.array(cols[c], type=types.get(c, pa.float64())) for c in COLUMNS})
-    pq_path = os.path.join(out, "fleet.parquet")
+    types["logs"] = pa.int32()
+    t = pa.table({c: pa.array(cols[c], type=types.get(c, pa.float64())) for c in columns})
+    pq_path = os.path.join(out, f"{name}.parquet")
     pq.write_table(t, pq_path)
-    csv_path = os.path.join(out, "fleet.csv")
+    csv_path = os.path.join(out, f"{name}.csv")
     with open(csv_path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w = csv.DictWriter(f, fieldnames=list(columns))
         w.writeheader()
         for r in rows:
-            w.writerow({c: ("" if r.get(c) is None else r.get(c)) for c in COLUMNS})
+            w.writerow({c: ("" if r.get(c) is None else r.get(c)) for c in columns})
     return pq_path, csv_path
 
 
@@ -487,8 +626,15 @@ def print_report(res: FleetResult, file=sys.stdout) -> None:
                       f"{c['difference'] / max(c['sigma'], 1e-12):+.1f} sigma; {', '.join(c['entries'])})"
                       + ("" if c.get("confirmed", True) else " [the last log: not confirmed by a later one]"),
                       file=file)
-    print(f"  table: {res.table} and {res.csv}; per device: {os.path.join(os.path.dirname(res.table), 'devices.json')}",
-          file=file)
+    for r in res.joint:
+        if r.get("error"):
+            print(f"  joint {r['group']} ({r['logs']} logs): failed: {r['error']}", file=file)
+            continue
+        print(f"  joint {r['group']} ({r['logs']} logs): {r['verdict']}, V [{r['V_x']:.2f}, {r['V_y']:.2f}, "
+              f"{r['V_z']:.2f}] uT (1-sigma {r['sigma_V_x']:.2f}, {r['sigma_V_y']:.2f}, {r['sigma_V_z']:.2f}), "
+              f"field {r['field_strength']:.2f} uT", file=file)
+    print(f"  table: {res.table} and {res.csv}; per device: {os.path.join(os.path.dirname(res.table), 'devices.json')}"
+          + (f"; joint: {os.path.join(os.path.dirname(res.table), 'joint.parquet')}" if res.joint else ""), file=file)
 
 
 def simulate_fleet(out: str, devices: int = 10, logs_per_device: int = 20, duration: float = 180.0, seed: int = 1,

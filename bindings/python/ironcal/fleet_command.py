@@ -20,6 +20,8 @@ fleet options:
   --timeout S               per log (default 600); a timed-out log is recorded and retried by a rerun
   --threads N               Ceres threads per log (default 1: one per worker)
   --progress on|off         progress bar on stderr (default on)
+  --joint on|off            then one calibration per device from its logs together (the batch over
+                            them; split where the device's calibration changed): DIR/joint.parquet (default off)
 
 Every other option goes to each log's `ironcal calibrate` (--json, --output,
 --plot, --export and --vehicle-params are refused: the results are in DIR).
@@ -39,7 +41,7 @@ options:
 """
 
 _FLEET = {"out", "manifest", "device-pattern", "workers", "scheduler", "tls-ca-file", "tls-cert", "tls-key",
-          "timeout", "threads", "progress"}
+          "timeout", "threads", "progress", "joint"}
 
 
 def _fail(msg: str) -> int:
@@ -82,12 +84,14 @@ def fleet(args: list) -> int:
         security = fl.tls_security(own.get("tls-ca-file"), own.get("tls-cert"), own.get("tls-key"))
         if security is not None and "scheduler" not in own:
             raise ValueError("TLS options go with --scheduler (the embedded cluster listens on 127.0.0.1 only)")
-        if own.get("progress", "on") not in ("on", "off"):
-            raise ValueError("--progress: on or off")
+        for k in ("progress", "joint"):
+            if own.get(k, "on") not in ("on", "off"):
+                raise ValueError(f"--{k}: on or off")
         res = fl.calibrate_many(logs, passed, out=own.get("out", "fleet"), scheduler=own.get("scheduler"),
                                 security=security, workers=_number(own, "workers", None, int, 1),
                                 timeout=_number(own, "timeout", 600.0, float, 1e-3), device_pattern=own.get("device-pattern"),
-                                progress=own.get("progress", "on") == "on", threads=_number(own, "threads", 1, int))
+                                progress=own.get("progress", "on") == "on", threads=_number(own, "threads", 1, int),
+                                joint=own.get("joint") == "on")
     except ValueError as e:
         return _fail(str(e))
     fl.print_report(res)

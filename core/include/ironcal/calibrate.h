@@ -121,6 +121,22 @@ struct CalibrationResult {
     std::uint64_t rejected = 0;   // hand-backs the EKF refused (MagEkf::set_calibration: not positive definite)
   };
   std::optional<HandBacks> hand_backs;
+  // Several logs of one device calibrated together (the batch over them,
+  // smoother::calibrate_logs_joint): one W, V for all, and what each log has
+  // of its own. The per-row arrays and figures above are over the logs one
+  // after the other; gyro_bias, mag_time_offset and earth_field are the
+  // first log's. Empty for one log.
+  struct LogPart {
+    std::string name;
+    std::size_t rows = 0, keyframes = 0;
+    Vec3d gyro_bias = Vec3d::Zero();  // rad/s
+    std::optional<Vec3d> sigma_gyro_bias;
+    double mag_time_offset = 0.0;     // s
+    std::optional<double> sigma_mag_time_offset;
+    Vec3d earth_field = Vec3d::Zero();  // µT, ENU, the log's own heading gauge
+    double rms_after = 0.0;  // µT, RMS of |W⁻¹(Bp − V)| − |m_e| over the log's readings
+  };
+  std::vector<LogPart> joint_logs;
   // Estimated offsets: candidate (s) and its score (mean capped NIS).
   std::vector<std::pair<double, double>> time_offset_scores;
   StatusCounts mag_counts, imu_counts;

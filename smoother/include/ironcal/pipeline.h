@@ -39,7 +39,9 @@ struct RunOptions : CalibrationOptions {
 struct Run {
   CalibrationResult result;
   std::optional<smoother::SmootherEstimate> estimate;  // smoother and batch
-  std::optional<SensorLog> in_range;  // the rows kept, when a time range was given
+  // The rows kept, when a time range was given; the logs one after the
+  // other (smoother::one_after_another) for a joint calibration.
+  std::optional<SensorLog> in_range;
   // The rows the result's per-row arrays describe: in_range, or the whole log.
   const SensorLog& rows(const SensorLog& whole) const { return in_range ? *in_range : whole; }
 };
@@ -49,6 +51,12 @@ struct Run {
 // or options (UnitError for likely unit mistakes; a time range without rows
 // names the log's); problems of the data end in result.usable = false.
 Run calibrate(const SensorLog& log, const RunOptions& options);
+
+// Several logs of one device, one W, V (smoother::calibrate_logs_joint):
+// the batch method only (Method::kBatch; no time range, no held
+// reference attitude); each log checked like calibrate's; names label them.
+Run calibrate_joint(const std::vector<SensorLog>& logs, const std::vector<std::string>& names,
+                    const RunOptions& options);
 
 // The rows of log the time range keeps; throws std::invalid_argument naming
 // the log's own range when none is.

@@ -313,5 +313,17 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
                                 const SmootherConfig& config, bool fix_attitude_to_reference = false);
 SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions& options,
                                  const SmootherConfig& config);
+// Several logs of one device, one calibration: the batch over all of them
+// with one W, V, and each log its own attitudes, gyro bias, time offset and
+// earth field (CalibrationResult::joint_logs; names label them). It
+// determines what logs too gentle alone do not (rotations about different
+// axes in different logs), and says so through the joint covariance. The
+// result's per-row arrays and report cover the logs one after the other.
+// Throws std::invalid_argument for fewer than two logs or a bad one (named).
+SmootherRun calibrate_logs_joint(const std::vector<SensorLog>& logs, const std::vector<std::string>& names,
+                                 const CalibrationOptions& options, const SmootherConfig& config);
+// The logs one after the other, each shifted to start 1 s after the
+// previous one ends (the rows of a joint result); *start: each log's first row.
+SensorLog one_after_another(const std::vector<SensorLog>& logs, std::vector<std::size_t>* start = nullptr);
 
 }  // namespace ironcal::smoother
