@@ -56,6 +56,8 @@ CalibrationResult new_result(const SensorLog& log, Method method,
 void finish_result(const SensorLog& log, const CalibrationOptions& options, CalibrationResult* rp) {
   CalibrationResult& r = *rp;
   const std::optional<double> F_given = options.config.ekf.field_strength;
+  r.mag_time_offset_given = !options.estimate_time_offset;
+  r.mag_time_offset_estimated = r.mag_time_offset_estimated || !r.time_offset_scores.empty();
   // Distinct readings (screened) used for the metrics, with their row.
   // acc, gyr: the latest IMU sample at or before the row.
   // The rows come from the same screen for every method (not from the

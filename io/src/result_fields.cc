@@ -136,7 +136,8 @@ std::vector<Field> describe_result(const CalibrationResult& r, const std::string
   add("mag_status_counts", "readings", counts(r.mag_counts));
   add("imu_status_counts", "samples", counts(r.imu_counts));
   add("mag_time_offset", "s", Value::number(r.mag_time_offset));
-  add("mag_time_offset_estimated", "", Value::boolean(!r.time_offset_scores.empty()));
+  add("mag_time_offset_given", "", Value::boolean(r.mag_time_offset_given));
+  add("mag_time_offset_estimated", "", Value::boolean(r.mag_time_offset_estimated));
   add("sigma_mag_time_offset", "s", opt_num(r.sigma_mag_time_offset));
   add("gyro_bias", "rad/s", opt_vec(r.gyro_bias));
   add("sigma_gyro_bias", "rad/s", opt_vec(r.sigma_gyro_bias));

@@ -139,6 +139,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   est.solver.converged = summary.termination_type == ceres::CONVERGENCE;
   est.solver.message = summary.message;
   fill_globals(c, g[0], &est);
+  est.time_offset_estimated = offset;
   est.keyframes = total;
   first = 0;
   for (std::size_t j = 0; j < kfs.size(); ++j) {

@@ -226,6 +226,7 @@ void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* e
   est->V = Vec3d(V[0], V[1], V[2]);
   est->gyro_bias = Vec3d(g.b[0], g.b[1], g.b[2]);
   est->time_offset = g.dt;
+  est->time_offset_estimated = c.estimate_time_offset;
   est->m_e = Vec3d(g.m_e[0], g.m_e[1], g.m_e[2]);
   est->gauge = c.frontend.ekf.gauge();
   // Field strength: |m_e| in either gauge (det W = 1 makes it the estimate).
@@ -239,6 +240,7 @@ void copy_estimate(const SmootherEstimate& e, CalibrationResult* r) {
   r->sigma_V = e.sigma_V;
   r->cov_wV = e.cov_wV;
   r->mag_time_offset = e.time_offset;
+  r->mag_time_offset_estimated = e.time_offset_estimated;
   r->sigma_mag_time_offset = e.sigma_time_offset;
   r->gyro_bias = e.gyro_bias;
   r->sigma_gyro_bias = e.sigma_bias;

@@ -287,6 +287,28 @@ TEST(SmootherConfig, ValidateAndTooLittleData) {
   const SmootherRun r = calibrate_log_batch(tiny, CalibrationOptions(), SmootherConfig());
   EXPECT_FALSE(r.result.usable);
   EXPECT_THAT(r.result.message, ::testing::HasSubstr("too few keyframes"));
+  // Asked to estimate the time offset, it made no estimate: neither given
+  // nor estimated (the summary says so, not "given").
+  CalibrationOptions est;
+  est.estimate_time_offset = true;
+  const SmootherRun n = calibrate_log_batch(tiny, est, SmootherConfig());
+  EXPECT_FALSE(n.result.mag_time_offset_given);
+  EXPECT_FALSE(n.result.mag_time_offset_estimated);
+  EXPECT_TRUE(r.result.mag_time_offset_given);  // estimate_time_offset off: the config's offset
+}
+
+TEST(SmootherBatch, SaysWhetherTheTimeOffsetWasEstimated) {
+  CalibrationOptions o = options(44.3);
+  o.estimate_time_offset = true;
+  SmootherConfig c;
+  const SmootherRun est = calibrate_log_batch(broad02(), o, c);
+  EXPECT_TRUE(est.result.mag_time_offset_estimated);
+  EXPECT_FALSE(est.result.mag_time_offset_given);
+  o.estimate_time_offset = false;
+  c.estimate_time_offset = false;
+  const SmootherRun held = calibrate_log_batch(broad02(), o, c);
+  EXPECT_FALSE(held.result.mag_time_offset_estimated);
+  EXPECT_TRUE(held.result.mag_time_offset_given);
 }
 
 

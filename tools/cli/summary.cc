@@ -59,9 +59,10 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
     std::cout << "  (1-sigma " << (*r.sigma_V)[0] << ", " << (*r.sigma_V)[1] << ", " << (*r.sigma_V)[2] << ")";
   }
   if (r.method != Method::kEllipsoid) {
-    const bool estimated = !r.time_offset_scores.empty() || r.sigma_mag_time_offset.has_value();
     std::cout << "\n  magnetometer time offset " << r.mag_time_offset * 1000.0 << " ms"
-              << (estimated ? " (estimated)" : " (given)");
+              << (r.mag_time_offset_given       ? " (given)"
+                  : r.mag_time_offset_estimated ? " (estimated)"
+                                                : " (not estimated: no solve; the default)");
   }
   if (r.gyro_bias) {
     std::cout << "\n  gyro bias [" << (*r.gyro_bias)[0] * 57.29578 << ", " << (*r.gyro_bias)[1] * 57.29578

@@ -93,6 +93,11 @@ struct CalibrationResult {
   std::optional<Vec3d> rejected_V;
   double rms_prior = 0.0;      // µT, RMS distance to the sphere with the prior W0, V0
   double mag_time_offset = 0.0;  // s, used (given or estimated)
+  // Whether the user gave the offset (CalibrationOptions::estimate_time_offset
+  // off), and whether this result estimated it (the EKF's search, the
+  // smoother's unknown). Neither: an estimate was asked for but none was
+  // made (no solve), and the value is the default.
+  bool mag_time_offset_given = false, mag_time_offset_estimated = false;
   std::optional<double> sigma_mag_time_offset;  // s (smoother methods)
   // Smoother methods: the estimated gyro bias and the solver's report.
   std::optional<Vec3d> gyro_bias, sigma_gyro_bias;  // rad/s

@@ -205,6 +205,7 @@ struct SmootherEstimate {
   Vec3d V = Vec3d::Zero();
   Vec3d gyro_bias = Vec3d::Zero();  // rad/s
   double time_offset = 0.0;         // s
+  bool time_offset_estimated = false;  // an unknown of the solve (else held)
   Vec3d m_e = Vec3d::Zero();        // µT, ENU with east = 0
   double field_strength = 0.0;      // µT
   Gauge gauge = Gauge::kUnitDeterminant;
