@@ -440,12 +440,50 @@ def calibrate_joint_flight_logs(paths: list, opts: list) -> int:
         return p.returncode
 
 
+_PYTHON_COMMANDS = """
+commands of the Python package:
+  fleet          many logs on Dask, a table of results, a report per device (ironcal fleet --help)
+  simulate-fleet a simulated fleet of devices and logs (ironcal simulate-fleet --help)
+"""
+
+
+def cxx_command(argv: list):
+    """The C++ command line that does all ``ironcal ARGV`` asks, when the
+    Python layer adds nothing to it (a CSV log without flight-log or
+    field-model options, the C++ command's other commands); else None."""
+    if not argv or argv[0] in ("fleet", "simulate-fleet", "--help", "-h", "help"):
+        return None
+    if argv[0] == "calibrate" and len(argv) >= 2:
+        from .logs import detect_format
+
+        pos, opts = _split(argv[1:])
+        if ("help", None) in opts:
+            return None
+        for p in pos:
+            if p != "-" and os.path.exists(p):
+                try:
+                    if detect_format(p) != "csv":
+                        return None
+                except ValueError:
+                    return None
+        if any(k in _OWN for k, _ in opts) or ("field-strength", "model") in opts:
+            return None
+    return [binary()] + argv
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    cxx = cxx_command(argv)
+    if cxx is not None:
+        return subprocess.run(cxx).returncode
     if argv and argv[0] in ("fleet", "simulate-fleet"):
         from . import fleet_command
 
         return fleet_command.main(argv)
+    if not argv or argv[0] in ("--help", "-h", "help"):
+        rc = subprocess.run([binary()] + argv).returncode
+        print(_PYTHON_COMMANDS, end="", file=sys.stdout if argv else sys.stderr)
+        return rc
     if len(argv) >= 2 and argv[0] == "calibrate":
         pos, opts = _split(argv[1:])
         if dict(opts).get("joint") == "on" and len(pos) >= 2 and all(os.path.exists(p) for p in pos):

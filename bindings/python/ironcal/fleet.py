@@ -193,7 +193,13 @@ def calibrate_one(path: str, options: Sequence[str], timeout: Optional[float] = 
     rec = {"exit_code": None, "docs": [], "error": None, "final": True, "worker": socket.gethostname()}
     with tempfile.TemporaryDirectory(prefix="ironcal-fleet-") as tmp:
         out = os.path.join(tmp, "result.json")
-        cmd = [sys.executable, "-m", "ironcal.command", "calibrate", path, *options, "--json", out]
+        argv = ["calibrate", path, *options, "--json", out]
+        # What the installed command would run: the C++ command itself when
+        # the Python layer adds nothing (a CSV log), which spares each task
+        # an interpreter's start (0.4 s, as long as calibrating a 3-minute log).
+        from .command import cxx_command
+
+        cmd = cxx_command(argv) or [sys.executable, "-m", "ironcal.command", *argv]
         try:
             p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -245,11 +251,17 @@ class _Progress:
 def local_cluster(workers: Optional[int] = None, dashboard: bool = True):
     """The embedded cluster: one single-threaded worker process per core,
     scheduler and dashboard on 127.0.0.1 only."""
+    import dask
     from distributed import LocalCluster
 
     n = workers or os.cpu_count() or 1
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address="127.0.0.1:8787" if dashboard else None, silence_logs=40)
+    # The workers' statistical profiler (a sample every 10 ms) and a system
+    # monitor every 0.5 s take CPU from the tasks on a machine with a worker
+    # per core; the dashboard's profile page is the only thing lost.
+    with dask.config.set({"distributed.worker.profile.enabled": False,
+                          "distributed.admin.system-monitor.interval": "2s"}):
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            dashboard_address="127.0.0.1:8787" if dashboard else None, silence_logs=40)
 
 
 def tls_security(ca_file: Optional[str], cert: Optional[str], key: Optional[str]):
