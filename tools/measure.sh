@@ -73,6 +73,11 @@ text "\`ironcal.load_logs\` on a simulated hour (200 Hz IMU, 100 Hz magnetometer
      "target: under 20 s each."
 run python3 tools/bench/read_logs.py --minutes 60
 
+section "Fleets: many logs on Dask"
+text "200 simulated 3-minute logs through \`ironcal fleet\`'s defaults, each worker count on a fresh embedded" \
+     "LocalCluster; target: 2 workers >= 1.8x the logs per minute of 1."
+run python3 tools/bench/fleet.py --logs 200 --duration 180
+
 section "Python against the command"
 run python3 tools/bench/python_vs_cli.py
 
