@@ -366,6 +366,61 @@ TEST(SmootherJoint, TwoGentleLogsDetermineWhatNeitherDoesAlone) {
   EXPECT_EQ(j.result.cal.size(), A.size() + B.size());
 }
 
+TEST(SmootherJoint, FiveGentleSimulatedLogsOfOneDevice) {
+  // One device (the paper's W, V), five gentle logs: walking turns the
+  // sensor about one axis only, and the sensor sits differently in each
+  // (about its z, y, x, z, y axes), so each log alone leaves one column of W
+  // poorly determined. Together W and V are within 3σ of the truth, and the
+  // worst-determined parameter's σ is at least 2× smaller than the best
+  // single log's (measured: 0.0019 against 0.0100 for W, 0.083 against 0.51 µT for V).
+  const Mat3d W = paper_table2_W();
+  const Vec3d V = paper_table2_V();
+  const std::vector<Eigen::AngleAxisd> mount = {
+      Eigen::AngleAxisd(0.0, Vec3d::UnitX()), Eigen::AngleAxisd(M_PI / 2, Vec3d::UnitX()),
+      Eigen::AngleAxisd(M_PI / 2, Vec3d::UnitY()), Eigen::AngleAxisd(0.0, Vec3d::UnitX()),
+      Eigen::AngleAxisd(-M_PI / 2, Vec3d::UnitX())};
+  std::vector<SensorLog> logs;
+  std::vector<std::string> names;
+  double best_w = INFINITY, best_V = INFINITY;
+  for (std::size_t k = 0; k < mount.size(); ++k) {
+    SimConfig c;
+    c.motion = Motion::kWalking;
+    c.duration = 40.0;
+    c.seed = static_cast<std::uint32_t>(k + 1);
+    c.W = Mat3d::Identity();
+    c.V = Vec3d::Zero();
+    const SensorLog clean = to_sensor_log(simulate(c));
+    const Mat3d R = mount[k].toRotationMatrix();
+    SensorLog turned;
+    for (std::size_t i = 0; i < clean.size(); ++i) {
+      const Vec3d g = R * clean.gyr[i], a = R * clean.acc[i], m = W * (R * clean.mag[i]) + V;
+      turned.push_back(clean.t[i], clean.has_imu[i] ? &g : nullptr, clean.has_imu[i] ? &a : nullptr,
+                       clean.has_mag[i] ? &m : nullptr);
+    }
+    logs.push_back(turned);
+    names.push_back("walk" + std::to_string(k));
+    const SmootherRun one = calibrate_log_batch(logs.back(), options(52.6), SmootherConfig());
+    ASSERT_TRUE(one.result.sigma_W && one.result.sigma_V) << one.result.message;
+    EXPECT_NE(one.result.quality.verdict, "good") << k;
+    best_w = std::min(best_w, one.result.sigma_W->maxCoeff());
+    best_V = std::min(best_V, one.result.sigma_V->maxCoeff());
+  }
+  const SmootherRun j = calibrate_logs_joint(logs, names, options(52.6), SmootherConfig());
+  ASSERT_TRUE(j.result.usable) << j.result.message;
+  const Vec6d sw = soft_iron_params(*j.result.sigma_W);
+  const Vec6d dw = (soft_iron_params(j.result.W) - soft_iron_params(W)).cwiseAbs();
+  const Vec3d dV = (j.result.V - V).cwiseAbs();
+  for (int i = 0; i < 6; ++i) EXPECT_LT(dw[i], 3.0 * sw[i]) << "w" << i << ": " << dw.transpose() << " sigma " << sw.transpose();
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_LT(dV[i], 3.0 * (*j.result.sigma_V)[i]) << "V" << i << ": " << dV.transpose() << " sigma "
+                                                   << j.result.sigma_V->transpose();
+  }
+  EXPECT_LT(sw.maxCoeff(), 0.5 * best_w) << "joint " << sw.maxCoeff() << ", best single log " << best_w;
+  EXPECT_LT(j.result.sigma_V->maxCoeff(), 0.5 * best_V) << "joint " << j.result.sigma_V->maxCoeff()
+                                                        << ", best single log " << best_V;
+  EXPECT_EQ(j.result.quality.verdict, "good");
+}
+
 TEST(SmootherJoint, NeedsTwoLogsAndNamesABadOne) {
   EXPECT_THROW(calibrate_logs_joint({broad02()}, {"A"}, CalibrationOptions(), SmootherConfig()), std::invalid_argument);
   SensorLog bad = broad02();
