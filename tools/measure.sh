@@ -78,6 +78,12 @@ text "200 simulated 3-minute logs through \`ironcal fleet\`'s defaults, each wor
      "LocalCluster; target: 2 workers >= 1.8x the logs per minute of 1."
 run python3 tools/bench/fleet.py --logs 200 --duration 180
 
+section "Joint calibration on real logs of one sensor"
+text "BROAD trials of one IMU: each log's own batch against the batch over them together, no field strength," \
+     "judged on each log's own world direction; target: the joint no worse than each log's own."
+run python3 tools/joint_study.py
+run python3 tools/joint_study.py --trials 02,07
+
 section "Python against the command"
 run python3 tools/bench/python_vs_cli.py
 
