@@ -24,6 +24,27 @@ namespace py = pybind11;
 using namespace ironcal;
 using namespace ironcal::py_bind;
 
+namespace {
+
+// Python's calibrate and calibrate_joint: the command's defaults
+// (RunOptions), changed only where asked.
+RunOptions run_options(Method method, const CalibratorConfig& config, std::optional<double> mag_time_offset,
+                       const smoother::SmootherSettings& smoother_config, bool inflate_sigma, bool unit_check) {
+  RunOptions o;
+  o.method = method;
+  o.config = config;
+  if (mag_time_offset) {
+    o.estimate_time_offset = false;
+    o.config.mag_time_offset = *mag_time_offset;
+  }
+  o.smoother = smoother_config;
+  o.inflate_sigma = inflate_sigma;
+  o.unit_check = unit_check;
+  return o;
+}
+
+}  // namespace
+
 PYBIND11_MODULE(_ironcal, m) {
   m.doc() = "ironcal: real-time magnetometer calibration (C++ core)";
   bind_configs(m);
@@ -151,18 +172,10 @@ PYBIND11_MODULE(_ironcal, m) {
            const smoother::SmootherSettings& smoother_config, const py::object& ref_q, bool hold_reference,
            bool history, bool inflate_sigma, bool unit_check, double t_start, double t_end, bool hand_back) {
           const SensorLog whole = make_log(t, gyr, acc, mag, ref_q);
-          RunOptions o;  // the command's defaults, changed only where asked
-          o.method = method_from_name(method);
-          o.config = config;
-          if (mag_time_offset) {
-            o.estimate_time_offset = false;
-            o.config.mag_time_offset = *mag_time_offset;
-          }
-          o.smoother = smoother_config;
+          RunOptions o = run_options(method_from_name(method), config, mag_time_offset, smoother_config,
+                                     inflate_sigma, unit_check);
           o.hold_reference_attitude = hold_reference;
           o.record_history = history;
-          o.inflate_sigma = inflate_sigma;
-          o.unit_check = unit_check;
           o.t_start = t_start;
           o.t_end = t_end;
           o.hand_back = hand_back;
@@ -187,16 +200,8 @@ PYBIND11_MODULE(_ironcal, m) {
               fail(names.at(j) + ": " + e.what());
             }
           }
-          RunOptions o;
-          o.method = Method::kBatch;
-          o.config = config;
-          if (mag_time_offset) {
-            o.estimate_time_offset = false;
-            o.config.mag_time_offset = *mag_time_offset;
-          }
-          o.smoother = smoother_config;
-          o.inflate_sigma = inflate_sigma;
-          o.unit_check = unit_check;
+          const RunOptions o =
+              run_options(Method::kBatch, config, mag_time_offset, smoother_config, inflate_sigma, unit_check);
           Run run;
           {
             py::gil_scoped_release release;

@@ -124,6 +124,19 @@ class Log:
     info: dict = field(default_factory=dict)
 
 
+def _config_and_offset(config, field_strength, mag_time_offset):
+    """The calibrator config with the field strength (its gauge), and the
+    time offset held (seconds) or None: estimated, as the command does by default."""
+    cfg = config if config is not None else CalibratorConfig()
+    if field_strength is not None:
+        cfg.ekf.field_strength = float(field_strength)
+    if mag_time_offset is None or isinstance(mag_time_offset, str):
+        if mag_time_offset not in (None, "auto"):
+            raise ValueError(f"mag_time_offset must be a number or 'auto' (got {mag_time_offset!r})")
+        return cfg, None
+    return cfg, float(mag_time_offset)
+
+
 def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[CalibratorConfig] = None,
               field_strength: Optional[float] = None,
               mag_time_offset: Union[float, str, None] = None,
@@ -164,15 +177,7 @@ def calibrate(t, gyr, acc, mag, method: str = "ekf", config: Optional[Calibrator
         raise ValueError(f"method must be one of {METHODS} (got {method!r})")
     if not hand_back and method != "online":
         raise ValueError("hand_back goes with method='online'")
-    cfg = config if config is not None else CalibratorConfig()
-    if field_strength is not None:
-        cfg.ekf.field_strength = float(field_strength)
-    if mag_time_offset is None or isinstance(mag_time_offset, str):
-        if mag_time_offset not in (None, "auto"):
-            raise ValueError(f"mag_time_offset must be a number or 'auto' (got {mag_time_offset!r})")
-        offset = None  # estimated, as the command does by default
-    else:
-        offset = float(mag_time_offset)
+    cfg, offset = _config_and_offset(config, field_strength, mag_time_offset)
     sc = smoother_config if smoother_config is not None else SmootherSettings()
     if isinstance(sc, SmootherConfig) and (repr(sc.frontend) != repr(CalibratorConfig()) or not sc.estimate_time_offset):
         # One setting, one place: here the frontend is `config` and the
@@ -231,15 +236,7 @@ def calibrate_joint(logs, names=None, config: Optional[CalibratorConfig] = None,
     names = [f"log{k + 1}" for k in range(len(items))] if names is None else [str(n) for n in names]
     if len(names) != len(items):
         raise ValueError(f"{len(names)} names for {len(items)} logs")
-    cfg = config if config is not None else CalibratorConfig()
-    if field_strength is not None:
-        cfg.ekf.field_strength = float(field_strength)
-    if mag_time_offset is None or isinstance(mag_time_offset, str):
-        if mag_time_offset not in (None, "auto"):
-            raise ValueError(f"mag_time_offset must be a number or 'auto' (got {mag_time_offset!r})")
-        offset = None
-    else:
-        offset = float(mag_time_offset)
+    cfg, offset = _config_and_offset(config, field_strength, mag_time_offset)
     sc = smoother_config if smoother_config is not None else SmootherSettings()
     d = _ironcal._calibrate_joint(items, names, cfg, offset, sc, bool(inflate_sigma), bool(unit_check))
     return CalibrationResult(*d)
