@@ -36,7 +36,17 @@ import numpy as np
 LOG_SUFFIXES = (".csv", ".csv.gz", ".ulg", ".bin", ".bag", ".db3", ".mcap")
 # Options `calibrate_many` sets itself, or that would write files per log.
 _REFUSED = {"json", "output", "plot", "export", "vehicle-params"}
-VERSION_KEY = "ironcal-0.1.0"
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("ironcal")
+    except Exception:  # not installed as a package (a source tree on the path)
+        return "unknown"
+
+
+# Part of every result's key: a new version's results are not taken for an old one's.
+VERSION_KEY = "ironcal-" + _version()
 
 # Column order of the table (Parquet and CSV).
 COLUMNS = [
@@ -200,9 +210,14 @@ def calibrate_one(path: str, options: Sequence[str], timeout: Optional[float] = 
         from .command import cxx_command
 
         cmd = cxx_command(argv) or [sys.executable, "-m", "ironcal.command", *argv]
+        # Its own process group: a timeout ends the command and whatever it
+        # started (a flight log's Python front runs the C++ command in turn).
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         try:
-            p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=timeout)
+            _, stderr = p.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
+            os.killpg(p.pid, 9)
+            p.communicate()
             rec.update(error=f"timed out after {timeout:g} s", final=False)
         else:
             rec["exit_code"] = p.returncode
@@ -211,7 +226,7 @@ def calibrate_one(path: str, options: Sequence[str], timeout: Optional[float] = 
                     with open(os.path.join(tmp, f)) as fh:
                         rec["docs"].append(json.load(fh))
             if p.returncode not in (0, 3) or not rec["docs"]:
-                lines = [ln for ln in (p.stderr or "").strip().splitlines() if ln.strip()]
+                lines = [ln for ln in (stderr or "").strip().splitlines() if ln.strip()]
                 rec["error"] = lines[-1] if lines else f"exit code {p.returncode}, no result"
                 if p.returncode < 0:  # killed by a signal: not the log's fault
                     rec["final"] = False
