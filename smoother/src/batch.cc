@@ -162,37 +162,11 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
     return est;
   }
   const int threads = resolve_threads(c.num_threads);
-  bool have_cov = false;
-  if (kfs.size() == 1) {
-    have_cov = global_covariance(P, blocks, g[0], offset, &est, threads);
-  } else {
-    std::vector<Globals*> gp;
-    for (Globals& gj : g) gp.push_back(&gj);
-    Eigen::MatrixXd C;
-    have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
-    if (have_cov) {
-      const Eigen::Matrix<double, 9, 9> cwv = C.topLeftCorner<9, 9>();
-      est.cov_wV = cwv;
-      const Vec6d sw = cwv.topLeftCorner<6, 6>().diagonal().cwiseMax(0.0).cwiseSqrt();
-      est.sigma_W = soft_iron_matrix(sw.data());
-      est.sigma_V = Vec3d(cwv.bottomRightCorner<3, 3>().diagonal().cwiseMax(0.0).cwiseSqrt());
-      const int per = offset ? 7 : 6;
-      for (std::size_t j = 0; j < kfs.size(); ++j) {
-        const int at = 9 + per * static_cast<int>(j);
-        const Vec3d sb = C.block<3, 3>(at, at).diagonal().cwiseMax(0.0).cwiseSqrt();
-        const std::optional<double> sd =
-            offset ? std::optional<double>(std::sqrt(std::max(0.0, C(at + 6, at + 6)))) : std::nullopt;
-        if (j == 0) {
-          est.sigma_bias = sb;
-          est.sigma_time_offset = sd;
-        }
-        if (parts) {
-          (*parts)[j].sigma_gyro_bias = sb;
-          (*parts)[j].sigma_mag_time_offset = sd;
-        }
-      }
-    }
-  }
+  std::vector<Globals*> gp;
+  for (Globals& gj : g) gp.push_back(&gj);
+  Eigen::MatrixXd C;
+  const bool have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
+  if (have_cov) sigmas_of(C, kfs.size(), offset, &est, parts);
   if (!have_cov) est.message = "covariance not computable (the problem is rank deficient)";
   est.usable = true;
   return est;

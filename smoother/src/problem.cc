@@ -133,17 +133,35 @@ int resolve_threads(int n) {
 
 bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, Globals& g, bool estimate_offset,
                        SmootherEstimate* est, int num_threads) {
-  Eigen::MatrixXd C_all;
-  if (!joint_covariance(P, kf, {&g}, estimate_offset, num_threads, &C_all)) return false;
-  // Globals in order w (6), V (3), b (3), m_e (3)[, dt (1)].
-  Eigen::Matrix<double, 9, 9> C = C_all.topLeftCorner<9, 9>();
-  est->cov_wV = C;
-  const Vec6d sw = C.topLeftCorner<6, 6>().diagonal().cwiseMax(0.0).cwiseSqrt();
-  est->sigma_W = soft_iron_matrix(sw.data());
-  est->sigma_V = Vec3d(C.bottomRightCorner<3, 3>().diagonal().cwiseMax(0.0).cwiseSqrt());
-  est->sigma_bias = Vec3d(C_all.block<3, 3>(9, 9).diagonal().cwiseMax(0.0).cwiseSqrt());
-  if (estimate_offset) est->sigma_time_offset = std::sqrt(std::max(0.0, C_all(15, 15)));
+  Eigen::MatrixXd C;
+  if (!joint_covariance(P, kf, {&g}, estimate_offset, num_threads, &C)) return false;
+  sigmas_of(C, 1, estimate_offset, est, nullptr);
   return true;
+}
+
+void sigmas_of(const Eigen::MatrixXd& C, std::size_t logs, bool estimate_offset, SmootherEstimate* est,
+               std::vector<CalibrationResult::LogPart>* parts) {
+  // Order: w (6), V (3), then per log b (3), m_e (3)[, dt (1)].
+  const Eigen::Matrix<double, 9, 9> cwv = C.topLeftCorner<9, 9>();
+  est->cov_wV = cwv;
+  const Vec6d sw = cwv.topLeftCorner<6, 6>().diagonal().cwiseMax(0.0).cwiseSqrt();
+  est->sigma_W = soft_iron_matrix(sw.data());
+  est->sigma_V = Vec3d(cwv.bottomRightCorner<3, 3>().diagonal().cwiseMax(0.0).cwiseSqrt());
+  const int per = estimate_offset ? 7 : 6;
+  for (std::size_t j = 0; j < logs; ++j) {
+    const int at = 9 + per * static_cast<int>(j);
+    const Vec3d sb = C.block<3, 3>(at, at).diagonal().cwiseMax(0.0).cwiseSqrt();
+    const std::optional<double> sd =
+        estimate_offset ? std::optional<double>(std::sqrt(std::max(0.0, C(at + 6, at + 6)))) : std::nullopt;
+    if (j == 0) {
+      est->sigma_bias = sb;
+      est->sigma_time_offset = sd;
+    }
+    if (parts) {
+      (*parts)[j].sigma_gyro_bias = sb;
+      (*parts)[j].sigma_mag_time_offset = sd;
+    }
+  }
 }
 
 bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, const std::vector<Globals*>& logs,

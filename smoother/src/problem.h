@@ -84,6 +84,10 @@ bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, 
 // m_e (3)[, δ (1)]] into *C.
 bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, const std::vector<Globals*>& logs,
                       bool estimate_offset, int num_threads, Eigen::MatrixXd* C);
+// σ of w, V and of log 0's b, δ from that covariance into est; each log's
+// b, δ σ into *parts when given.
+void sigmas_of(const Eigen::MatrixXd& C, std::size_t logs, bool estimate_offset, SmootherEstimate* est,
+               std::vector<CalibrationResult::LogPart>* parts);
 
 // SmootherConfig::num_threads: 0 means all cores.
 int resolve_threads(int n);
