@@ -114,13 +114,22 @@ void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
 }
 
 double MagEkf::rotation_variance(const Mat3d& dR, double dt) const {
-  // |Log(dR)| from trace and skew part: the angle without the axis.
+  // The angle of dR from its skew part, sin θ = |v|/2, and its trace. Below
+  // 0.1 rad (one sample's rotation) θ² = asin²(sin θ) by its series
+  // (relative error < 1e-9, ample for a variance), without sqrt or atan2;
+  // beyond it atan2, exact at every angle.
   const Vec3d v(dR(2, 1) - dR(1, 2), dR(0, 2) - dR(2, 0), dR(1, 0) - dR(0, 1));
-  const double angle = std::atan2(0.5 * v.norm(), 0.5 * (dR.trace() - 1.0));
-  const double rs = config_.rotation_scale_noise * angle;
+  const double s2 = 0.25 * v.squaredNorm();
+  double angle2;
+  if (s2 < 1e-2 && dR.trace() > 1.0) {
+    angle2 = s2 * (1.0 + s2 * (1.0 / 3.0 + s2 * (8.0 / 45.0 + s2 * 4.0 / 35.0)));
+  } else {
+    const double angle = std::atan2(std::sqrt(s2), 0.5 * (dR.trace() - 1.0));
+    angle2 = angle * angle;
+  }
   const double an2 =
       config_.gyro_noise * config_.gyro_noise + config_.attitude_noise * config_.attitude_noise;
-  return an2 * dt + rs * rs;
+  return an2 * dt + config_.rotation_scale_noise * config_.rotation_scale_noise * angle2;
 }
 
 bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
@@ -140,12 +149,16 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
   StateCov& P = state_.P;
   const Vec3d Bc = dR * x.segment<3>(kIdxBc);
   x.segment<3>(kIdxBc) = Bc;
-  // P ← F·P·Fᵀ with F = blkdiag(dR, I9): only the Bc rows and columns change.
-  P.block<3, kStateDim>(kIdxBc, 0) = dR * P.block<3, kStateDim>(kIdxBc, 0);
-  P.block<kStateDim, 3>(0, kIdxBc) = P.block<kStateDim, 3>(0, kIdxBc) * dR.transpose();
+  // P ← F·P·Fᵀ with F = blkdiag(dR, I9): the Bc rows become dR·P_Bc,: and
+  // the Bc block dR·P_BcBc·dRᵀ; the Bc columns mirror the rows, so P stays
+  // exactly symmetric.
+  const Eigen::Matrix<double, 3, kStateDim> rows = dR.lazyProduct(P.topRows<3>());
   const double var_theta = rotation_variance(dR, dt) + extra_var_theta;
-  P.block<3, 3>(kIdxBc, kIdxBc) +=
-      var_theta * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
+  Mat3d P_bb = rows.leftCols<3>().lazyProduct(dR.transpose());
+  P_bb += var_theta * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
+  P.topRightCorner<3, kStateDim - 3>() = rows.rightCols<kStateDim - 3>();
+  P.bottomLeftCorner<kStateDim - 3, 3>() = rows.rightCols<kStateDim - 3>().transpose();
+  P.topLeftCorner<3, 3>() = 0.5 * (P_bb + P_bb.transpose());
   if (config_.w_random_walk) {
     const double q = *config_.w_random_walk * *config_.w_random_walk * dt;
     for (int i = 0; i < 6; ++i) P(kIdxW + i, kIdxW + i) += q;
@@ -154,11 +167,6 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
     const double q = *config_.V_random_walk * *config_.V_random_walk * dt;
     for (int i = 0; i < 3; ++i) P(kIdxV + i, kIdxV + i) += q;
   }
-  // Only the Bc rows and columns changed: make them mirror each other.
-  const Eigen::Matrix<double, kStateDim, 3> cols =
-      0.5 * (P.block<kStateDim, 3>(0, kIdxBc) + P.block<3, kStateDim>(kIdxBc, 0).transpose());
-  P.block<kStateDim, 3>(0, kIdxBc) = cols;
-  P.block<3, kStateDim>(kIdxBc, 0) = cols.transpose();
   return true;
 }
 
@@ -190,19 +198,25 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     StateCov& P = state_.P;
     const Vec3d Bc = x.segment<3>(kIdxBc);
     const Vec6d w = x.segment<6>(kIdxW);
-    const Eigen::Matrix<double, 3, kStateDim> H = mag_jacobians(Bc, w).H();
+    const Mat3d W = soft_iron_matrix(w.data());
     const Vec3d y = Bp - predict_raw(w.data(), x.data() + kIdxV, Bc);
     const double r = config_.sigma_m * config_.sigma_m;
-    // P·Hᵀ with H = [W, J_Bp_w, I] taken apart: J_Bp_w has 9 non-zeros
-    // (residuals.cc), so this costs a quarter of the dense product.
-    const Eigen::Matrix<double, 3, 3> W = H.block<3, 3>(0, kIdxBc);
-    Eigen::Matrix<double, kStateDim, 3> PHt = P.block<kStateDim, 3>(0, kIdxBc).lazyProduct(W.transpose());
-    PHt += P.block<kStateDim, 3>(0, kIdxV);
-    const auto Pw = P.block<kStateDim, 6>(0, kIdxW);  // columns W11 W22 W33 W12 W13 W23
+    // P·Hᵀ and S = H·P·Hᵀ + R with H = [W, J_Bp_w, I] taken apart: J_Bp_w
+    // has 9 non-zeros (mag_jacobians), so the dense products with H would
+    // cost several times as much. ekf_test pins this to the dense update.
+    Eigen::Matrix<double, kStateDim, 3> PHt = P.middleCols<3>(kIdxBc).lazyProduct(W.transpose());
+    PHt += P.middleCols<3>(kIdxV);
+    const auto Pw = P.middleCols<6>(kIdxW);  // columns W11 W22 W33 W12 W13 W23
     PHt.col(0) += Pw.col(0) * Bc.x() + Pw.col(3) * Bc.y() + Pw.col(4) * Bc.z();
     PHt.col(1) += Pw.col(1) * Bc.y() + Pw.col(3) * Bc.x() + Pw.col(5) * Bc.z();
     PHt.col(2) += Pw.col(2) * Bc.z() + Pw.col(4) * Bc.x() + Pw.col(5) * Bc.y();
-    const Mat3d S = H.lazyProduct(PHt) + r * Mat3d::Identity();
+    const auto Qw = PHt.middleRows<6>(kIdxW);
+    Mat3d S = W.lazyProduct(PHt.middleRows<3>(kIdxBc));
+    S += PHt.middleRows<3>(kIdxV);
+    S.row(0) += Qw.row(0) * Bc.x() + Qw.row(3) * Bc.y() + Qw.row(4) * Bc.z();
+    S.row(1) += Qw.row(1) * Bc.y() + Qw.row(3) * Bc.x() + Qw.row(5) * Bc.z();
+    S.row(2) += Qw.row(2) * Bc.z() + Qw.row(4) * Bc.x() + Qw.row(5) * Bc.y();
+    S.diagonal().array() += r;
     // S positive definite by its leading minors (Sylvester), then its closed-
     // form inverse: at 3×3 far cheaper than Eigen's LLT solve with 12
     // right-hand sides, which takes its blocked triangular-solve path.
@@ -293,7 +307,19 @@ bool MagEkf::determined() const {
 
 Vec3d MagEkf::calibrate(const Vec3d& Bp) const {
   if (!determined()) return prior_(Bp);
-  return InverseModel(W(), V())(Bp);
+  // W⁻¹(Bp − V) with the output W = W_int/s: s·adj(W_int)(Bp − V)/det W_int,
+  // one determinant for both the inverse and the det gauge's s (this runs
+  // for every reading: the field-range check).
+  const Vec6d w = state_.x.segment<6>(kIdxW);
+  const Vec6d g = detail::det_w_gradient(w);  // cofactors, off-diagonals doubled
+  const double det = w[0] * g[0] + 0.5 * (w[3] * g[3] + w[4] * g[4]);
+  if (!(det > 1e-300)) return InverseModel(W(), V())(Bp);
+  const double s = config_.field_strength ? scale() : std::cbrt(det);
+  const Vec3d u = Bp - state_.x.segment<3>(kIdxV);
+  const Vec3d a(g[0] * u.x() + 0.5 * (g[3] * u.y() + g[4] * u.z()),
+                g[1] * u.y() + 0.5 * (g[3] * u.x() + g[5] * u.z()),
+                g[2] * u.z() + 0.5 * (g[4] * u.x() + g[5] * u.y()));
+  return (s / det) * a;
 }
 
 Mat3d MagEkf::sigma_W() const {

@@ -35,12 +35,21 @@ Vec3d so3_log(const Mat3d& R) {
 }
 
 Eigen::Quaterniond quat_exp(const Vec3d& phi) {
-  const double theta = phi.norm();
-  const double half = 0.5 * theta;
-  // sin(half)/theta -> 1/2 as theta -> 0; the series keeps it exact near 0.
-  const double k = theta < 1e-8 ? 0.5 - theta * theta / 48.0 : std::sin(half) / theta;
-  Eigen::Quaterniond q(std::cos(half), k * phi.x(), k * phi.y(), k * phi.z());
-  return q.normalized();
+  const double theta2 = phi.squaredNorm();
+  const double h2 = 0.25 * theta2;  // (θ/2)²
+  double c, k;                      // cos(θ/2), sin(θ/2)/θ
+  if (h2 < 2.5e-3) {
+    // θ < 0.1 rad, one filter step: Taylor series to (θ/2)⁸, truncation below
+    // 1e-19, and no sqrt, sin or cos (this runs twice per sample).
+    c = 1.0 - h2 * (0.5 - h2 * (1.0 / 24.0 - h2 * (1.0 / 720.0 - h2 / 40320.0)));
+    k = 0.5 * (1.0 - h2 * (1.0 / 6.0 - h2 * (1.0 / 120.0 - h2 * (1.0 / 5040.0 - h2 / 362880.0))));
+  } else {
+    const double theta = std::sqrt(theta2);
+    c = std::cos(0.5 * theta);
+    k = std::sin(0.5 * theta) / theta;
+  }
+  // c² + (kθ)² = 1 to rounding: unit without normalising.
+  return Eigen::Quaterniond(c, k * phi.x(), k * phi.y(), k * phi.z());
 }
 
 Vec3d quat_log(const Eigen::Quaterniond& q_in) {

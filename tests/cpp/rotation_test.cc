@@ -35,6 +35,22 @@ TEST(Rotation, ExpMatchesAngleAxis) {
   }
 }
 
+TEST(Rotation, QuatExpSeriesBranchMatchesClosedFormAndIsUnit) {
+  // quat_exp takes a series below 0.1 rad (a filter step) and sin/cos above:
+  // both sides of the switch agree with the closed form to rounding.
+  std::mt19937 rng(4);
+  for (double a : {0.0, 1e-9, 1e-4, 0.01, 0.05, 0.0999999, 0.1, 0.1000001, 0.3}) {
+    for (int k = 0; k < 20; ++k) {
+      const Vec3d axis = random_axis(rng);
+      const Eigen::Quaterniond q = quat_exp(a * axis);
+      const Eigen::Quaterniond ref(Eigen::AngleAxisd(a, axis));
+      EXPECT_NEAR(q.norm(), 1.0, 1e-15) << "angle " << a;
+      EXPECT_NEAR(q.w(), ref.w(), 1e-16) << "angle " << a;
+      EXPECT_THAT(q.vec(), RelativelyNear(ref.vec(), 1e-15)) << "angle " << a;
+    }
+  }
+}
+
 TEST(Rotation, LogInvertsExpIncludingSmallAndNearPi) {
   std::mt19937 rng(5);
   // Angles from 1e-12 rad (series branch) to within 1e-9 of pi, where acos-based logs fail.
