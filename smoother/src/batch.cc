@@ -123,7 +123,11 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
   so.max_num_iterations = c.max_iterations;
   so.num_threads = resolve_threads(c.num_threads);
-  so.function_tolerance = 1e-10;
+  // Stop once an iteration lowers the cost by less than 0.005 (χ² by 0.01):
+  // such a step moves the estimate by ~0.1σ in the metric of the information,
+  // and the ones after it by far less. The cost at the optimum is about half
+  // the number of residuals, so as a relative change that is 0.01/residuals.
+  so.function_tolerance = std::min(1e-6, 0.01 / std::max(1, P.NumResiduals()));
   so.gradient_tolerance = 1e-12;
   so.parameter_tolerance = 1e-10;
   ProgressPrinter progress;
