@@ -268,7 +268,7 @@ def main():
     row("filter step (C++) vs VQF 6D updateBatch, per sample", f"{filt:.0f} ns", f"{v['6D']:.0f} ns",
         f"{filt / v['6D']:.2f}x", "")
     row("whole per-sample step (filter + EKF, C++) vs VQF 9D updateBatch", f"{whole:.0f} ns", f"{v['9D']:.0f} ns",
-        f"{whole / v['9D']:.2f}x", "<= 1x VQF")
+        f"{whole / v['9D']:.2f}x", "<= 0.5x VQF")
     row("EKF predict / magnetometer update / both (C++)", f"{core['BM_EkfPredict']:.0f} / "
         f"{core['BM_EkfUpdate']:.0f} / {core['BM_EkfPredictUpdate']:.0f} ns", "", "", "")
     t_py = median_time(lambda: ironcal.calibrate(log.t, log.gyr, log.acc, np.where(ok[:, None], mag, np.nan),
@@ -295,12 +295,16 @@ def main():
     for line in out.splitlines():
         print("  " + line)
         if line.startswith("batch"):
-            row("batch, 3-min 286 Hz real log (all readings)", line.split("median ")[1].split(" total")[0] + " total")
+            row("batch, 3-min 286 Hz real log (all readings)", line.split("median ")[1].split(" total")[0] + " total",
+                "", "", "< 0.5 s")
         if line.startswith("window update") and "keyframe readings only" in line:
             row("sliding-window update, 10 s at 20 Hz keyframes, keyframe readings", line.split("median ")[1].split(",")[0],
                 "", "", "< 5 ms median")
         if line.startswith("window update") and "all readings attached" in line:
-            row("sliding-window update, 10 s at 20 Hz keyframes, all readings", line.split("median ")[1].split(",")[0])
+            ms = float(line.split("median ")[1].split(" ms")[0])
+            # One update per keyframe, 20 keyframes a second: real time is 50 ms per update.
+            row("sliding-window update, 10 s at 20 Hz keyframes, all readings", f"{ms:.2f} ms ({50.0 / ms:.1f}x real time)",
+                "", "", ">= 20x real time")
     out = subprocess.run([os.path.join(a.build, "ironcal_bench_smoother"), "--sim-minutes", str(minutes),
                           str(max(1, reps // 2))], check=True, capture_output=True, text=True).stdout.strip()
     print("  " + out)
