@@ -68,13 +68,26 @@ def rms_angle_deg(vec_world):
     return math.degrees(math.sqrt(np.mean(a * a)))
 
 
-def per_row_direction(log, rows_csv):
-    """World-direction RMS (°) of the per-row causal output over the moving phase, and of raw."""
+def moving_times(log):
+    """The times of a log's rows marked as moving (its `moving` column); None if it has none."""
+    with open(log) as f:
+        r = csv.DictReader(f)
+        if "moving" not in (r.fieldnames or []):
+            return None
+        return {round(float(row["t"]), 6) for row in r if row["moving"] == "1"}
+
+
+def per_row_direction(log, rows_csv, moving=None):
+    """World-direction RMS (°) of the per-row causal output over the moving phase, and of raw.
+    moving: the times of the moving rows (default: the log's own `moving` column, else every row);
+    a distorted copy carries only the canonical columns, so its source log's are passed."""
     ref = {}
+    if moving is None:
+        moving = moving_times(log)
     with open(log) as f:
         r = csv.DictReader(f)
         for row in r:
-            if row.get("ref_qw") and row.get("moving", "1") == "1" and row.get("mx"):
+            if row.get("ref_qw") and (moving is None or round(float(row["t"]), 6) in moving) and row.get("mx"):
                 ref[row["t"]] = ([float(row[k]) for k in ("ref_qw", "ref_qx", "ref_qy", "ref_qz")],
                                  [float(row[k]) for k in ("mx", "my", "mz")])
     if not ref:
@@ -207,7 +220,7 @@ def main():
             subprocess.run([a.cli, "distort", logs[src], out, "--W", w, "--V", v], check=True,
                            capture_output=True)
             logs[f"{src}{tag}"] = out
-            distortions[f"{src}{tag}"] = (src, w_matrix(w), np.array([float(x) for x in v.split(",")]))
+            distortions[f"{src}{tag}"] = (src, w_matrix(w), np.array([float(x) for x in v.split(",")]), logs[src])
     if a.logs:
         logs = {k: v for k, v in logs.items() if k in a.logs.split(",")}
     methods = a.methods.split(",")
@@ -251,7 +264,7 @@ def main():
                 notes.append(f"usable but exit {rc}")
             dV = None
             if name in distortions and js and m in ("smoother", "batch"):
-                src, W, V = distortions[name]
+                src, W, V, _ = distortions[name]
                 own = res[(src + "_own", "ref")][1]
                 if own:
                     dV = float(np.linalg.norm(np.array(js["V"]) - (W @ np.array(own["V"]) + V)))
@@ -259,7 +272,9 @@ def main():
                         notes.append("|dV| > 0.3 uT")
             row_dir, raw_dir = (None, None)
             if os.path.exists(rows) and m != "ellipsoid":
-                row_dir, raw_dir = per_row_direction(path, rows) if "ref_q" in open(path).readline() else (None, None)
+                moving = moving_times(distortions[name][3]) if name in distortions else None
+                row_dir, raw_dir = (per_row_direction(path, rows, moving) if "ref_q" in open(path).readline()
+                                    else (None, None))
             if bad or any("exit" in n or "> ref" in n or "dV" in n for n in notes):
                 failures += 1
             f = js.get("field_strength") if js else None
