@@ -76,7 +76,8 @@ const CommandSpec kCalibrate{
      {"joint", "on|off", "several logs of one device (LOG.csv LOG2.csv ...), one W, V: the batch over all"}}};
 
 const CommandSpec kDistort{"distort", "IN.csv OUT.csv",
-                           "Apply a soft/hard-iron distortion to a log's magnetometer (default: the paper's Table 2).",
+                           "Apply a soft/hard-iron distortion to a log's magnetometer (default: the paper's Table 2); "
+                           "OUT.csv holds the canonical columns only.",
                            {{"W", "w11,w22,w33,w12,w13,w23", "soft iron"}, {"V", "vx,vy,vz", "hard iron, uT"}}};
 
 const CommandSpec kSimulate{

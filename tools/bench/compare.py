@@ -64,9 +64,10 @@ def load_real(path):
 
 
 # ---------------------------------------------------------------- per sample
-def cpp_core(build, log_path, repeats):
+def cpp_core(build, log_path, repeats, only="."):
     env = dict(os.environ, IRONCAL_BENCH_LOG=log_path)
     out = subprocess.run([os.path.join(build, "ironcal_bench_core"), f"--benchmark_repetitions={repeats}",
+                          f"--benchmark_filter={only}",
                           "--benchmark_format=json", "--benchmark_report_aggregates_only=true"],
                          check=True, capture_output=True, text=True, env=env).stdout
     med = {}
@@ -263,12 +264,24 @@ def main():
     print(f"real log: {a.log}: {ok.sum()} rows with IMU and magnetometer, "
           f"{log.t[-1] - log.t[0]:.0f} s at {1 / np.median(np.diff(log.t)):.0f} Hz", flush=True)
     core = cpp_core(a.build, a.log, reps)
-    v = vqf_per_sample(log, ok, mag, reps)
-    whole, filt = core["BM_WholeStep"], core["BM_FilterStep"]
-    row("filter step (C++) vs VQF 6D updateBatch, per sample", f"{filt:.0f} ns", f"{v['6D']:.0f} ns",
-        f"{filt / v['6D']:.2f}x", "")
-    row("whole per-sample step (filter + EKF, C++) vs VQF 9D updateBatch", f"{whole:.0f} ns", f"{v['9D']:.0f} ns",
-        f"{whole / v['9D']:.2f}x", "<= 0.5x VQF")
+    # The per-sample comparison alternates the two, round by round, so that both see the same
+    # machine: a shared VM's speed drifts between minutes (one VQF measurement came out 2.5x
+    # slower than the next). Medians of the rounds, and the median of the per-round ratios.
+    rounds = []
+    for _ in range(reps):
+        c = cpp_core(a.build, a.log, 3, "BM_FilterStep|BM_WholeStep")
+        rounds.append((c["BM_FilterStep"], c["BM_WholeStep"], vqf_per_sample(log, ok, mag, 3)))
+    filt = statistics.median(r[0] for r in rounds)
+    whole = statistics.median(r[1] for r in rounds)
+    v = {k: statistics.median(r[2][k] for r in rounds) for k in ("6D", "9D")}
+    ratio6 = statistics.median(r[0] / r[2]["6D"] for r in rounds)
+    ratio9 = statistics.median(r[1] / r[2]["9D"] for r in rounds)
+    print(f"  per-sample rounds (filter, whole step, VQF 6D, VQF 9D; ns): "
+          + "; ".join(f"{r[0]:.0f} {r[1]:.0f} {r[2]['6D']:.0f} {r[2]['9D']:.0f}" for r in rounds))
+    row(f"filter step (C++) vs VQF 6D updateBatch, per sample ({reps} alternating rounds)", f"{filt:.0f} ns",
+        f"{v['6D']:.0f} ns", f"{ratio6:.2f}x", "")
+    row(f"whole per-sample step (filter + EKF, C++) vs VQF 9D updateBatch ({reps} alternating rounds)",
+        f"{whole:.0f} ns", f"{v['9D']:.0f} ns", f"{ratio9:.2f}x", "<= 0.5x VQF")
     row("EKF predict / magnetometer update / both (C++)", f"{core['BM_EkfPredict']:.0f} / "
         f"{core['BM_EkfUpdate']:.0f} / {core['BM_EkfPredictUpdate']:.0f} ns", "", "", "")
     t_py = median_time(lambda: ironcal.calibrate(log.t, log.gyr, log.acc, np.where(ok[:, None], mag, np.nan),
