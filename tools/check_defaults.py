@@ -9,8 +9,10 @@ no options but --json and --output, and checks what a user would see:
 - usable runs: world-direction RMS (reference attitude) of the final calibration within 0.2° of the
   batch run given --field-strength 44.3, both over the same readings (trial 34, which holds two
   calibrations, is judged per part instead); unusable runs: the prior returned, with a reason, exit 3;
-- distorted logs, smoother and batch: |V − (W·V0 + V_true)| (V0: the undistorted log's own offset,
-  from the batch given the field strength);
+- distorted logs, smoother and batch: |V − (W·V0 + V_true)| (|dV|; V0: the undistorted log's own
+  offset, from the batch given the field strength; target 0.3 µT), and the same with V0 from the
+  method's own no-flag run on the undistorted log (|dVm|: equivariance under the distortion, shown
+  when the undistorted log is among those run);
 - the per-row (causal) output's world-direction RMS over the moving phase.
 
 Prints one table; exit 1 if any run breaks the invariant. Usage:
@@ -240,7 +242,7 @@ def main():
 
     failures = 0
     print(f"{'log':9} {'method':9} {'exit':>4} {'usable':>6} {'F uT':>7} {'dir°':>6} {'ref°':>6} {'Δ°':>6} "
-          f"{'row°':>6} {'raw°':>6} {'|dV|':>7}  notes")
+          f"{'row°':>6} {'raw°':>6} {'|dV|':>7} {'|dVm|':>7}  notes")
     for name, path in logs.items():
         ref = res[(name, "ref")][1]
         for m in methods:
@@ -262,7 +264,7 @@ def main():
                 notes.append(f"not usable but exit {rc} / no reason")
             if js and usable and rc != 0:
                 notes.append(f"usable but exit {rc}")
-            dV = None
+            dV = dVm = None
             if name in distortions and js and m in ("smoother", "batch"):
                 src, W, V, _ = distortions[name]
                 own = res[(src + "_own", "ref")][1]
@@ -270,6 +272,12 @@ def main():
                     dV = float(np.linalg.norm(np.array(js["V"]) - (W @ np.array(own["V"]) + V)))
                     if dV > 0.3:
                         notes.append("|dV| > 0.3 uT")
+                # The same with V0 from this method's own no-flag run on the undistorted log: whether
+                # the method is equivariant under the distortion (the gauge's soundness), apart from
+                # how far its estimate is from the batch's on the undistorted log.
+                own_m = res.get((src, m))
+                if own_m and own_m[1] and own_m[1].get("usable"):
+                    dVm = float(np.linalg.norm(np.array(js["V"]) - (W @ np.array(own_m[1]["V"]) + V)))
             row_dir, raw_dir = (None, None)
             if os.path.exists(rows) and m != "ellipsoid":
                 moving = moving_times(distortions[name][3]) if name in distortions else None
@@ -280,7 +288,7 @@ def main():
             f = js.get("field_strength") if js else None
             fmt = lambda v, p=2: "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{p}f}"
             print(f"{name:9} {m:9} {rc:>4} {str(usable):>6} {fmt(f, 1):>7} {fmt(d):>6} {fmt(ref_dir):>6} "
-                  f"{fmt(delta):>6} {fmt(row_dir):>6} {fmt(raw_dir):>6} {fmt(dV):>7}  {'; '.join(notes)}"
+                  f"{fmt(delta):>6} {fmt(row_dir):>6} {fmt(raw_dir):>6} {fmt(dV):>7} {fmt(dVm):>7}  {'; '.join(notes)}"
                   + ("" if usable or not js else f"  [{(js.get('message') or '')[:70]}]"))
     if "34" in logs and "ekf" in methods:
         failures += trial34_parts(a.cli, logs["34"], res[("34", "ekf")][2], tmp)

@@ -122,11 +122,14 @@ def test_ceres_oracle_batch_agrees_with_scipy():
 
     x0 = np.r_[0.0, 30.0, -43.0, 1, 1, 1, 0, 0, 0, 0, 0, 0]
     s = least_squares(residuals, x0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
-    # Both minimise the same cost to convergence: agreement to the solvers'
-    # tolerances (Ceres stops at relative function change 1e-10, which from the
-    # prior as start value is 1.2e-7 in W here).
-    np.testing.assert_allclose(r.V, s.x[9:], atol=1e-5)
-    np.testing.assert_allclose(r.W, W_of(s.x[3:9]), atol=2e-7)
+    # Both minimise the same cost: SciPy to round-off, the batch until an
+    # iteration lowers chi2 by less than 0.01 (its stop rule, a last step of
+    # ~0.1 sigma and the estimate far closer). So they agree to 0.01 sigma, sigma
+    # from the Jacobian at SciPy's optimum (measured here: 0.001 sigma).
+    sd = np.sqrt(np.diag(np.linalg.inv(s.jac.T @ s.jac)))
+    assert np.all(np.abs(r.V - s.x[9:]) <= 0.01 * sd[9:]), ((r.V - s.x[9:]) / sd[9:])
+    w_batch = r.W[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    assert np.all(np.abs(w_batch - s.x[3:9]) <= 0.01 * sd[3:9]), ((w_batch - s.x[3:9]) / sd[3:9])
 
 
 def test_ellipsoid_fit_apply_and_loader(broad02):
