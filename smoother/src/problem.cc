@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <thread>
 
 #include <Eigen/SparseCholesky>
@@ -150,9 +151,12 @@ void sigmas_of(const Eigen::MatrixXd& C, std::size_t logs, bool estimate_offset,
   const int per = estimate_offset ? 7 : 6;
   for (std::size_t j = 0; j < logs; ++j) {
     const int at = 9 + per * static_cast<int>(j);
-    const Vec3d sb = C.block<3, 3>(at, at).diagonal().cwiseMax(0.0).cwiseSqrt();
-    const std::optional<double> sd =
-        estimate_offset ? std::optional<double>(std::sqrt(std::max(0.0, C(at + 6, at + 6)))) : std::nullopt;
+    // NaN: held in the solve (joint_covariance), no σ.
+    const std::optional<Vec3d> sb = std::isnan(C(at, at)) ? std::nullopt
+                                    : std::optional<Vec3d>(C.block<3, 3>(at, at).diagonal().cwiseMax(0.0).cwiseSqrt());
+    const std::optional<double> sd = estimate_offset && !std::isnan(C(at + 6, at + 6))
+                                         ? std::optional<double>(std::sqrt(std::max(0.0, C(at + 6, at + 6))))
+                                         : std::nullopt;
     if (j == 0) {
       est->sigma_bias = sb;
       est->sigma_time_offset = sd;
@@ -183,9 +187,23 @@ bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, c
     double* q = const_cast<double*>(k.q.data());
     if (P.HasParameterBlock(q) && !P.IsParameterBlockConstant(q)) blocks.push_back(q);
   }
+  // A held global (the oracle's gyro bias) is left out of the information;
+  // its rows and columns of *C are NaN: it has no σ.
+  std::vector<double*> free_globals;
+  std::vector<int> full_at, free_size;
+  int n_full = 0;
   for (double* x : globals) {
-    if (P.IsParameterBlockConstant(x)) return false;
+    const int size = P.ParameterBlockTangentSize(x);
+    if (!P.IsParameterBlockConstant(x)) {
+      free_globals.push_back(x);
+      full_at.push_back(n_full);
+      free_size.push_back(size);
+    } else if (x == logs[0]->w_block() || x == logs[0]->V_block()) {
+      return false;
+    }
+    n_full += size;
   }
+  globals = free_globals;
   const int n_att = [&] {
     int n = 0;
     for (double* x : blocks) n += P.ParameterBlockTangentSize(x);
@@ -234,8 +252,16 @@ bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, c
   }
   const Eigen::LDLT<Eigen::MatrixXd> sl(0.5 * (S + S.transpose()));
   if (sl.info() != Eigen::Success || !sl.isPositive() || sl.vectorD().minCoeff() <= 0.0) return false;
-  *C = sl.solve(Eigen::MatrixXd::Identity(n_g, n_g));
-  return C->allFinite();
+  const Eigen::MatrixXd C_free = sl.solve(Eigen::MatrixXd::Identity(n_g, n_g));
+  if (!C_free.allFinite()) return false;
+  C->setConstant(n_full, n_full, std::numeric_limits<double>::quiet_NaN());
+  for (std::size_t i = 0, fi = 0; i < full_at.size(); fi += static_cast<std::size_t>(free_size[i]), ++i) {
+    for (std::size_t j = 0, fj = 0; j < full_at.size(); fj += static_cast<std::size_t>(free_size[j]), ++j) {
+      C->block(full_at[i], full_at[j], free_size[i], free_size[j]) =
+          C_free.block(static_cast<Eigen::Index>(fi), static_cast<Eigen::Index>(fj), free_size[i], free_size[j]);
+    }
+  }
+  return true;
 }
 
 void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* est) {

@@ -81,7 +81,8 @@ bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, 
                        SmootherEstimate* est, int num_threads = 1);
 // The same for logs sharing W, V (logs[0] owns them; the attitudes of all
 // in kf): the marginal covariance of [w (6), V (3), then per log b (3),
-// m_e (3)[, δ (1)]] into *C.
+// m_e (3)[, δ (1)]] into *C; the rows and columns of a held block (constant
+// in P, e.g. the oracle's gyro bias) are NaN.
 bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, const std::vector<Globals*>& logs,
                       bool estimate_offset, int num_threads, Eigen::MatrixXd* C);
 // σ of w, V and of log 0's b, δ from that covariance into est; each log's

@@ -143,6 +143,16 @@ TEST(SmootherBatch, OracleWithTrueAttitudesRecoversTheDistortion) {
   // Attitudes known exactly: only the magnetometer noise is left (σ ~0.3 µT per axis).
   EXPECT_LT((run.estimate.V - s.V).norm(), 1.0);
   EXPECT_THAT(run.estimate.m_e, test::RelativelyNear(s.m_e, 0.01));
+  // σ of W and V with the bias held (it has none of its own).
+  ASSERT_TRUE(run.estimate.sigma_V.has_value()) << run.estimate.message;
+  ASSERT_TRUE(run.estimate.sigma_W.has_value());
+  EXPECT_FALSE(run.estimate.sigma_bias.has_value());
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_GT((*run.estimate.sigma_V)[i], 0.01) << i;
+    EXPECT_LT((*run.estimate.sigma_V)[i], 1.0) << i;
+    EXPECT_LT(std::abs(run.estimate.V[i] - s.V[i]), 4.0 * (*run.estimate.sigma_V)[i]) << i;
+  }
+  EXPECT_TRUE(run.result.sigma_V.has_value());
 }
 
 // The window marginalises what leaves it; at the end of the same stream it
