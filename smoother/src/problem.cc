@@ -189,15 +189,18 @@ bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, c
   }
   // A held global (the oracle's gyro bias) is left out of the information;
   // its rows and columns of *C are NaN: it has no σ.
+  struct Place {
+    int full_at, free_at, size;  // in *C, in the covariance of the free blocks
+  };
   std::vector<double*> free_globals;
-  std::vector<int> full_at, free_size;
-  int n_full = 0;
+  std::vector<Place> places;
+  int n_full = 0, n_free = 0;
   for (double* x : globals) {
     const int size = P.ParameterBlockTangentSize(x);
     if (!P.IsParameterBlockConstant(x)) {
       free_globals.push_back(x);
-      full_at.push_back(n_full);
-      free_size.push_back(size);
+      places.push_back({n_full, n_free, size});
+      n_free += size;
     } else if (x == logs[0]->w_block() || x == logs[0]->V_block()) {
       return false;
     }
@@ -255,10 +258,9 @@ bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, c
   const Eigen::MatrixXd C_free = sl.solve(Eigen::MatrixXd::Identity(n_g, n_g));
   if (!C_free.allFinite()) return false;
   C->setConstant(n_full, n_full, std::numeric_limits<double>::quiet_NaN());
-  for (std::size_t i = 0, fi = 0; i < full_at.size(); fi += static_cast<std::size_t>(free_size[i]), ++i) {
-    for (std::size_t j = 0, fj = 0; j < full_at.size(); fj += static_cast<std::size_t>(free_size[j]), ++j) {
-      C->block(full_at[i], full_at[j], free_size[i], free_size[j]) =
-          C_free.block(static_cast<Eigen::Index>(fi), static_cast<Eigen::Index>(fj), free_size[i], free_size[j]);
+  for (const Place& a : places) {
+    for (const Place& b : places) {
+      C->block(a.full_at, b.full_at, a.size, b.size) = C_free.block(a.free_at, b.free_at, a.size, b.size);
     }
   }
   return true;

@@ -124,12 +124,13 @@ def test_ceres_oracle_batch_agrees_with_scipy():
     s = least_squares(residuals, x0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
     # Both minimise the same cost: SciPy to round-off, the batch until an
     # iteration lowers chi2 by less than 0.01 (its stop rule, a last step of
-    # ~0.1 sigma and the estimate far closer). So they agree to 0.01 sigma, sigma
-    # from the Jacobian at SciPy's optimum (measured here: 0.001 sigma).
+    # ~0.1 sigma and the estimate far closer). So they agree to the 0.005 sigma
+    # the design states for that rule, sigma from the Jacobian at SciPy's
+    # optimum (measured here: 0.001 sigma).
     sd = np.sqrt(np.diag(np.linalg.inv(s.jac.T @ s.jac)))
-    assert np.all(np.abs(r.V - s.x[9:]) <= 0.01 * sd[9:]), ((r.V - s.x[9:]) / sd[9:])
+    assert np.all(np.abs(r.V - s.x[9:]) <= 0.005 * sd[9:]), ((r.V - s.x[9:]) / sd[9:])
     w_batch = r.W[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
-    assert np.all(np.abs(w_batch - s.x[3:9]) <= 0.01 * sd[3:9]), ((w_batch - s.x[3:9]) / sd[3:9])
+    assert np.all(np.abs(w_batch - s.x[3:9]) <= 0.005 * sd[3:9]), ((w_batch - s.x[3:9]) / sd[3:9])
 
 
 def test_ellipsoid_fit_apply_and_loader(broad02):
