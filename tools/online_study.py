@@ -162,9 +162,10 @@ def causal_batch_first10(log, path, parts, refs, fits, common):
     s2, n = 0.0, 0
     for p, (part, m) in enumerate(zip(parts, refs)):
         start = max(t_move, part[0])
+        rows = in_part(log, common, part)
         for k in range(10):
             W, V = fits[(p, k)]
-            sel = [i for i in in_part(log, common, part) if start + k <= t[i] < start + k + 1]
+            sel = [i for i in rows if start + k <= t[i] < start + k + 1]
             if not sel:
                 continue
             B = np.array([raw[round(t[i], 6)] for i in sel])
