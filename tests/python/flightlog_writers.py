@@ -2,8 +2,10 @@
 
 DataFlash: a small writer of the format's FMT / IMU / MAG / PARM messages
 (no public sample .bin is at hand), read back through pymavlink in the tests,
-so the reader is tested against the real library. ROS 1 and ROS 2 bags:
-rosbags' own writers and message classes.
+so the reader is tested against the real library. ULog: pyulog's writer, with
+the message definitions of a shared PX4 log, and the two variants it does not
+write (tagged logging messages, data appended after a cut) put in by hand.
+ROS 1 and ROS 2 bags: rosbags' own writers and message classes.
 
 Each writer stores what the format holds: time in integer µs (DataFlash) or
 ns (ROS), DataFlash IMU float32 and MAG int16 milligauss. `quantized` gives
@@ -11,6 +13,8 @@ the log as a format holds it, so a CSV of the same data can be compared.
 """
 from __future__ import annotations
 
+import io
+import pathlib
 import struct
 
 import numpy as np
@@ -144,3 +148,112 @@ def write_ros(path, log: ironcal.Log, version: int, storage: str = "sqlite3", im
         ser = ts.serialize_ros1 if version == 1 else ts.serialize_cdr
         for kind, ns, msg in _ros_messages(log, ts, version == 1):
             writer.write(conns[kind], ns, ser(msg, msg.__msgtype__))
+
+
+ULOG_TEMPLATE = pathlib.Path(__file__).resolve().parents[1] / "data" / "ulog" / "sample_log_small.ulg"
+ULOG_DEVICES = {"gyro": 2424842, "accel": 2424842, "mag": 197388}  # device ids the writer gives
+
+
+def px4_imu_raw(params: dict, gyr: np.ndarray, acc: np.ndarray) -> tuple:
+    """Body-frame gyro and accelerometer readings as the sensors would give
+    them before PX4's correction R·((raw − off)∘scale) with CAL_GYRO0 /
+    CAL_ACC0 (its inverse, written out here so the reader's correction is
+    checked against an independent one)."""
+    from ironcal.logs import _px4
+
+    out = []
+    for kind, body in (("GYRO", gyr), ("ACC", acc)):
+        g = lambda k, d=0.0: float(params.get(f"CAL_{kind}0_{k}", d))  # noqa: E731
+        rot = int(params.get(f"CAL_{kind}0_ROT", -1))
+        R = _px4.rotation_matrix(rot) if rot >= 0 else _px4.euler_dcm(
+            params.get("SENS_BOARD_X_OFF", 0.0), params.get("SENS_BOARD_Y_OFF", 0.0),
+            params.get("SENS_BOARD_Z_OFF", 0.0)) @ _px4.rotation_matrix(int(params.get("SENS_BOARD_ROT", 0)))
+        scale = np.array([g("XSCALE", 1.0), g("YSCALE", 1.0), g("ZSCALE", 1.0)])
+        out.append((body @ R) / scale + np.array([g("XOFF"), g("YOFF"), g("ZOFF")]))
+    return out[0], out[1]
+
+
+def write_ulog(path, log: ironcal.Log, params: dict | None = None, raw_imu: bool = False, combined_every: int = 1,
+               tagged: tuple = (), append_at: float | None = None):
+    """`log` as a PX4 ULog (pyulog's writer; the definitions of
+    sample_log_small.ulg): the magnetometer as ``sensor_mag`` (raw, gauss,
+    device ULOG_DEVICES["mag"], in the board frame rotated back by the board
+    rotation), the IMU as ``sensor_combined`` (every combined_every-th IMU
+    row) and, with raw_imu, as ``sensor_gyro`` / ``sensor_accel`` at every
+    row, raw (`px4_imu_raw`). params are the log's parameters (CAL_MAG0,
+    CAL_GYRO0, CAL_ACC0 IDs are set to the devices written). tagged:
+    (µs, tag, text) tagged logging messages. append_at (s): the log cut
+    there mid-message and the rest of its data appended, the way the format
+    lets a process append to a log (flag bits with the offset where the
+    appended data starts; a subscription for each topic again, then its
+    data), with a hardfault dump (info message ``hardfault_plain``) first."""
+    from pyulog import ULog
+    from ironcal.logs import _px4
+
+    u = ULog(str(ULOG_TEMPLATE))
+    keep = {"sensor_combined", "sensor_mag"} | ({"sensor_gyro", "sensor_accel"} if raw_imu else set())
+    u._data_list = [d for d in u.data_list if d.name in keep and d.multi_id == 0]
+    p = {"CAL_MAG0_ID": ULOG_DEVICES["mag"], "CAL_MAG0_ROT": -1, "CAL_GYRO0_ID": ULOG_DEVICES["gyro"],
+         "CAL_ACC0_ID": ULOG_DEVICES["accel"], "SENS_BOARD_ROT": 0}
+    p.update(params or {})
+    u._initial_parameters = p
+    u._changed_parameters, u._logged_messages, u._logged_messages_tagged, u._dropouts = [], [], {}, []
+    us = np.round((log.t - log.t[0]) * 1e6).astype(np.uint64) + np.uint64(1_000_000)
+    imu = np.flatnonzero(~np.isnan(log.gyr[:, 0]))
+    mag = np.flatnonzero(~np.isnan(log.mag[:, 0]))
+    R_mag = _px4.find_calibration(p, ULOG_DEVICES["mag"]).rotation
+    gyr_raw, acc_raw = px4_imu_raw(p, log.gyr[imu], log.acc[imu])
+    f32 = lambda a: a.astype(np.float32)  # noqa: E731
+    full = {}
+    for d in u.data_list:
+        if d.name == "sensor_combined":
+            rows = imu[::combined_every]
+            new = {"timestamp": us[rows]}
+            for k in range(3):
+                new[f"gyro_rad[{k}]"] = f32(log.gyr[rows, k])
+                new[f"accelerometer_m_s2[{k}]"] = f32(log.acc[rows, k])
+        elif d.name == "sensor_mag":
+            rows = mag
+            m = (log.mag[mag] @ R_mag) / 100.0  # body to the board's sensor frame, µT to gauss
+            new = {"timestamp": us[rows], "timestamp_sample": us[rows], "device_id": ULOG_DEVICES["mag"]}
+            new.update({a: f32(m[:, k]) for k, a in enumerate("xyz")})
+        else:
+            rows = imu
+            raw = gyr_raw if d.name == "sensor_gyro" else acc_raw
+            new = {"timestamp": us[rows], "timestamp_sample": us[rows],
+                   "device_id": ULOG_DEVICES["gyro" if d.name == "sensor_gyro" else "accel"]}
+            new.update({a: f32(raw[:, k]) for k, a in enumerate("xyz")})
+        full[d.name] = {k: np.broadcast_to(new[k], len(rows)).astype(v.dtype) if k in new else
+                        np.zeros(len(rows), dtype=v.dtype) for k, v in d.data.items()}
+
+    def written(select):
+        for d in u.data_list:
+            ts = full[d.name]["timestamp"]
+            d.data = {k: v[select(ts)] for k, v in full[d.name].items()}
+        buf = io.BytesIO()
+        u.write_ulog(buf)
+        return buf.getvalue()
+
+    cut = np.uint64(1 << 62) if append_at is None else us[0] + np.uint64(round(append_at * 1e6))
+    header = written(lambda ts: np.zeros(len(ts), dtype=bool))
+    before = written(lambda ts: ts < cut)[len(header):]
+    after = written(lambda ts: ts >= cut)[len(header):]
+    for t_us, tag, text in tagged:  # 'C': log level, tag, timestamp, text
+        body = struct.pack("<BHQ", ord("6"), tag, int(t_us)) + text.encode()
+        before += struct.pack("<HB", len(body), ord("C")) + body
+    out = bytearray(header + before)
+    if append_at is not None:
+        out += after[:7]  # a data message cut short where the appended data begins
+        # Flag bits follow the 16-byte file header: 3-byte message header,
+        # compat[8], incompat[8] (bit 0 of incompat[0]: data appended), offsets[3].
+        out[16 + 3 + 8] |= 1
+        struct.pack_into("<Q", out, 16 + 3 + 16, len(out))
+        key = b"char[24] hardfault_plain"
+        body = struct.pack("<BB", 0, len(key)) + key + b"HARDFAULT: test dump\n"
+        out += struct.pack("<HB", len(body), ord("M")) + body
+        for d in u.data_list:  # 'A': multi id, message id, topic name
+            body = struct.pack("<BH", d.multi_id, d.msg_id) + d.name.encode()
+            out += struct.pack("<HB", len(body), ord("A")) + body
+    out += after
+    with open(path, "wb") as f:
+        f.write(bytes(out))

@@ -125,6 +125,61 @@ def test_a_truncated_or_garbage_ulog_is_a_clear_error(tmp_path):
     assert half and all(np.all(np.diff(lg.t) > 0) for lg in half)
 
 
+IMU_CAL = {"SENS_BOARD_ROT": 4, "SENS_BOARD_X_OFF": 0.7, "SENS_BOARD_Y_OFF": -2.9, "CAL_GYRO0_XOFF": 0.012,
+           "CAL_GYRO0_YOFF": -0.03, "CAL_GYRO0_ZOFF": 0.005, "CAL_ACC0_XOFF": 0.15, "CAL_ACC0_YOFF": -0.2,
+           "CAL_ACC0_ZOFF": 0.1, "CAL_ACC0_XSCALE": 0.99, "CAL_ACC0_YSCALE": 1.01, "CAL_ACC0_ZSCALE": 0.975}
+
+
+def _float32_close(got, want, what):
+    ok = ~np.isnan(want[:, 0])
+    assert np.array_equal(ok, ~np.isnan(got[:, 0])), what
+    assert np.allclose(got[ok], want[ok], rtol=2e-6, atol=2e-6 * np.abs(want[ok]).max()), what
+
+
+def test_ulog_raw_gyro_and_accelerometer_are_used_when_faster_with_px4s_correction(trial, tmp_path):
+    path = tmp_path / "raw_imu.ulg"
+    fw.write_ulog(path, trial, params=IMU_CAL, raw_imu=True, combined_every=4)
+    lg = logs.load_log(path)
+    i = lg.info
+    assert i["imu_source"] == "sensor_gyro[0]+sensor_accel[0]" and i["imu_rate_hz"] == pytest.approx(285.71, rel=1e-3)
+    assert i["imu_other_sources"] == {"sensor_combined[0]": pytest.approx(71.43, rel=1e-3)}
+    assert "CAL_GYRO0 offsets" in i["imu_calibration"] and "CAL_ACC0 offsets and scales" in i["imu_calibration"]
+    assert len(lg.t) == len(trial.t)
+    for got, want, what in ((lg.gyr, trial.gyr, "gyr"), (lg.acc, trial.acc, "acc"), (lg.mag, trial.mag, "mag")):
+        _float32_close(got, want, what)  # the board frame back to the body frame, float32 as logged
+    # At the same rate, what PX4 corrected itself; with thermal compensation
+    # on, the raw topics cannot be corrected and say why.
+    fw.write_ulog(path, trial, params=IMU_CAL, raw_imu=True, combined_every=1)
+    assert logs.load_log(path).info["imu_source"] == "sensor_combined[0]"
+    fw.write_ulog(path, trial, params={**IMU_CAL, "TC_G_ENABLE": 1}, raw_imu=True, combined_every=4)
+    i = logs.load_log(path).info
+    assert i["imu_source"] == "sensor_combined[0]"
+    assert "TC_G_ENABLE is on" in i["imu_other_sources"]["sensor_gyro[0]+sensor_accel[0]"]
+
+
+def test_ulog_with_tagged_logging_and_appended_data_reads_every_row(trial, tmp_path):
+    plain, variant = tmp_path / "plain.ulg", tmp_path / "variant.ulg"
+    fw.write_ulog(plain, trial)
+    fw.write_ulog(variant, trial, tagged=[(2_000_000, 3, "tagged message"), (9_000_000, 7, "another")], append_at=20.0)
+    from pyulog import ULog
+
+    u = ULog(str(variant))
+    assert u.has_data_appended and sum(len(v) for v in u.logged_messages_tagged.values()) == 2
+    a, b = logs.load_log(plain), logs.load_log(variant)
+    assert "hardfault dump" in b.info["appended"] and "appended" not in a.info
+    for k in ("t", "gyr", "acc", "mag"):
+        assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True), k
+    # The command on the log and on the CSV of the rows it reads: the same result.
+    csv = tmp_path / "rows.csv"
+    command.write_rows_csv(str(csv), b)
+    ironcal_cmd("calibrate", csv, "--json", tmp_path / "csv.json", rc=0)
+    p = ironcal_cmd("calibrate", variant, "--json", tmp_path / "ulg.json", rc=0)
+    assert "appended" in p.stdout
+    want, got = _json(tmp_path / "csv.json"), _json(tmp_path / "ulg.json")
+    for k in ("W", "V", "field_strength", "mag_time_offset"):
+        assert np.allclose(got[k], want[k], rtol=1e-9, atol=0), k
+
+
 # ---- DataFlash ----------------------------------------------------------------
 
 OFS = np.array([120.0, -340.0, 75.0])  # mG, as ArduPilot logs them (whole mG)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Reading speed of `ironcal.load_logs` per format, on a simulated log of
 MINUTES (default 60) at 200 Hz IMU / 100 Hz magnetometer, written as CSV,
-ULog (pyulog's writer, from a shared ULog's definitions), DataFlash (the
+ULog (the tests' writer: pyulog's, sensor_combined and sensor_mag), DataFlash (the
 tests' writer, read back through pymavlink), ROS 1 and ROS 2 bags (sqlite3,
 MCAP; rosbags' writers). Prints one row per format: file size, read time
 (median of --repeat reads), rows. Target: an hour in under 20 s.
@@ -27,35 +27,6 @@ from ironcal import command  # noqa: E402
 import flightlog_writers as fw  # noqa: E402
 
 
-def write_ulog(path, log):
-    """The log as a ULog: sensor_combined (IMU) and vehicle_magnetometer,
-    in the message definitions of the repository's SITL ULog."""
-    from pyulog import ULog
-
-    u = ULog(str(ROOT / "tests" / "data" / "ulog" / "sample_px4_events.ulg"))
-    keep = {"sensor_combined", "vehicle_magnetometer"}
-    u._data_list = [d for d in u.data_list if d.name in keep and d.multi_id == 0]
-    us = np.round((log.t - log.t[0]) * 1e6).astype(np.uint64) + np.uint64(1_000_000)
-    imu = ~np.isnan(log.gyr[:, 0])
-    mag = ~np.isnan(log.mag[:, 0])
-    for d in u.data_list:
-        n = int(imu.sum()) if d.name == "sensor_combined" else int(mag.sum())
-        new = {k: np.zeros(n, dtype=v.dtype) for k, v in d.data.items()}
-        if d.name == "sensor_combined":
-            new["timestamp"] = us[imu]
-            for k in range(3):
-                new[f"gyro_rad[{k}]"] = log.gyr[imu, k].astype(np.float32)
-                new[f"accelerometer_m_s2[{k}]"] = log.acc[imu, k].astype(np.float32)
-        else:
-            new["timestamp"] = us[mag]
-            new["timestamp_sample"] = us[mag]
-            new["device_id"][:] = 197388
-            for k in range(3):
-                new[f"magnetometer_ga[{k}]"] = (log.mag[mag, k] / 100.0).astype(np.float32)
-        d.data = new
-    u.write_ulog(str(path))
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--minutes", type=float, default=60.0)
@@ -65,7 +36,7 @@ def main():
     log = ironcal.simulate("walking", duration=a.minutes * 60.0, imu_rate=200.0, mag_rate=100.0, seed=1)
     writers = {
         "csv": ("log.csv", lambda p: command.write_rows_csv(str(p), log)),
-        "ulog": ("log.ulg", lambda p: write_ulog(p, log)),
+        "ulog": ("log.ulg", lambda p: fw.write_ulog(p, log)),
         "dataflash": ("log.bin", lambda p: fw.write_dataflash(p, log)),
         "ros1": ("log.bag", lambda p: fw.write_ros(p, log, 1)),
         "ros2": ("log_db3", lambda p: fw.write_ros(p, log, 2, "sqlite3")),

@@ -107,7 +107,8 @@ def jsonable(x):
 def source_report(log) -> dict:
     """What `Log.info` says, for the JSON's ``source`` and the printed summary."""
     info = log.info
-    keep = ("format", "device", "mag_source", "mag_rate_hz", "imu_source", "imu_rate_hz", "other_sources",
+    keep = ("format", "device", "mag_source", "mag_rate_hz", "imu_source", "imu_rate_hz", "imu_calibration",
+            "imu_other_sources", "other_sources", "appended",
             "calibration_parameters", "vehicle_calibration", "undone", "not_undone", "units", "skipped", "gps",
             "t0", "stamps_missing", "dev_id")
     return jsonable({k: info[k] for k in keep if k in info})
@@ -119,6 +120,10 @@ def _print_source(name: str, rep: dict, expected) -> None:
     if rep.get("vehicle_calibration"):
         print(f"  on-board calibration: {rep['vehicle_calibration']['applied']} ({rep['vehicle_calibration']['how']})")
     print(f"  undone: {rep['undone']}" + (f"; not undone: {rep['not_undone']}" if rep.get("not_undone") else ""))
+    if rep.get("imu_calibration"):
+        print(f"  IMU {rep['imu_calibration']}")
+    if rep.get("appended"):
+        print(f"  {rep['appended']}")
     sk = rep.get("skipped", {})
     n = {k: sum(v.values()) for k, v in sk.items()}
     if any(n.values()):

@@ -87,26 +87,62 @@ class Px4MagCalibration:
         return p
 
 
-def find_calibration(params: dict, device_id: Optional[int]) -> Optional[Px4MagCalibration]:
-    """The CAL_MAGn whose CAL_MAGn_ID is device_id, or None."""
+def sensor_rotation(params: dict, kind: str, n: int) -> tuple:
+    """(R, how): the sensor-to-body rotation PX4 gives calibration slot
+    ``CAL_{kind}{n}`` (kind MAG, GYRO or ACC): its ``_ROT`` for an external
+    device, the board rotation (``SENS_BOARD_ROT`` then ``SENS_BOARD_[XYZ]_OFF``
+    degrees) for an internal one (``_ROT`` = −1)."""
+    rot = int(params.get(f"CAL_{kind}{n}_ROT", -1))
+    if rot >= 0:
+        return rotation_matrix(rot), f"CAL_{kind}{n}_ROT {rot}"
+    b = int(params.get("SENS_BOARD_ROT", 0))
+    R = euler_dcm(float(params.get("SENS_BOARD_X_OFF", 0.0)), float(params.get("SENS_BOARD_Y_OFF", 0.0)),
+                  float(params.get("SENS_BOARD_Z_OFF", 0.0))) @ rotation_matrix(b)
+    return R, f"board rotation SENS_BOARD_ROT {b} and SENS_BOARD_*_OFF"
+
+
+def calibration_slot(params: dict, kind: str, device_id: Optional[int]) -> Optional[int]:
+    """The n whose ``CAL_{kind}n_ID`` is device_id, or None."""
     if not device_id:
         return None
-    for n in range(4):
-        if int(params.get(f"CAL_MAG{n}_ID", 0)) != device_id:
-            continue
-        g = lambda k, d=0.0: float(params.get(f"CAL_MAG{n}_{k}", d))  # noqa: E731
-        S = np.diag([g("XSCALE", 1.0), g("YSCALE", 1.0), g("ZSCALE", 1.0)])
-        S[0, 1] = S[1, 0] = g("XODIAG")
-        S[0, 2] = S[2, 0] = g("YODIAG")
-        S[1, 2] = S[2, 1] = g("ZODIAG")
-        rot = int(params.get(f"CAL_MAG{n}_ROT", -1))
-        if rot >= 0:
-            R, how = rotation_matrix(rot), f"CAL_MAG{n}_ROT {rot}"
-        else:
-            b = int(params.get("SENS_BOARD_ROT", 0))
-            R = euler_dcm(float(params.get("SENS_BOARD_X_OFF", 0.0)), float(params.get("SENS_BOARD_Y_OFF", 0.0)),
-                          float(params.get("SENS_BOARD_Z_OFF", 0.0))) @ rotation_matrix(b)
-            how = f"board rotation SENS_BOARD_ROT {b} and SENS_BOARD_*_OFF"
-        off = np.array([g("XOFF"), g("YOFF"), g("ZOFF")]) * GAUSS
-        return Px4MagCalibration(n, device_id, off, S, R, how, int(params.get("CAL_MAG_COMP_TYP", 0)) != 0)
-    return None
+    return next((n for n in range(4) if int(params.get(f"CAL_{kind}{n}_ID", 0)) == device_id), None)
+
+
+def find_calibration(params: dict, device_id: Optional[int]) -> Optional[Px4MagCalibration]:
+    """The CAL_MAGn whose CAL_MAGn_ID is device_id, or None."""
+    n = calibration_slot(params, "MAG", device_id)
+    if n is None:
+        return None
+    g = lambda k, d=0.0: float(params.get(f"CAL_MAG{n}_{k}", d))  # noqa: E731
+    S = np.diag([g("XSCALE", 1.0), g("YSCALE", 1.0), g("ZSCALE", 1.0)])
+    S[0, 1] = S[1, 0] = g("XODIAG")
+    S[0, 2] = S[2, 0] = g("YODIAG")
+    S[1, 2] = S[2, 1] = g("ZODIAG")
+    R, how = sensor_rotation(params, "MAG", n)
+    off = np.array([g("XOFF"), g("YOFF"), g("ZOFF")]) * GAUSS
+    return Px4MagCalibration(n, device_id, off, S, R, how, int(params.get("CAL_MAG_COMP_TYP", 0)) != 0)
+
+
+def correct_imu(params: dict, gyro_id: int, accel_id: int, gyr: np.ndarray, acc: np.ndarray) -> tuple:
+    """PX4's correction of raw ``sensor_gyro`` / ``sensor_accel`` readings
+    (N, 3), as its sensors module applies it before ``vehicle_imu``:
+    ``R·((raw − off)∘scale)`` with the ``CAL_GYROn`` / ``CAL_ACCn`` of the
+    device ids (current PX4 has no gyro scale: ``CAL_GYROn_*SCALE`` absent,
+    1). Returns ((gyr, acc), how), or (None, reason) when the log does not
+    say what to apply: no calibration slot for a device, or thermal
+    compensation on (``TC_G_ENABLE`` / ``TC_A_ENABLE``: its offsets are not
+    logged)."""
+    out, how = [], []
+    for kind, dev, tc, data in (("GYRO", gyro_id, "TC_G_ENABLE", gyr), ("ACC", accel_id, "TC_A_ENABLE", acc)):
+        if int(params.get(tc, 0)):
+            return None, f"{tc} is on: its thermal offsets are not in the log"
+        n = calibration_slot(params, kind, dev)
+        if n is None:
+            return None, f"no CAL_{kind}n_ID for device {dev}: its rotation to the body frame is unknown"
+        g = lambda k, d=0.0: float(params.get(f"CAL_{kind}{n}_{k}", d))  # noqa: E731
+        off = np.array([g("XOFF"), g("YOFF"), g("ZOFF")])
+        scale = np.array([g("XSCALE", 1.0), g("YSCALE", 1.0), g("ZSCALE", 1.0)])
+        R, rhow = sensor_rotation(params, kind, n)
+        out.append(((data - off) * scale) @ R.T)
+        how.append(f"CAL_{kind}{n} offsets and scales, {rhow}")
+    return (out[0], out[1]), "applied: " + "; ".join(how)

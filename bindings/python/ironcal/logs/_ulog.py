@@ -1,9 +1,12 @@
 """PX4 ULog, read with `pyulog`.
 
-IMU: ``sensor_combined`` (gyro and accelerometer in the body frame, the
-accelerometer at ``timestamp + accelerometer_timestamp_relative``), or
-``vehicle_imu`` (delta angle and velocity over ``delta_*_dt``) when it is
-logged at a higher rate.
+IMU, the fastest of: ``sensor_combined`` (gyro and accelerometer in the
+body frame, the accelerometer at ``timestamp +
+accelerometer_timestamp_relative``), ``vehicle_imu`` (delta angle and
+velocity over ``delta_*_dt``), and ``sensor_gyro[i]`` with ``sensor_accel[i]``
+(raw, in the sensor's frame, as a high-rate logging profile records them:
+PX4's ``CAL_GYROn`` / ``CAL_ACCn`` correction and rotation applied here, the
+accelerometer interpolated to the gyro's times).
 
 Magnetometers, one per device id: ``sensor_mag`` (raw, in the sensor's frame;
 one topic instance per device), ``vehicle_magnetometer`` (the estimator's
@@ -18,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._px4 import GAUSS, Px4MagCalibration, find_calibration
+from ._px4 import GAUSS, Px4MagCalibration, correct_imu, find_calibration
 from ._streams import Stream
 
 _INVALID_RELATIVE = 0x7FFFFFFF  # PX4's RELATIVE_TIMESTAMP_INVALID
@@ -55,6 +58,32 @@ def imu_streams(ulog) -> list:
             vals[~ok] = np.nan  # counted as non-finite when the streams are merged
             out.append(Stream(f"vehicle_imu[{ds.multi_id}]", _time(d), vals, 1e-6,
                               device=int(d["gyro_device_id"][0]) if "gyro_device_id" in d else None))
+    return out + _raw_imu_streams(ulog)
+
+
+def _raw_imu_streams(ulog) -> list:
+    """``sensor_gyro[i]`` paired with ``sensor_accel[i]`` (PX4's sensors module
+    pairs the instances so for ``vehicle_imu[i]``), corrected as PX4 corrects
+    them. A pair the log cannot correct (see `correct_imu`) is a stream
+    with ``meta['unusable']`` saying why."""
+    sets = {(ds.name, ds.multi_id): ds.data for ds in ulog.data_list if ds.name in ("sensor_gyro", "sensor_accel")}
+    out = []
+    for (name, i), g in sorted(sets.items()):
+        a = sets.get(("sensor_accel", i))
+        if name != "sensor_gyro" or a is None or "x" not in g or "x" not in a or len(g["x"]) < 2 or len(a["x"]) < 2:
+            continue
+        tg, ta = _time(g), _time(a)
+        gyr = np.column_stack([g["x"], g["y"], g["z"]]).astype(np.float64)
+        acc_raw = np.column_stack([a["x"], a["y"], a["z"]]).astype(np.float64)
+        # The accelerometer at the gyro's times; a gyro reading outside the
+        # accelerometer's span gets NaN (counted when the streams are merged).
+        acc = np.column_stack([np.interp(tg, ta, acc_raw[:, k], left=np.nan, right=np.nan) for k in range(3)])
+        corrected, how = correct_imu(ulog.initial_parameters, int(g["device_id"][0]), int(a["device_id"][0]), gyr, acc)
+        stream = Stream(f"sensor_gyro[{i}]+sensor_accel[{i}]", tg, np.column_stack(corrected) if corrected else
+                        np.column_stack([gyr, acc]), 1e-6, int(g["device_id"][0]), {"calibration": how})
+        if corrected is None:
+            stream.meta["unusable"] = how
+        out.append(stream)
     return out
 
 
@@ -158,11 +187,17 @@ def read(path: str) -> list:
         ulog = ULog(str(path))
     except Exception as e:  # pyulog raises bare Exceptions for broken files
         raise ValueError(f"{path}: not a readable ULog ({e})") from e
+    _join_appended(ulog)
     params = ulog.initial_parameters
-    imus = [s for s in imu_streams(ulog) if len(s.ticks) > 1]
+    found = [s for s in imu_streams(ulog) if len(s.ticks) > 1]
+    imus = [s for s in found if "unusable" not in s.meta]
     if not imus:
-        raise ValueError(f"{path}: no IMU topic (sensor_combined or vehicle_imu)")
-    imu = max(imus, key=lambda s: (s.rate_hz, s.name.startswith("sensor_combined")))
+        raise ValueError(f"{path}: no usable IMU topic (sensor_combined, vehicle_imu or sensor_gyro with "
+                         "sensor_accel)" + "".join(f"; {s.name}: {s.meta['unusable']}" for s in found))
+    # The fastest; at equal rates the one PX4 corrected itself.
+    imu = max(imus, key=lambda s: (round(s.rate_hz, 1), not s.name.startswith("sensor_gyro"),
+                                   s.name.startswith("sensor_combined")))
+    imu_others = {s.name: s.meta.get("unusable", round(s.rate_hz, 2)) for s in found if s is not imu}
     mags = [s for s in mag_streams(ulog) if len(s.ticks) > 0]
     if not mags:
         raise ValueError(f"{path}: no magnetometer topic (sensor_mag, vehicle_magnetometer or "
@@ -172,6 +207,9 @@ def read(path: str) -> list:
     prime = int(params.get("CAL_MAG_PRIME", 0))
     devices = sorted({s.device for s in mags if s.device is not None}, key=lambda d: (d != prime, d)) or [None]
     gps = _gps(ulog)
+    appended = "data appended to the log (read)" + (
+        "; it holds a hardfault dump (hardfault_plain): the autopilot crashed"
+        if "hardfault_plain" in ulog.msg_info_multiple_dict else "")
     out = []
     for dev in devices:
         candidates = [s for s in mags if s.device == dev]
@@ -179,6 +217,7 @@ def read(path: str) -> list:
         cal = find_calibration(params, dev)
         info = {"format": "ulog", "device": dev, "mag_source": src.name, "mag_rate_hz": round(src.rate_hz, 2),
                 "imu_source": imu.name, "imu_rate_hz": round(imu.rate_hz, 2),
+                "imu_other_sources": imu_others,
                 "other_sources": {s.name: round(s.rate_hz, 2) for s in candidates if s is not src},
                 "calibration_parameters": None if cal is None else f"CAL_MAG{cal.index}",
                 "units": "gauss (x100 to uT); timestamps us" + (", timestamp_sample" if src.name.startswith(
@@ -202,11 +241,34 @@ def read(path: str) -> list:
                 info["undone"] = f"nothing (raw); rotated into the body frame by {cal.rotation_from}"
             else:
                 info["undone"] = "nothing (raw); no CAL_MAG parameters for the device: sensor frame taken as body frame"
+        if "calibration" in imu.meta:
+            info["imu_calibration"] = imu.meta["calibration"]
         if cal is not None:
             info["px4"] = cal
+        if ulog.has_data_appended:
+            info["appended"] = appended
         info["gps"] = gps
         out.append({"imu": imu, "mag": Stream(src.name, src.ticks, values, 1e-6, dev, dict(src.meta)), "info": info})
     return out
+
+
+def _join_appended(ulog) -> None:
+    """Data appended to a log (ULog's appended-data flag) that subscribes to
+    a topic again: pyulog gives it as a second data set of the same topic
+    and instance; joined here into one, in time order."""
+    groups = {}
+    for ds in ulog.data_list:
+        groups.setdefault((ds.name, ds.multi_id), []).append(ds)
+    for sets in groups.values():
+        if len(sets) < 2:
+            continue
+        first = sets[0]
+        keys = [k for k in first.data if all(k in ds.data for ds in sets)]
+        data = {k: np.concatenate([ds.data[k] for ds in sets]) for k in keys}
+        order = np.argsort(data["timestamp"], kind="stable")
+        first.data = {k: v[order] for k, v in data.items()}
+        for ds in sets[1:]:
+            ulog.data_list.remove(ds)
 
 
 def _gps(ulog):
