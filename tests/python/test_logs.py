@@ -259,6 +259,15 @@ def test_ros_bags_give_the_trials_rows(trial, tmp_path, monkeypatch, version, st
     two = logs.load_log(path, jobs=2)
     for k in ("t", "gyr", "acc", "mag"):
         assert np.array_equal(getattr(two, k), getattr(lg, k), equal_nan=True), k
+    # A forked process reads a ROS 1 bag through the parent's open reader
+    # (not opening it again), with a file handle of its own.
+    reader = _ros._open(_ros._bag_path(str(path), f"ros{version}"))
+    monkeypatch.setattr(_ros, "_INHERITED", reader)
+    inherited = _ros._inherited_ros1(_ros._bag_path(str(path), f"ros{version}"))
+    assert (inherited is reader) == (version == 1)
+    if version == 1:
+        assert reader.readers[0].bio is not None
+    reader.close()
     p = ironcal_cmd("calibrate", path, "--time-unit", "ms", rc=1)
     assert "--time-unit is for CSV logs" in p.stderr
 

@@ -57,8 +57,16 @@ def read(path: str, fmt: str, topics: dict, jobs: int = 1) -> list:
             lo, hi = int(reader.start_time), int(reader.end_time) + 1
             edges = [lo + (hi - lo) * k // jobs for k in range(jobs + 1)]
             spans = [(bag, imu_topic, mag_topics, a, b) for a, b in zip(edges[:-1], edges[1:])]
-            with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as ex:
-                parts = list(ex.map(_collect_span, spans))
+            # The first stretch here, with the reader already open; the others
+            # in forked processes, which inherit it (see _collect_span).
+            global _INHERITED
+            _INHERITED = reader
+            try:
+                with ProcessPoolExecutor(jobs - 1, mp_context=multiprocessing.get_context("fork")) as ex:
+                    rest = ex.map(_collect_span, spans[1:])
+                    parts = [_collect(reader, imu_topic, mag_topics, edges[0], edges[1])] + list(rest)
+            finally:
+                _INHERITED = None
         else:
             parts = [_collect(reader, imu_topic, mag_topics, None, None)]
     finally:
@@ -97,13 +105,34 @@ def _choose(reader, topics):
     return imu_topic, mag_topics, counts
 
 
+_INHERITED = None  # the parent's open reader, seen by the processes forked from it
+
+
 def _collect_span(args):
     bag, imu_topic, mag_topics, start, stop = args
-    reader = _open(bag)
+    reader = _inherited_ros1(bag)
+    if reader is None:
+        reader = _open(bag)
     try:
         return _collect(reader, imu_topic, mag_topics, start, stop)
     finally:
         reader.close()
+
+
+def _inherited_ros1(bag):
+    """The parent's reader of a ROS 1 bag with a file handle of this
+    process's own (a forked process shares the parent's file offset):
+    opening a ROS 1 bag reads its whole index, ~2 s an hour. None for
+    ROS 2 (an SQLite connection must not cross a fork) or when rosbags
+    keeps its state otherwise than this expects: then the bag is opened."""
+    r = _INHERITED
+    if r is None or r.is2 or len(r.readers) != 1 or not hasattr(r.readers[0], "bio"):
+        return None
+    inner = r.readers[0]
+    if Path(inner.path) != Path(bag) or getattr(inner, "current_chunk", (-1,))[0] != -1:
+        return None
+    inner.bio = open(inner.path, "rb")
+    return r
 
 
 def _collect(reader, imu_topic, mag_topics, start, stop):
