@@ -145,6 +145,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("num_threads", &smoother::SmootherSettings::num_threads)
       .def_readwrite("window_length", &smoother::SmootherSettings::window_length)
       .def_readwrite("window_iterations", &smoother::SmootherSettings::window_iterations)
+      .def_readwrite("window_solve_every", &smoother::SmootherSettings::window_solve_every)
       .def_readwrite("progress", &smoother::SmootherSettings::progress)
       .def("validate", &smoother::SmootherSettings::validate);
   py::class_<smoother::SmootherConfig, smoother::SmootherSettings> sc(

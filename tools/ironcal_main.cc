@@ -54,6 +54,7 @@ const CommandSpec kCalibrate{
      {"sigma-m", "UT", "magnetometer noise sigma (default 0.837: 0.7 uT^2)"},
      {"keyframe-rate", "HZ", "smoother/batch keyframes (default 20)"},
      {"window", "S", "smoother window length (default 10)"},
+     {"window-solve-every", "N", "keyframes between sliding-window solves (default 10)"},
      {"threads", "N", "batch: Ceres threads (default 0: one per core)"},
      {"hand-back", "on|off", "online: window solves handed back to the EKF (default on)"},
      {"change-detection", "on|off", "online methods: re-open on a persistent change (default on)"},
@@ -316,6 +317,7 @@ int cmd_calibrate(int argc, char** argv) {
   opt.hand_back = a.on("hand-back", true);
   if (a.has("keyframe-rate")) opt.smoother.keyframe_rate = a.number("keyframe-rate");
   if (a.has("window")) opt.smoother.window_length = a.number("window");
+  if (a.has("window-solve-every")) opt.smoother.window_solve_every = static_cast<int>(a.number("window-solve-every"));
   if (a.has("threads")) {
     const double n = a.number("threads");
     if (!(n >= 0.0 && n <= 1024.0 && n == std::floor(n))) throw UsageError("--threads: a whole number >= 0");

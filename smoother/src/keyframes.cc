@@ -30,6 +30,7 @@ void SmootherSettings::validate() const {
   req(max_iterations >= 1, "max_iterations", max_iterations, ">= 1");
   req(pos(window_length), "window_length", window_length, "> 0");
   req(window_iterations >= 1, "window_iterations", window_iterations, ">= 1");
+  req(window_solve_every >= 1, "window_solve_every", window_solve_every, ">= 1");
   req(num_threads >= 0, "num_threads", num_threads, ">= 0");
 }
 

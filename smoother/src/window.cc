@@ -209,7 +209,8 @@ SmootherEstimate WindowSolver::estimate() const {
 Mat3d WindowSolver::W() const { return soft_iron_matrix(impl_->g.w.data()); }
 Vec3d WindowSolver::V() const { return Vec3d(impl_->g.V[0], impl_->g.V[1], impl_->g.V[2]); }
 
-SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config) : builder_(config), window_(config) {}
+SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config)
+    : builder_(config), window_(config), solve_every_(config.window_solve_every) {}
 
 UpdateStatus SlidingWindowSmoother::update_imu(double t, const Vec3d& gyr, const Vec3d& acc) {
   return builder_.add_imu(t, gyr, acc);
@@ -217,7 +218,11 @@ UpdateStatus SlidingWindowSmoother::update_imu(double t, const Vec3d& gyr, const
 
 void SlidingWindowSmoother::take(const Keyframe& kf) {
   window_.add(kf);
-  window_.solve();
+  if (!window_.started()) return;
+  if (++unsolved_ >= solve_every_) {
+    window_.solve();
+    unsolved_ = 0;
+  }
 }
 
 UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
@@ -228,6 +233,10 @@ UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
 
 void SlidingWindowSmoother::finish() {
   if (const Keyframe* kf = builder_.flush()) take(*kf);
+  if (unsolved_ > 0) {
+    window_.solve();
+    unsolved_ = 0;
+  }
 }
 
 Vec3d SlidingWindowSmoother::calibrate(const Vec3d& Bp) const {

@@ -177,6 +177,22 @@ TEST(SlidingWindow, AgreesWithTheBatchOnTheSameData) {
   EXPECT_THAT(w.result.message, ::testing::HasSubstr("readings between keyframes left out"));
 }
 
+TEST(SlidingWindow, SolvingEveryFewKeyframesEndsAtTheSameEstimate) {
+  const SensorLog log = sim_log(Motion::kPhoneCall, 30.0, 4, 0.5);
+  SmootherConfig c;
+  c.attach_readings = false;
+  const SmootherRun each = calibrate_log_window(log, options(52.6), c);
+  c.window_solve_every = 8;
+  const SmootherRun few = calibrate_log_window(log, options(52.6), c);
+  ASSERT_TRUE(each.result.usable && few.result.usable) << each.result.message << few.result.message;
+  const Vec3d sV = *each.estimate.sigma_V;
+  for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(few.estimate.V[i] - each.estimate.V[i]), 0.05 * sV[i]) << i;
+  EXPECT_LT((few.estimate.W - each.estimate.W).cwiseQuotient(*each.estimate.sigma_W).cwiseAbs().maxCoeff(), 0.05);
+  EXPECT_THAT(*few.estimate.sigma_V, test::RelativelyNear(sV, 0.05));
+  c.window_solve_every = 0;
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+}
+
 TEST(SlidingWindow, BatchAndWindowBeatTheEkfOnShortLimitedMotionWithGyroBias) {
   // 20 s of phone-call motion with 0.5 °/s gyro bias, 4 seeds: the EKF has
   // no bias state and the biased rotation leaks into W and V.

@@ -315,8 +315,12 @@ def main():
                 "", "", "< 5 ms median")
         if line.startswith("window update") and "all readings attached" in line:
             ms = float(line.split("median ")[1].split(" ms")[0])
-            # One update per keyframe, 20 keyframes a second: real time is 50 ms per update.
-            row("sliding-window update, 10 s at 20 Hz keyframes, all readings", f"{ms:.2f} ms ({50.0 / ms:.1f}x real time)",
+            row("sliding-window solve, 10 s at 20 Hz keyframes, all readings", f"{ms:.2f} ms", "", "", "")
+        if line.startswith("window over the whole log"):
+            every = line.split("a solve every ")[1].split(":")[0]
+            rt = line.split("(")[1].split(" real time")[0]
+            extra = (", |dV| " + line.split("|V - V(every keyframe)| ")[1].split(",")[0]) if "|V - V" in line else ""
+            row(f"sliding window over the whole real log, all readings, a solve every {every}", f"{rt} real time{extra}",
                 "", "", ">= 20x real time")
     out = subprocess.run([os.path.join(a.build, "ironcal_bench_smoother"), "--sim-minutes", str(minutes),
                           str(max(1, reps // 2))], check=True, capture_output=True, text=True).stdout.strip()

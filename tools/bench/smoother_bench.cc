@@ -172,12 +172,16 @@ int main(int argc, char** argv) {
   std::printf("batch (all readings, 20 Hz keyframes): median %.3f s total (frontend + solve + covariance), "
               "%.3f s Ceres solve, %d repeats\n", median(total), median(solve), repeats);
 
+  const double duration = log.t.back() - log.t.front();
+  Vec3d V_each = Vec3d::Zero();
   for (bool attach : {false, true}) {
     smoother::SmootherConfig c;
     c.attach_readings = attach;
+    c.window_solve_every = 1;  // one solve per keyframe: each update's cost
     c.frontend = o.config;
     smoother::SlidingWindowSmoother sw(c);
     std::vector<double> per_update, per_solve;
+    const double t_log = now();
     for (std::size_t i = 0; i < log.size(); ++i) {
       if (log.has_imu[i]) sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
       if (!log.has_mag[i]) continue;
@@ -191,10 +195,40 @@ int main(int argc, char** argv) {
         per_solve.push_back(sw.last_solve_seconds());
       }
     }
+    sw.finish();
+    const double whole = now() - t_log;
     std::printf("window update (10 s, 20 Hz keyframes, %s): median %.2f ms, p90 %.2f ms "
                 "(of which Ceres solve median %.2f ms), %zu updates\n",
                 attach ? "all readings attached" : "keyframe readings only", 1e3 * median(per_update),
                 1e3 * pct(per_update, 0.9), 1e3 * median(per_solve), per_update.size());
+    if (attach) {
+      V_each = sw.estimate().V;
+      std::printf("window over the whole log, all readings, a solve every keyframe: %.2f s for %.1f s of log "
+                  "(%.1fx real time)\n", whole, duration, duration / whole);
+    }
+  }
+  // The default: a solve every window_solve_every keyframes; the same
+  // streaming loop, its final V against the solve-every-keyframe run's.
+  {
+    smoother::SmootherConfig c;
+    c.frontend = o.config;
+    std::vector<double> times;
+    Vec3d V = Vec3d::Zero();
+    for (int r = 0; r < repeats; ++r) {
+      smoother::SlidingWindowSmoother sw(c);
+      const double t0 = now();
+      for (std::size_t i = 0; i < log.size(); ++i) {
+        if (log.has_imu[i]) sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+        if (log.has_mag[i]) sw.update_mag(log.t[i], log.mag[i]);
+      }
+      sw.finish();
+      times.push_back(now() - t0);
+      V = sw.estimate().V;
+    }
+    std::printf("window over the whole log, all readings, a solve every %d keyframes (default): median %.2f s "
+                "for %.1f s of log (%.1fx real time), |V - V(every keyframe)| %.4f uT, %d repeats\n",
+                c.window_solve_every, median(times), duration, duration / median(times), (V - V_each).norm(),
+                repeats);
   }
   return 0;
 }

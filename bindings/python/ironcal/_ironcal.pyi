@@ -517,6 +517,12 @@ class SmootherSettings:
     @window_length.setter
     def window_length(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
+    @property
+    def window_solve_every(self) -> int:
+        ...
+    @window_solve_every.setter
+    def window_solve_every(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
 class SmootherConfig(SmootherSettings):
     """
     SmootherSettings with the frontend they run on (the streaming SlidingWindowSmoother's).

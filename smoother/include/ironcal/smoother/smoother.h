@@ -71,6 +71,13 @@ struct SmootherSettings {
   // Sliding window.
   double window_length = 10.0;      // s
   int window_iterations = 5;
+  // Keyframes between window solves (SlidingWindowSmoother; 10: every
+  // 0.5 s at 20 Hz): each keyframe still enters, and the oldest leave, as it
+  // comes; the warm-started solve covers those added since the last, and the
+  // last keyframe is always solved. The solve is the whole cost: every
+  // keyframe, a 3-minute log at 2.8x real time; every 10th, 27x, with the
+  // final W, V within 0.01 uT of solving every keyframe on the BROAD trials.
+  int window_solve_every = 10;
   void validate() const;            // throws std::invalid_argument
 };
 
@@ -276,7 +283,8 @@ class SlidingWindowSmoother {
 
   UpdateStatus update_imu(double t, const Vec3d& gyr, const Vec3d& acc);
   // A completed keyframe (one keyframe interval after it started, when its
-  // attached readings are in) re-solves the window.
+  // attached readings are in) enters the window; every window_solve_every-th
+  // re-solves it.
   UpdateStatus update_mag(double t, const Vec3d& Bp);
   // End of stream: the last keyframe enters and the window is solved.
   void finish();
@@ -300,6 +308,8 @@ class SlidingWindowSmoother {
   void take(const Keyframe& kf);
   KeyframeBuilder builder_;
   WindowSolver window_;
+  int solve_every_;
+  int unsolved_ = 0;  // keyframes added since the last solve
 };
 
 // The CLI's and Python's entry: a whole log through the batch
