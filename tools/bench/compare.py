@@ -22,6 +22,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -317,8 +318,8 @@ def main():
             ms = float(line.split("median ")[1].split(" ms")[0])
             row("sliding-window solve, 10 s at 20 Hz keyframes, all readings", f"{ms:.2f} ms", "", "", "")
         if line.startswith("window over the whole log"):
-            every = line.split("a solve every ")[1].split(":")[0]
-            rt = line.split("(")[1].split(" real time")[0]
+            every = re.search(r"a solve every (.*?keyframes?)", line).group(1)
+            rt = re.search(r"\(([0-9.]+x) real time\)", line).group(1)
             extra = (", |dV| " + line.split("|V - V(every keyframe)| ")[1].split(",")[0]) if "|V - V" in line else ""
             row(f"sliding window over the whole real log, all readings, a solve every {every}", f"{rt} real time{extra}",
                 "", "", ">= 20x real time")
