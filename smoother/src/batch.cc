@@ -70,7 +70,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
     }
   }
   Shared sh(c);
-  ceres::Problem P(problem_options());
+  ceres::Problem P(problem_options(/*fast_removal=*/false));
   std::deque<Globals> g(kfs.size());
   std::deque<KeyframeBlocks> blocks(total);
   // Initial values: W, V from the first frontend that knew V to 2 µT (else

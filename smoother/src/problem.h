@@ -42,7 +42,7 @@ struct Shared {
   explicit Shared(const SmootherConfig& c);
 };
 
-ceres::Problem::Options problem_options();
+ceres::Problem::Options problem_options(bool fast_removal);
 
 // Initial globals from what the frontend knew (its estimate where V is
 // known to 2 µT, else its prior) and a first attitude; returns the yaw (rad,

@@ -53,7 +53,7 @@ struct MarginalPrior {
 }  // namespace
 
 struct WindowSolver::Impl {
-  explicit Impl(const SmootherConfig& c) : shared(c), problem(problem_options()) {}
+  explicit Impl(const SmootherConfig& c) : shared(c), problem(problem_options(/*fast_removal=*/true)) {}
   Shared shared;
   ceres::Problem problem;
   Globals g;
