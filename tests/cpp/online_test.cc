@@ -55,8 +55,12 @@ void feed(OnlineCalibrator& oc, const SimLog& s, double speed) {
   std::size_t j = 0;
   for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
     if (speed > 0.0) {
-      const auto due = start + std::chrono::duration<double>((s.t_imu[k] - s.t_imu[0]) / speed);
-      while (std::chrono::steady_clock::now() < due) std::this_thread::yield();
+      // Sleeping, not spinning: a spinning feeder takes a core from the
+      // worker, and with ctest running another test beside it on two cores
+      // the worker then fell behind and dropped keyframes.
+      const auto due = start + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                   std::chrono::duration<double>((s.t_imu[k] - s.t_imu[0]) / speed));
+      std::this_thread::sleep_until(due);
     }
     oc.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
     for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) oc.update_mag(s.t_mag[j], s.mag[j]);
