@@ -317,7 +317,12 @@ int cmd_calibrate(int argc, char** argv) {
   opt.hand_back = a.on("hand-back", true);
   if (a.has("keyframe-rate")) opt.smoother.keyframe_rate = a.number("keyframe-rate");
   if (a.has("window")) opt.smoother.window_length = a.number("window");
-  if (a.has("window-solve-every")) opt.smoother.window_solve_every = static_cast<int>(a.number("window-solve-every"));
+  if (a.has("window-solve-every")) {
+    if (opt.method != Method::kSmoother) throw UsageError("--window-solve-every goes with --method smoother");
+    const double n = a.number("window-solve-every");
+    if (!(n >= 1.0 && n <= 1e6 && n == std::floor(n))) throw UsageError("--window-solve-every: a whole number >= 1");
+    opt.smoother.window_solve_every = static_cast<int>(n);
+  }
   if (a.has("threads")) {
     const double n = a.number("threads");
     if (!(n >= 0.0 && n <= 1024.0 && n == std::floor(n))) throw UsageError("--threads: a whole number >= 0");

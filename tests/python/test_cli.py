@@ -187,6 +187,9 @@ def test_plots_are_written(tmp_path):
     (["calibrate", LOG, "--method", "kalman"], 1, "unknown method 'kalman'"),
     (["reproduce", "--experiment", "speed"], 1, "unknown experiment 'speed'"),
     (["reproduce", "--short", "yes"], 1, "--short takes on or off"),
+    (["calibrate", LOG, "--method", "smoother", "--window-solve-every", "2.5"], 1, "a whole number >= 1"),
+    (["calibrate", LOG, "--method", "smoother", "--window-solve-every", "0"], 1, "a whole number >= 1"),
+    (["calibrate", LOG, "--window-solve-every", "4"], 1, "goes with --method smoother"),
 ])
 def test_failure_messages(args, rc, message):
     r = run(*args, rc=rc)
