@@ -157,17 +157,15 @@ ULOG_DEVICES = {"gyro": 2424842, "accel": 2424842, "mag": 197388}  # device ids 
 def px4_imu_raw(params: dict, gyr: np.ndarray, acc: np.ndarray) -> tuple:
     """Body-frame gyro and accelerometer readings as the sensors would give
     them before PX4's correction R·((raw − off)∘scale) with CAL_GYRO0 /
-    CAL_ACC0 (its inverse, written out here so the reader's correction is
-    checked against an independent one)."""
+    CAL_ACC0: its inverse, written out here so that the reader's correction
+    is checked against it (R from the reader's `sensor_rotation`, which the
+    magnetometer tests check)."""
     from ironcal.logs import _px4
 
     out = []
     for kind, body in (("GYRO", gyr), ("ACC", acc)):
         g = lambda k, d=0.0: float(params.get(f"CAL_{kind}0_{k}", d))  # noqa: E731
-        rot = int(params.get(f"CAL_{kind}0_ROT", -1))
-        R = _px4.rotation_matrix(rot) if rot >= 0 else _px4.euler_dcm(
-            params.get("SENS_BOARD_X_OFF", 0.0), params.get("SENS_BOARD_Y_OFF", 0.0),
-            params.get("SENS_BOARD_Z_OFF", 0.0)) @ _px4.rotation_matrix(int(params.get("SENS_BOARD_ROT", 0)))
+        R, _ = _px4.sensor_rotation(params, kind, 0)
         scale = np.array([g("XSCALE", 1.0), g("YSCALE", 1.0), g("ZSCALE", 1.0)])
         out.append((body @ R) / scale + np.array([g("XOFF"), g("YOFF"), g("ZOFF")]))
     return out[0], out[1]

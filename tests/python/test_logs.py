@@ -262,11 +262,13 @@ def test_ros_bags_give_the_trials_rows(trial, tmp_path, monkeypatch, version, st
     # A forked process reads a ROS 1 bag through the parent's open reader
     # (not opening it again), with a file handle of its own.
     reader = _ros._open(_ros._bag_path(str(path), f"ros{version}"))
+    own = getattr(reader.readers[0], "bio", None)
     monkeypatch.setattr(_ros, "_INHERITED", reader)
     inherited = _ros._inherited_ros1(_ros._bag_path(str(path), f"ros{version}"))
     assert (inherited is reader) == (version == 1)
     if version == 1:
-        assert reader.readers[0].bio is not None
+        assert reader.readers[0].bio is not own and not reader.readers[0].bio.closed
+        own.close()  # the parent's handle, replaced (a forked process keeps its parent's open)
     reader.close()
     p = ironcal_cmd("calibrate", path, "--time-unit", "ms", rc=1)
     assert "--time-unit is for CSV logs" in p.stderr

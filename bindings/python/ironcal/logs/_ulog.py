@@ -207,9 +207,6 @@ def read(path: str) -> list:
     prime = int(params.get("CAL_MAG_PRIME", 0))
     devices = sorted({s.device for s in mags if s.device is not None}, key=lambda d: (d != prime, d)) or [None]
     gps = _gps(ulog)
-    appended = "data appended to the log (read)" + (
-        "; it holds a hardfault dump (hardfault_plain): the autopilot crashed"
-        if "hardfault_plain" in ulog.msg_info_multiple_dict else "")
     out = []
     for dev in devices:
         candidates = [s for s in mags if s.device == dev]
@@ -246,7 +243,9 @@ def read(path: str) -> list:
         if cal is not None:
             info["px4"] = cal
         if ulog.has_data_appended:
-            info["appended"] = appended
+            info["appended"] = "data appended to the log (read)" + (
+                "; it holds a hardfault dump (hardfault_plain): the autopilot crashed"
+                if "hardfault_plain" in ulog.msg_info_multiple_dict else "")
         info["gps"] = gps
         out.append({"imu": imu, "mag": Stream(src.name, src.ticks, values, 1e-6, dev, dict(src.meta)), "info": info})
     return out
