@@ -233,8 +233,15 @@ PYBIND11_MODULE(_ironcal, m) {
     d["V"] = f.V;
     d["field_strength"] = f.field_strength;
     d["gauge"] = f.gauge_field_strength ? "field_strength" : "unit_determinant";
+    if (f.cov_wV) {
+      d["cov_wV"] = Eigen::MatrixXd(*f.cov_wV);
+    } else {
+      d["cov_wV"] = py::none();
+    }
     return d;
-  }, py::arg("mag"), py::arg("field_strength") = py::none(), "Li & Griffiths ellipsoid fit → W, V, field strength.");
+  }, py::arg("mag"), py::arg("field_strength") = py::none(),
+        "Ellipsoid fit (Li & Griffiths' algebraic fit refining to a geometric fit weighted by coverage) → W, V,\n"
+        "field strength, gauge and cov_wV (9×9, [W11 W22 W33 W12 W13 W23, V]; None if singular).");
   m.def("apply", [](const Mat3d& W, const Vec3d& V, const py::object& mag) {
     const Array a = Array::ensure(mag);
     if (!a || a.ndim() != 2 || a.shape(1) != 3) fail("mag must have shape (N, 3)");

@@ -107,8 +107,9 @@ void experiment_convenience(const ReproduceOptions& o, std::ostream& out) {
   out << "  paper (its own hardware and data): raw 71.12 uT -> 11.77 uT with its EKF; ellipsoid fitting fails.\n";
   out << "  why ours differ: the sphere distance of a good calibration is set by the sensor noise (sigma_m = 0.84 uT\n"
          "  per axis gives ~0.84 uT); the paper's 11.77 uT includes its real sensor's errors. The ellipsoid fit\n"
-         "  \"fails\" here as a small sphere distance with a large calibration error: it fits a wrong ellipsoid to\n"
-         "  the few directions these motions visit.\n";
+         "  fails here too: the few directions these motions visit leave some of its parameters undetermined\n"
+         "  (failed: reported not usable), or it fits a wrong ellipsoid to them (a small sphere distance with a\n"
+         "  large calibration error).\n";
 
   if (o.data_dir.empty()) return;
   out << "\nReal logs (tests/data, BROAD; field 44.3 uT): RMS distance to the sphere (uT) | [world-frame direction\n"

@@ -107,6 +107,17 @@ void apply_field_strength_over_readings(const SensorLog& log, double F, Calibrat
   }
 }
 
+// The parameters whose σ (r->cov_wV) stayed above half the EKF prior's, by
+// name; V also when the estimate does not stand on the data.
+void mark_undetermined(const EkfConfig& e, bool V_determined, CalibrationResult* r) {
+  for (int k = 0; k < 9; ++k) {
+    const double prior = k >= 6 ? e.sigma_V0 : (k < 3 ? e.sigma_w0_diag : e.sigma_w0_offdiag);
+    if (std::sqrt(std::max(0.0, (*r->cov_wV)(k, k))) > 0.5 * prior || (k >= 6 && !V_determined)) {
+      r->undetermined.push_back(kStateNames[kIdxW + k]);
+    }
+  }
+}
+
 }  // namespace
 
 const char* method_name(Method m) {
@@ -160,6 +171,13 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       r.W = fit.W;
       r.V = fit.V;
       r.field_strength = fit.field_strength;
+      if (fit.cov_wV) {
+        r.cov_wV = *fit.cov_wV;
+        const Vec6d sw = fit.cov_wV->topLeftCorner<6, 6>().diagonal().cwiseMax(0.0).cwiseSqrt();
+        r.sigma_W = soft_iron_matrix(sw.data());
+        r.sigma_V = Vec3d(fit.cov_wV->bottomRightCorner<3, 3>().diagonal().cwiseMax(0.0).cwiseSqrt());
+        mark_undetermined(options.config.ekf, true, &r);
+      }
     } catch (const std::domain_error& e) {
       mark_not_usable(&r, e.what());
       return r;
@@ -237,14 +255,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
     r.covariance = ekf->P();
     if (F_given) apply_field_strength_over_readings(log, *F_given, &r);
     r.cov_wV = r.covariance->bottomRightCorner<9, 9>();
-    const EkfConfig& e = cfg.ekf;
-    for (int k = kIdxW; k < kStateDim; ++k) {
-      const double prior = k >= kIdxV ? e.sigma_V0 : (k < kIdxW + 3 ? e.sigma_w0_diag : e.sigma_w0_offdiag);
-      // V also when the EKF does not stand on the data (MagEkf::determined).
-      if (std::sqrt(std::max(0.0, (*r.covariance)(k, k))) > 0.5 * prior || (k >= kIdxV && !ekf->determined())) {
-        r.undetermined.push_back(kStateNames[k]);
-      }
-    }
+    mark_undetermined(cfg.ekf, ekf->determined(), &r);
   }
   finish_result(log, options, &r);
   return r;

@@ -83,7 +83,7 @@ CalibrationResult OnlineRun::streamed_result() const {
   const double F_est = F ? *F : (n_causal_ ? sum_norm_ / n : NAN);
   const double rms = n_causal_ ? std::sqrt(sum_cal_ / n) : NAN;
   const std::string problem = !ekf.initialized() ? "no magnetometer sample entered the EKF"
-                                                 : estimate_problem(ekf.W(), ekf.V(), F_est, rms, ekf.determined(), cfg);
+                                                 : estimate_problem(ekf.W(), ekf.V(), F_est, rms, ekf.determined() ? "" : "V", cfg);
   r.usable = problem.empty();
   r.rms_before = n_causal_ ? std::sqrt(sum_raw_ / n) : 0.0;
   if (r.usable) {

@@ -140,10 +140,13 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
   std::string why_W;
   const bool finite = plausible_W(r.W, &why_W) && r.V.allFinite();
   r.rms_after = finite ? sphere_rms(r.W, r.V, &r.field_strength) : NAN;
-  const bool V_undetermined = std::any_of(r.undetermined.begin(), r.undetermined.end(),
-                                          [](const std::string& n) { return n.rfind("V_", 0) == 0; });
-  const std::string rejected_why =
-      estimate_problem(r.W, r.V, r.field_strength, r.rms_after, !V_undetermined, options.config);
+  // Undetermined parameters that nothing holds: V (the EKF's prior holds W
+  // near W0), or any parameter of the ellipsoid fit, which has no prior.
+  std::string unheld;
+  for (const std::string& name : r.undetermined) {
+    if (r.method == Method::kEllipsoid || name.rfind("V_", 0) == 0) unheld += (unheld.empty() ? "" : " ") + name;
+  }
+  const std::string rejected_why = estimate_problem(r.W, r.V, r.field_strength, r.rms_after, unheld, options.config);
   const bool online = r.method != Method::kEllipsoid;
   const bool harm = rejected_why.empty() && online && r.rms_after > 1.1 * r.rms_prior &&
                     r.rms_after > r.rms_prior + 0.1;
@@ -239,11 +242,11 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
 }
 
 std::string estimate_problem(const Mat3d& W, const Vec3d& V, double field_strength, double rms_residual,
-                             bool V_determined, const CalibratorConfig& config) {
+                             const std::string& unheld, const CalibratorConfig& config) {
   std::string why;
   if (!plausible_W(W, &why)) return why;
   if (!V.allFinite() || V.cwiseAbs().maxCoeff() > kMaxRawField) return "V is not finite or beyond 0.1 T";
-  if (!V_determined) return "the data did not determine V (too little rotation for it)";
+  if (!unheld.empty()) return "the data did not determine " + unheld + " (too little rotation)";
   if (!(field_strength >= config.field_min && field_strength <= config.field_max)) {
     return "the field strength " + std::to_string(field_strength) + " uT is no earth field (outside " +
            std::to_string(config.field_min) + "-" + std::to_string(config.field_max) + " uT)";

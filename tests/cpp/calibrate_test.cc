@@ -296,15 +296,16 @@ TEST(CalibrateLog, DoesNoHarmOnTrial11WithLittleRotation) {
   std::cout << "|Bc| std on trial 11: raw " << raw << " uT, refused estimate " << refused << " uT\n";
   EXPECT_GT(refused, raw);
   o.method = Method::kEllipsoid;
-  // The ellipsoid fit fails badly here (field strength 4.3 µT on the whole
-  // trial): the output invariant returns the prior, not usable, with the
-  // fit kept under rejected_W / rejected_V.
+  // The ellipsoid fit's own covariance says the little rotation left some of
+  // its parameters undetermined; with no prior to hold them, the output
+  // invariant returns the prior, not usable, with the fit kept under
+  // rejected_W / rejected_V.
   const CalibrationResult e = calibrate_log(log, o);
   EXPECT_FALSE(e.fell_back_to_prior);
   EXPECT_FALSE(e.usable);
   ASSERT_TRUE(e.rejected_W.has_value());
   EXPECT_EQ(e.W, Mat3d::Identity());
-  EXPECT_THAT(e.message, ::testing::HasSubstr("not usable"));
+  EXPECT_THAT(e.message, ::testing::HasSubstr("the estimate is not usable: the data did not determine W"));
 }
 
 TEST(CalibrateLog, SigmaCarriesTheInflationForCorrelatedResidualsOnRealDataOnly) {

@@ -49,6 +49,51 @@ TEST(EllipsoidFit, RecoversFromNoiselessSimulatedFigure8) {
   EXPECT_THAT(r.V, RelativelyNear(s.V, 1e-9));
 }
 
+// A figure 8 with sensor noise, then a long rest at one attitude where a
+// nearby magnet adds 3 µT: ten times the readings of the motion, all in one
+// cell of directions. The coverage weights keep the rest from pulling the fit;
+// an unweighted fit (algebraic or geometric) is pulled by it.
+TEST(EllipsoidFit, ALongDisturbedRestDoesNotOutweighTheMotion) {
+  SimConfig c;
+  c.motion = Motion::kFigure8;
+  c.duration = 30.0;
+  c.seed = 3;
+  const SimLog s = simulate(c);
+  std::vector<Vec3d> Bp = s.mag;
+  const std::size_t moving = Bp.size();
+  std::mt19937 rng(4);
+  std::normal_distribution<double> N(0.0, c.sigma_m);
+  const Vec3d Bc_rest = s.Bc.front().normalized() * (c.field_strength + 3.0);
+  for (std::size_t i = 0; i < 10 * moving; ++i) Bp.push_back(s.W * Bc_rest + s.V + Vec3d(N(rng), N(rng), N(rng)));
+  const EllipsoidFitResult r = ellipsoid_fit(Bp, c.field_strength);
+  EXPECT_LT((r.V - s.V).norm(), 0.3);
+  EXPECT_LT((r.W - s.W).norm(), 0.01);
+}
+
+// The reported covariance describes the spread of the estimate over noise
+// draws: the error of V in units of its σ has an RMS near 1.
+TEST(EllipsoidFit, TheCovarianceMatchesTheSpreadOverNoiseDraws) {
+  double sum_sq = 0.0;
+  int n = 0;
+  for (unsigned seed = 1; seed <= 30; ++seed) {
+    SimConfig c;
+    c.motion = Motion::kFigure8;
+    c.duration = 20.0;
+    c.seed = seed;
+    const SimLog s = simulate(c);
+    const EllipsoidFitResult r = ellipsoid_fit(s.mag, c.field_strength);
+    ASSERT_TRUE(r.cov_wV.has_value());
+    for (int k = 0; k < 3; ++k) {
+      const double z = (r.V[k] - s.V[k]) / std::sqrt((*r.cov_wV)(6 + k, 6 + k));
+      sum_sq += z * z;
+      ++n;
+    }
+  }
+  const double z_rms = std::sqrt(sum_sq / n);
+  EXPECT_GT(z_rms, 0.6);
+  EXPECT_LT(z_rms, 1.5);
+}
+
 TEST(EllipsoidFit, ClearErrorsWhenThePointsCannotDefineAnEllipsoid) {
   std::vector<Vec3d> few(5, Vec3d(1, 2, 3));
   EXPECT_THAT([&] { ellipsoid_fit(few); }, ::testing::ThrowsMessage<std::domain_error>(

@@ -133,6 +133,35 @@ def test_ceres_oracle_batch_agrees_with_scipy():
     assert np.all(np.abs(w_batch - s.x[3:9]) <= 0.005 * sd[3:9]), ((w_batch - s.x[3:9]) / sd[3:9])
 
 
+def test_ellipsoid_fit_is_the_optimum_of_its_stated_objective_with_its_covariance():
+    # The design's objective, in SciPy: min sum w_i (|W^-1 (Bp - V)| / F - 1)^2, w_i = 1 / the
+    # readings in the reading's cell of a 20 x 20 equal-area grid of directions.
+    from scipy.optimize import least_squares
+    log = ironcal.simulate("figure8", duration=20.0, seed=5)
+    m = log.mag[~np.isnan(log.mag).all(axis=1)]
+    f = ironcal.ellipsoid_fit(m, 52.6)
+    W, V = np.asarray(f["W"]), np.asarray(f["V"])
+    u = np.linalg.solve(W, (m - V).T).T
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    a = np.clip(((np.arctan2(u[:, 1], u[:, 0]) + np.pi) / (2 * np.pi) * 20).astype(int), 0, 19)
+    e = np.clip(((u[:, 2] + 1) / 2 * 20).astype(int), 0, 19)
+    _, inv, cnt = np.unique(a * 20 + e, return_inverse=True, return_counts=True)
+    sw = np.sqrt(1.0 / cnt[inv])
+    iu = ([0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2])
+
+    def residual(p):
+        Wp = np.zeros((3, 3))
+        Wp[iu] = p[:6]
+        Wp[iu[1], iu[0]] = p[:6]
+        return sw * (np.linalg.norm(np.linalg.solve(Wp, (m - p[6:]).T), axis=0) / 52.6 - 1.0)
+
+    s = least_squares(residual, np.r_[W[iu], V], x_scale="jac")
+    sd = np.sqrt(np.diag(np.asarray(f["cov_wV"])))
+    assert np.all(np.abs(s.x - np.r_[W[iu], V]) <= 0.05 * sd), (s.x - np.r_[W[iu], V]) / sd
+    # The σ of V: the spread of V over noise draws is of that size (the C++ test runs 30 draws).
+    assert np.all((sd[6:] > 0.02) & (sd[6:] < 0.5)), sd
+
+
 def test_ellipsoid_fit_apply_and_loader(broad02):
     log = ironcal.simulate("figure8", duration=30.0, sigma_m=0.0)
     m = log.mag[~np.isnan(log.mag).all(axis=1)]

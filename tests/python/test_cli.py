@@ -211,12 +211,16 @@ def test_reproduce_short_mode_prints_each_table_beside_the_paper():
     out = r.stdout
     for marker in ["1. Convenience", "2. Accuracy and speed", "3. Stability", "71.12", "0.42", "4.12", "11.10"]:
         assert marker in out
-    # Convenience: on each motion the EKF's calibration error is far below the ellipsoid fit's.
+    # Convenience: on each motion the ellipsoid fit fails (not usable, or a calibration error far
+    # above the EKF's).
     for motion in ["phone_call", "walking", "shaking"]:
         line = next(l for l in out.splitlines() if l.strip().startswith(motion))
         errors = [float(x) for x in re.findall(r"\[\s*([0-9.]+)\]", line)]
-        assert len(errors) == 3, line
-        assert errors[1] < 0.2 * errors[0], line
+        if line.split()[2] == "failed":  # the ellipsoid column
+            assert len(errors) == 2, line
+        else:
+            assert len(errors) == 3, line
+            assert errors[1] < 0.2 * errors[0], line
     # Stability with 0.5 deg/s bias: the filter-fed EKF drifts less than the gyro-only one.
     line = next(l for l in out.splitlines() if re.match(r"\s+0\.5\s", l))
     filt, gyro = (float(x) for x in line.split()[1:3])

@@ -810,7 +810,8 @@ def apply(W: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], 
     """
 def ellipsoid_fit(mag: typing.Any, field_strength: typing.SupportsFloat | typing.SupportsIndex | None = None) -> dict:
     """
-    Li & Griffiths ellipsoid fit → W, V, field strength.
+    Ellipsoid fit (Li & Griffiths' algebraic fit refining to a geometric fit weighted by coverage) → W, V,
+    field strength, gauge and cov_wV (9×9, [W11 W22 W33 W12 W13 W23, V]; None if singular).
     """
 def export_parameters(W: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], V: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], field_strength: typing.SupportsFloat | typing.SupportsIndex, format: str) -> dict:
     """

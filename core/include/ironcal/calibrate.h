@@ -207,11 +207,13 @@ void report_prior(const SensorLog& log, const CalibrationOptions& options, const
 // The output invariant, one rule for every method and path (whole-log,
 // streamed, Python): why an estimate must not be reported as a calibration
 // — W not finite, not positive definite or condition > 10; V not finite or
-// beyond 0.1 T; V not determined by the data; a field strength outside
-// config.field_min..field_max (no earth field); an RMS residual
+// beyond 0.1 T; parameters the data did not determine and no prior holds
+// (unheld: their names, "" if none — V for the EKF, whose prior holds W;
+// any of them for the ellipsoid fit, which has no prior); a field strength
+// outside config.field_min..field_max (no earth field); an RMS residual
 // | |Bc| − F | beyond 10 % of F — or "" when it may.
 std::string estimate_problem(const Mat3d& W, const Vec3d& V, double field_strength, double rms_residual,
-                             bool V_determined, const CalibratorConfig& config);
+                             const std::string& unheld, const CalibratorConfig& config);
 
 // Values that look like a unit mistake, one message each: a median IMU
 // interval outside 0.1 ms–1 s (time in ms, µs or ns read as s, or the
