@@ -128,6 +128,13 @@ void bind_configs(py::module_& m) {
       .value("NONE", smoother::Loss::kNone)
       .value("HUBER", smoother::Loss::kHuber)
       .value("CAUCHY", smoother::Loss::kCauchy);
+  py::enum_<smoother::SoftIronModel>(m, "SoftIronModel",
+                                     "The batch's soft-iron model: AUTO (the simplest the data support), FULL\n"
+                                     "(symmetric W), DIAGONAL, SCALE (W = s*I); smoother.h.")
+      .value("AUTO", smoother::SoftIronModel::kAuto)
+      .value("FULL", smoother::SoftIronModel::kFull)
+      .value("DIAGONAL", smoother::SoftIronModel::kDiagonal)
+      .value("SCALE", smoother::SoftIronModel::kScale);
   py::class_<smoother::SmootherSettings> ss(m, "SmootherSettings",
                                          "Ceres smoother settings: keyframes, weights, loss, solver, window (smoother.h).");
   config_class(ss);
@@ -142,6 +149,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("loss", &smoother::SmootherSettings::loss)
       .def_readwrite("loss_scale", &smoother::SmootherSettings::loss_scale)
       .def_readwrite("max_iterations", &smoother::SmootherSettings::max_iterations)
+      .def_readwrite("soft_iron_model", &smoother::SmootherSettings::soft_iron_model)
       .def_readwrite("num_threads", &smoother::SmootherSettings::num_threads)
       .def_readwrite("window_length", &smoother::SmootherSettings::window_length)
       .def_readwrite("window_iterations", &smoother::SmootherSettings::window_iterations)

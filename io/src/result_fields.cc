@@ -142,6 +142,9 @@ std::vector<Field> describe_result(const CalibrationResult& r, const std::string
   add("gyro_bias", "rad/s", opt_vec(r.gyro_bias));
   add("sigma_gyro_bias", "rad/s", opt_vec(r.sigma_gyro_bias));
   add("earth_field", "uT", opt_vec(r.earth_field));
+  add("soft_iron_model", "", Value::string(r.soft_iron_model));
+  add("chi2_anisotropy", "", opt_num(r.chi2_anisotropy));
+  add("chi2_off_diagonal", "", opt_num(r.chi2_off_diagonal));
   if (r.solver) {
     const auto& s = *r.solver;
     add("solver", "",

@@ -6,14 +6,60 @@
 #include <stdexcept>
 #include <string>
 
+#include "ironcal/metrics.h"
 #include "ironcal/residuals.h"
+#include "ironcal/smoother/factors.h"
 #include "ironcal/rotation.h"
 #include "problem.h"
 
 namespace ironcal::smoother {
+
+const char* soft_iron_model_name(SoftIronModel m) {
+  switch (m) {
+    case SoftIronModel::kAuto: return "auto";
+    case SoftIronModel::kFull: return "full";
+    case SoftIronModel::kDiagonal: return "diagonal";
+    case SoftIronModel::kScale: return "scale";
+  }
+  return "?";
+}
+
+SoftIronModel soft_iron_model_from_name(const std::string& name) {
+  for (SoftIronModel m : {SoftIronModel::kAuto, SoftIronModel::kFull, SoftIronModel::kDiagonal, SoftIronModel::kScale}) {
+    if (name == soft_iron_model_name(m)) return m;
+  }
+  throw std::invalid_argument("unknown soft-iron model '" + name + "' (expected auto, full, diagonal or scale)");
+}
+
 namespace {
 
 using namespace detail;
+
+// Wald χ² of A·w = 0 from the estimate w and its covariance C (6×6).
+template <int R>
+double wald(const Eigen::Matrix<double, R, 6>& A, const Vec6d& w, const Eigen::Matrix<double, 6, 6>& C) {
+  const Eigen::Matrix<double, R, 1> a = A * w;
+  const Eigen::Matrix<double, R, R> S = A * C * A.transpose();
+  const Eigen::LDLT<Eigen::Matrix<double, R, R>> l(S);
+  if (l.info() != Eigen::Success || !l.isPositive()) return INFINITY;
+  return a.dot(l.solve(a));
+}
+
+// The long-run variance ratio of the readings' |Bc| residuals at the
+// solution (metrics.h): how much less independent news they carry than the
+// solve counts.
+double residual_variance_ratio(const std::vector<std::vector<Keyframe>>& kfs, const Globals& g) {
+  const InverseModel model(soft_iron_matrix(g.w_block()), Vec3d(g.V_block()[0], g.V_block()[1], g.V_block()[2]));
+  const double F = Vec3d(g.m_e[0], g.m_e[1], g.m_e[2]).norm();
+  std::vector<double> e;
+  for (const auto& log : kfs) {
+    for (const Keyframe& k : log) {
+      e.push_back(model(k.Bp).norm() - F);
+      for (const AttachedReading& a : k.readings) e.push_back(model(a.Bp).norm() - F);
+    }
+  }
+  return std::max(1.0, long_run_variance_ratio(e).ratio);
+}
 
 class ProgressPrinter : public ceres::IterationCallback {
  public:
@@ -119,6 +165,16 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
     first += kfs[j].size();
   }
 
+  auto constrain = [&](SoftIronModel m) {
+    P.AddResidualBlock(new ceres::AutoDiffCostFunction<SoftIronModelConstraint, 5, 6>(
+                           new SoftIronModelConstraint{m == SoftIronModel::kScale}),
+                       nullptr, g[0].w_block());
+    est.soft_iron_model = m;
+  };
+  if (c.soft_iron_model == SoftIronModel::kDiagonal || c.soft_iron_model == SoftIronModel::kScale) {
+    constrain(c.soft_iron_model);
+  }
+
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
   so.max_num_iterations = c.max_iterations;
@@ -169,7 +225,50 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   std::vector<Globals*> gp;
   for (Globals& gj : g) gp.push_back(&gj);
   Eigen::MatrixXd C;
-  const bool have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
+  bool have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
+  if (have_cov && c.soft_iron_model == SoftIronModel::kAuto) {
+    // The simplest model the data support, judged on the full fit.
+    const Eigen::Matrix<double, 6, 6> Cw = C.topLeftCorner<6, 6>() * residual_variance_ratio(kfs, g[0]);
+    const Vec6d w = Eigen::Map<const Vec6d>(g[0].w_block());
+    Eigen::Matrix<double, 5, 6> A_iso = Eigen::Matrix<double, 5, 6>::Zero();
+    A_iso(0, 0) = 1.0, A_iso(0, 1) = -1.0, A_iso(1, 1) = 1.0, A_iso(1, 2) = -1.0;
+    A_iso.bottomRightCorner<3, 3>().setIdentity();
+    Eigen::Matrix<double, 3, 6> A_off = Eigen::Matrix<double, 3, 6>::Zero();
+    A_off.rightCols<3>().setIdentity();
+    est.chi2_anisotropy = wald(A_iso, w, Cw);
+    est.chi2_off_diagonal = wald(A_off, w, Cw);
+    const SoftIronModel m = *est.chi2_anisotropy <= 10.0    ? SoftIronModel::kScale
+                            : *est.chi2_off_diagonal <= 6.0 ? SoftIronModel::kDiagonal
+                                                            : SoftIronModel::kFull;
+    if (m != SoftIronModel::kFull) {
+      constrain(m);
+      ceres::Solver::Summary again;
+      ceres::Solve(so, &P, &again);
+      est.solver.iterations += static_cast<int>(again.iterations.size()) - 1;
+      est.solver.final_cost = again.final_cost;
+      est.solver.converged = again.termination_type == ceres::CONVERGENCE;
+      est.solver.message = again.message;
+      est.solver.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      if (!again.IsSolutionUsable()) {
+        est.message = "solver failed: " + again.message;
+        return est;
+      }
+      fill_globals(c, g[0], &est);
+      est.time_offset_estimated = offset;
+      first = 0;
+      for (std::size_t j = 0; j < kfs.size(); ++j) {
+        for (std::size_t k = 0; k < kfs[j].size(); ++k) est.q_es[first + k] = to_quat(blocks[first + k].q);
+        first += kfs[j].size();
+        if (parts) {
+          CalibrationResult::LogPart& p = (*parts)[parts->size() - kfs.size() + j];
+          p.gyro_bias = Vec3d(g[j].b[0], g[j].b[1], g[j].b[2]);
+          p.mag_time_offset = g[j].dt;
+          p.earth_field = Vec3d(g[j].m_e[0], g[j].m_e[1], g[j].m_e[2]);
+        }
+      }
+      have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
+    }
+  }
   if (have_cov) sigmas_of(C, kfs.size(), offset, &est, parts);
   if (!have_cov) est.message = "covariance not computable (the problem is rank deficient)";
   est.usable = true;

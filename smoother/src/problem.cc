@@ -293,6 +293,9 @@ void copy_estimate(const SmootherEstimate& e, CalibrationResult* r) {
   r->gyro_bias = e.gyro_bias;
   r->sigma_gyro_bias = e.sigma_bias;
   r->earth_field = e.m_e;
+  r->soft_iron_model = soft_iron_model_name(e.soft_iron_model);
+  r->chi2_anisotropy = e.chi2_anisotropy;
+  r->chi2_off_diagonal = e.chi2_off_diagonal;
   r->solver = CalibrationResult::SolverInfo{e.solver.iterations, e.solver.initial_cost, e.solver.final_cost,
                                             e.solver.time_s,     e.solver.converged,    e.solver.message,
                                             e.keyframes};

@@ -124,6 +124,52 @@ TEST(SmootherBatch, RecoversWVAndGyroBiasOnSimulatedMotions) {
   }
 }
 
+// The batch's soft-iron model: the full W where the motion determines it,
+// fewer parameters where it does not, each model holding its structure.
+TEST(SmootherBatch, SoftIronModelIsTheSimplestTheDataSupport) {
+  // 60 s of figure 8 with the paper's W: the full model.
+  SimLog s;
+  const SmootherRun full = calibrate_log_batch(sim_log(Motion::kFigure8, 60.0, 1, 0.0, &s), options(52.6),
+                                               SmootherConfig());
+  ASSERT_TRUE(full.result.usable);
+  EXPECT_EQ(full.result.soft_iron_model, "full");
+  ASSERT_TRUE(full.estimate.chi2_anisotropy && full.estimate.chi2_off_diagonal);
+  EXPECT_GT(*full.estimate.chi2_off_diagonal, 6.0);
+  // 6 s of a phone call, hard iron only (W = I): too little for nine
+  // parameters; the scale model is chosen, and its V is at least as close
+  // as the full model's, within its own 4σ.
+  SimConfig c;
+  c.motion = Motion::kPhoneCall;
+  c.duration = 6.0;
+  c.seed = 2;
+  c.W = Mat3d::Identity();
+  const SimLog g = simulate(c);
+  const SensorLog gentle = to_sensor_log(g);
+  const SmootherRun a = calibrate_log_batch(gentle, options(52.6), SmootherConfig());
+  SmootherConfig fc;
+  fc.soft_iron_model = SoftIronModel::kFull;
+  const SmootherRun f = calibrate_log_batch(gentle, options(52.6), fc);
+  ASSERT_TRUE(a.result.usable) << a.result.message;
+  EXPECT_EQ(a.result.soft_iron_model, "scale");
+  EXPECT_LT((a.result.V - g.V).norm(), (f.result.V - g.V).norm());
+  ASSERT_TRUE(a.result.sigma_V);
+  for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(a.result.V[i] - g.V[i]), 4.0 * (*a.result.sigma_V)[i]);
+  const Mat3d& W = a.result.W;
+  EXPECT_NEAR(W(0, 0), W(1, 1), 1e-5);
+  EXPECT_NEAR(W(1, 1), W(2, 2), 1e-5);
+  EXPECT_LT(Vec3d(W(0, 1), W(0, 2), W(1, 2)).cwiseAbs().maxCoeff(), 1e-5);
+  EXPECT_EQ(f.result.soft_iron_model, "full");
+  EXPECT_FALSE(f.estimate.chi2_anisotropy);
+  // Asked for: a diagonal W.
+  SmootherConfig dc;
+  dc.soft_iron_model = SoftIronModel::kDiagonal;
+  const SmootherRun d = calibrate_log_batch(gentle, options(52.6), dc);
+  EXPECT_EQ(d.result.soft_iron_model, "diagonal");
+  EXPECT_LT(Vec3d(d.result.W(0, 1), d.result.W(0, 2), d.result.W(1, 2)).cwiseAbs().maxCoeff(), 1e-5);
+  EXPECT_EQ(soft_iron_model_from_name("scale"), SoftIronModel::kScale);
+  EXPECT_THROW(soft_iron_model_from_name("sphere"), std::invalid_argument);
+}
+
 TEST(SmootherBatch, EstimatesTheMagnetometerTimeOffset) {
   SimLog s;
   const SensorLog log = sim_log(Motion::kFigure8, 40.0, 2, 0.0, &s, 0.012);

@@ -162,6 +162,20 @@ def test_ellipsoid_fit_is_the_optimum_of_its_stated_objective_with_its_covarianc
     assert np.all((sd[6:] > 0.02) & (sd[6:] < 0.5)), sd
 
 
+def test_batch_soft_iron_model_in_python_and_in_the_result():
+    # 6 s of a phone call, hard iron only: too little motion for nine parameters.
+    log = ironcal.simulate("phone_call", duration=6.0, seed=2, W=np.eye(3))
+    args = (log.t, log.gyr, log.acc, log.mag)
+    auto = ironcal.calibrate(*args, method="batch", field_strength=52.6)
+    sc = ironcal.SmootherSettings()
+    sc.soft_iron_model = ironcal.SoftIronModel.DIAGONAL
+    diag = ironcal.calibrate(*args, method="batch", field_strength=52.6, smoother_config=sc)
+    assert auto.soft_iron_model in ("scale", "diagonal") and auto.chi2_anisotropy is not None
+    assert diag.soft_iron_model == "diagonal" and diag.chi2_anisotropy is None
+    W = np.asarray(diag.W)
+    assert np.abs(W[[0, 0, 1], [1, 2, 2]]).max() < 1e-5
+
+
 def test_ellipsoid_fit_apply_and_loader(broad02):
     log = ironcal.simulate("figure8", duration=30.0, sigma_m=0.0)
     m = log.mag[~np.isnan(log.mag).all(axis=1)]

@@ -190,6 +190,9 @@ def test_plots_are_written(tmp_path):
     (["calibrate", LOG, "--method", "smoother", "--window-solve-every", "2.5"], 1, "a whole number >= 1"),
     (["calibrate", LOG, "--method", "smoother", "--window-solve-every", "0"], 1, "a whole number >= 1"),
     (["calibrate", LOG, "--window-solve-every", "4"], 1, "goes with --method smoother"),
+    (["calibrate", LOG, "--soft-iron-model", "scale"], 1, "goes with --method batch"),
+    (["calibrate", LOG, "--method", "batch", "--soft-iron-model", "sphere"], 1,
+     "expected auto, full, diagonal or scale"),
 ])
 def test_failure_messages(args, rc, message):
     r = run(*args, rc=rc)
@@ -410,7 +413,7 @@ def test_readme_documents_every_report_field():
     for line in table.splitlines()[2:]:
         if line.startswith("|"):
             first = line.split("|")[1]
-            documented |= set(re.findall(r"`([A-Za-z_]+)", first))
+            documented |= set(re.findall(r"`([A-Za-z_][A-Za-z_0-9]*)", first))
     log = ironcal.simulate("figure8", duration=10.0)
     r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, mag_time_offset=0.0)
     fields = set(r.fields()) - {"log"} | {"units"}  # units: the JSON's, Python's r.units

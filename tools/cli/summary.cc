@@ -64,6 +64,11 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
                   : r.mag_time_offset_estimated ? " (estimated)"
                                                 : " (not estimated: no solve; the default)");
   }
+  if (r.soft_iron_model != "full") {
+    std::cout << "\n  soft-iron model: " << r.soft_iron_model
+              << (r.soft_iron_model == "scale" ? " (W = s*I)" : " (diagonal W)")
+              << (r.chi2_anisotropy ? ": the data do not support more parameters" : ": as asked");
+  }
   if (r.gyro_bias) {
     std::cout << "\n  gyro bias [" << (*r.gyro_bias)[0] * 57.29578 << ", " << (*r.gyro_bias)[1] * 57.29578
               << ", " << (*r.gyro_bias)[2] * 57.29578 << "] deg/s";

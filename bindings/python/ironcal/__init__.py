@@ -33,6 +33,7 @@ from ._ironcal import (  # noqa: F401  (re-exported)
     SlidingWindowSmoother,
     SmootherConfig,
     SmootherSettings,
+    SoftIronModel,
     UpdateStatus,
     WorkerMode,
     apply,
@@ -42,7 +43,7 @@ from ._ironcal import (  # noqa: F401  (re-exported)
 
 __all__ = [
     "Calibrator", "CalibratorConfig", "ChangeDetectionConfig", "EkfConfig", "Loss", "MagEkf", "MahonyConfig", "MahonyFilter",
-    "OnlineCalibrator", "OnlineConfig", "SlidingWindowSmoother", "SmootherConfig", "SmootherSettings", "UpdateStatus",
+    "OnlineCalibrator", "OnlineConfig", "SlidingWindowSmoother", "SmootherConfig", "SmootherSettings", "SoftIronModel", "UpdateStatus",
     "WorkerMode", "CalibrationResult", "Log",
     "apply", "calibrate", "calibrate_joint", "ellipsoid_fit", "export_parameters", "load_csv", "load_log", "load_logs", "run_calibrator", "simulate",
 ]

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'ChangeDetectionConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'OnlineCalibrator', 'OnlineConfig', 'SlidingWindowSmoother', 'SmootherConfig', 'SmootherSettings', 'UpdateStatus', 'WorkerMode', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
+__all__: list[str] = ['Calibrator', 'CalibratorConfig', 'ChangeDetectionConfig', 'EkfConfig', 'Loss', 'MagEkf', 'MahonyConfig', 'MahonyFilter', 'OnlineCalibrator', 'OnlineConfig', 'SlidingWindowSmoother', 'SmootherConfig', 'SmootherSettings', 'SoftIronModel', 'UpdateStatus', 'WorkerMode', 'apply', 'ellipsoid_fit', 'export_parameters', 'status_name']
 class UpdateStatus:
     """
     What happened to one sample (every update returns one and counts it).
@@ -432,6 +432,60 @@ class Loss:
     @property
     def value(self) -> int:
         ...
+class SoftIronModel:
+    """
+    The batch's soft-iron model: AUTO (the simplest the data support), FULL
+    (symmetric W), DIAGONAL, SCALE (W = s*I); smoother.h.
+    
+    Members:
+    
+      AUTO
+    
+      FULL
+    
+      DIAGONAL
+    
+      SCALE
+    """
+    AUTO: typing.ClassVar[SoftIronModel]
+    DIAGONAL: typing.ClassVar[SoftIronModel]
+    FULL: typing.ClassVar[SoftIronModel]
+    SCALE: typing.ClassVar[SoftIronModel]
+    __members__: typing.ClassVar[dict[str, SoftIronModel]]
+    @typing.overload
+    def __eq__(self, other: SoftIronModel) -> bool:
+        ...
+    @typing.overload
+    def __eq__(self, other: typing.Any) -> bool:
+        ...
+    def __getstate__(self) -> int:
+        ...
+    def __hash__(self) -> int:
+        ...
+    def __index__(self) -> int:
+        ...
+    def __init__(self, value: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __int__(self) -> int:
+        ...
+    @typing.overload
+    def __ne__(self, other: SoftIronModel) -> bool:
+        ...
+    @typing.overload
+    def __ne__(self, other: typing.Any) -> bool:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, state: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __str__(self) -> str:
+        ...
+    @property
+    def name(self) -> str:
+        ...
+    @property
+    def value(self) -> int:
+        ...
 class SmootherSettings:
     """
     Ceres smoother settings: keyframes, weights, loss, solver, window (smoother.h).
@@ -439,6 +493,7 @@ class SmootherSettings:
     attach_readings: bool
     loss: Loss
     progress: bool
+    soft_iron_model: SoftIronModel
     def __init__(self, **kwargs) -> None:
         ...
     def __repr__(self) -> str:

@@ -102,6 +102,12 @@ struct CalibrationResult {
   // Smoother methods: the estimated gyro bias and the solver's report.
   std::optional<Vec3d> gyro_bias, sigma_gyro_bias;  // rad/s
   std::optional<Vec3d> earth_field;  // µT, ENU, heading gauge: no east component
+  // The soft-iron model estimated: "full" (the symmetric W) for every method
+  // but the batch, which may solve "diagonal" or "scale" (W = s·I) instead
+  // (smoother.h, SoftIronModel); with its auto choice, the full fit's Wald
+  // χ² of W − s·I (5 dof) and of W's off-diagonals (3 dof) it chose by.
+  std::string soft_iron_model = "full";
+  std::optional<double> chi2_anisotropy, chi2_off_diagonal;
   struct SolverInfo {
     int iterations = 0;
     double initial_cost = 0.0, final_cost = 0.0, time_s = 0.0;

@@ -154,6 +154,20 @@ struct UnitDeterminantGauge {
   }
 };
 
+// A soft-iron model with fewer parameters than the symmetric W, held by a
+// stiff residual (σ 1e-4, like the det gauge's): diagonal, W12 = W13 = W23 = 0;
+// scale, also W11 = W22 = W33 (W = s·I).
+struct SoftIronModelConstraint {
+  bool scale = false;  // false: diagonal
+  template <typename T>
+  bool operator()(const T* w, T* r) const {
+    for (int i = 0; i < 3; ++i) r[i] = w[3 + i] * T(1e4);
+    r[3] = scale ? (w[0] - w[1]) * T(1e4) : T(0);
+    r[4] = scale ? (w[1] - w[2]) * T(1e4) : T(0);
+    return true;
+  }
+};
+
 // Gaussian prior on a Euclidean block: r = (x − mean)/σ elementwise.
 template <int N>
 struct DiagonalPrior {

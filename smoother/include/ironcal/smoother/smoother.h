@@ -41,6 +41,18 @@ namespace ironcal::smoother {
 
 enum class Loss { kNone, kHuber, kCauchy };
 
+// How many parameters the batch's W has: the symmetric 3×3 (full, 6), a
+// diagonal (3), or a scale (W = s·I: hard iron and scale only). Auto solves
+// the full model, then keeps the simplest one the data support (Akaike's
+// criterion in its Wald form, on the full fit's covariance scaled by the
+// residuals' long-run variance ratio): W's departure from s·I (5 dof) kept
+// if its χ² exceeds 10, the off-diagonals (3 dof) if theirs exceeds 6 —
+// parameters kept when they explain more than they cost.
+enum class SoftIronModel { kAuto, kFull, kDiagonal, kScale };
+const char* soft_iron_model_name(SoftIronModel m);  // "auto", "full", "diagonal", "scale"
+// Parses soft_iron_model_name(); throws std::invalid_argument listing the names.
+SoftIronModel soft_iron_model_from_name(const std::string& name);
+
 // The smoother's own settings: keyframes, residual weights, loss, solver,
 // window. The whole-log entry (pipeline.h) takes these alone; the frontend
 // and whether δ is estimated come from its own options.
@@ -64,6 +76,7 @@ struct SmootherSettings {
   Loss loss = Loss::kCauchy;        // on the magnetometer residual (units of σm)
   double loss_scale = 3.0;
   int max_iterations = 100;         // batch; the window uses window_iterations
+  SoftIronModel soft_iron_model = SoftIronModel::kAuto;  // batch (the window solves the full model)
   bool progress = false;            // batch: one line per iteration on stderr
   // Threads for the batch's Jacobians, solve and covariance (results do not
   // depend on it beyond rounding); 0: all cores.
@@ -222,6 +235,10 @@ struct SmootherEstimate {
   std::optional<Vec3d> sigma_V, sigma_bias;
   std::optional<double> sigma_time_offset;
   std::optional<Eigen::Matrix<double, 9, 9>> cov_wV;  // [w (6), V (3)]
+  // The soft-iron model solved (never kAuto), and with auto the full fit's
+  // Wald χ² of W − s·I (5 dof) and of the off-diagonals (3 dof).
+  SoftIronModel soft_iron_model = SoftIronModel::kFull;
+  std::optional<double> chi2_anisotropy, chi2_off_diagonal;
   SolverReport solver;
   std::vector<double> t;                   // keyframe times
   std::vector<Eigen::Quaterniond> q_es;    // attitude at each keyframe
