@@ -42,6 +42,7 @@ add_library(ironcal_core
   core/src/rotation.cc
   core/src/sensor_log.cc
   core/src/simulator.cc
+  core/src/soft_iron_model.cc
   core/src/status.cc
 )
 add_library(ironcal::core ALIAS ironcal_core)

@@ -78,6 +78,13 @@ void bind_configs(py::module_& m) {
       .def_readwrite("stuck_samples", &MahonyConfig::stuck_samples)
       .def("validate", &MahonyConfig::validate);
 
+  py::enum_<SoftIronModel>(m, "SoftIronModel",
+                                     "The soft-iron model (batch; the EKF's output): AUTO (the simplest the data support), FULL\n"
+                                     "(symmetric W), DIAGONAL, SCALE (W = s*I); smoother.h.")
+      .value("AUTO", SoftIronModel::kAuto)
+      .value("FULL", SoftIronModel::kFull)
+      .value("DIAGONAL", SoftIronModel::kDiagonal)
+      .value("SCALE", SoftIronModel::kScale);
   py::class_<EkfConfig> ec(m, "EkfConfig", "12-state EKF settings (see ekf.h).");
   config_class(ec);
   ec.def_readwrite("sigma_m", &EkfConfig::sigma_m)
@@ -96,6 +103,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("init_window", &EkfConfig::init_window)
       .def_readwrite("init_solve_every", &EkfConfig::init_solve_every)
       .def_readwrite("init_sigma_V", &EkfConfig::init_sigma_V)
+      .def_readwrite("soft_iron_model", &EkfConfig::soft_iron_model)
       .def("validate", &EkfConfig::validate);
 
   py::class_<ChangeDetectionConfig> chg(m, "ChangeDetectionConfig",
@@ -128,13 +136,6 @@ void bind_configs(py::module_& m) {
       .value("NONE", smoother::Loss::kNone)
       .value("HUBER", smoother::Loss::kHuber)
       .value("CAUCHY", smoother::Loss::kCauchy);
-  py::enum_<smoother::SoftIronModel>(m, "SoftIronModel",
-                                     "The batch's soft-iron model: AUTO (the simplest the data support), FULL\n"
-                                     "(symmetric W), DIAGONAL, SCALE (W = s*I); smoother.h.")
-      .value("AUTO", smoother::SoftIronModel::kAuto)
-      .value("FULL", smoother::SoftIronModel::kFull)
-      .value("DIAGONAL", smoother::SoftIronModel::kDiagonal)
-      .value("SCALE", smoother::SoftIronModel::kScale);
   py::class_<smoother::SmootherSettings> ss(m, "SmootherSettings",
                                          "Ceres smoother settings: keyframes, weights, loss, solver, window (smoother.h).");
   config_class(ss);

@@ -2,7 +2,7 @@ find_package(GTest REQUIRED)
 find_package(Ceres 2.0 QUIET)  # header-only use of ceres/jet.h in the Jacobian test
 
 set(IRONCAL_CPP_TESTS
-  rotation_test mahony_test ekf_test residuals_test ellipsoid_fit_test
+  rotation_test mahony_test ekf_test residuals_test ellipsoid_fit_test soft_iron_model_test
   simulator_test metrics_test quality_test calibrator_test calibrate_test log_csv_test alloc_test)
 foreach(t ${IRONCAL_CPP_TESTS})
   add_executable(${t} cpp/${t}.cc)

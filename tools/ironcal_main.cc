@@ -55,7 +55,7 @@ const CommandSpec kCalibrate{
      {"keyframe-rate", "HZ", "smoother/batch keyframes (default 20)"},
      {"window", "S", "smoother window length (default 10)"},
      {"window-solve-every", "N", "keyframes between sliding-window solves (default 10)"},
-     {"soft-iron-model", "auto|full|diagonal|scale", "batch: parameters of W (default auto: the simplest the data support)"},
+     {"soft-iron-model", "auto|full|diagonal|scale", "batch, EKF output: parameters of W (default auto: the simplest the data support)"},
      {"threads", "N", "batch: Ceres threads (default 0: one per core)"},
      {"hand-back", "on|off", "online: window solves handed back to the EKF (default on)"},
      {"change-detection", "on|off", "online methods: re-open on a persistent change (default on)"},
@@ -325,9 +325,13 @@ int cmd_calibrate(int argc, char** argv) {
     opt.smoother.window_solve_every = static_cast<int>(n);
   }
   if (a.has("soft-iron-model")) {
-    if (opt.method != Method::kBatch) throw UsageError("--soft-iron-model goes with --method batch");
+    if (opt.method == Method::kSmoother || opt.method == Method::kEllipsoid) {
+      throw UsageError("--soft-iron-model goes with --method batch, ekf, gyro-ekf or online");
+    }
     try {
-      opt.smoother.soft_iron_model = smoother::soft_iron_model_from_name(a.get("soft-iron-model"));
+      const SoftIronModel m = soft_iron_model_from_name(a.get("soft-iron-model"));
+      opt.smoother.soft_iron_model = m;
+      opt.config.ekf.soft_iron_model = m;
     } catch (const std::invalid_argument& e) {
       throw UsageError(std::string("--soft-iron-model: ") + e.what());
     }

@@ -107,6 +107,41 @@ void apply_field_strength_over_readings(const SensorLog& log, double F, Calibrat
   }
 }
 
+// The long-run variance ratio (metrics.h) of |W⁻¹(Bp − V)| over the
+// readings the EKF used from t_judged_from, with its full estimate: what
+// scales its covariance for the choice of the soft-iron model, as the
+// result's σ are scaled (finish_result). 1 with fewer than 100 readings.
+double residual_variance_ratio(const SensorLog& log, const MagEkf& ekf, const CalibrationResult& r) {
+  const InverseModel model(ekf.W(), ekf.V());
+  std::vector<double> e;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (r.mag_status[i] == UpdateStatus::kUsed && log.t[i] >= r.t_judged_from) e.push_back(model(log.mag[i]).norm());
+  }
+  if (e.size() < 100) return 1.0;
+  const double ratio = long_run_variance_ratio(e).ratio;
+  return std::isfinite(ratio) ? std::max(1.0, ratio) : 1.0;
+}
+
+}  // namespace
+
+void set_ekf_estimate(const MagEkf& ekf, double covariance_scale, CalibrationResult* r) {
+  SoftIronModelChoice choice;
+  const GaugedEstimate e = ekf.model_estimate(&choice, covariance_scale);
+  r->W = soft_iron_matrix(e.x.data() + kIdxW);
+  r->V = e.x.segment<3>(kIdxV);
+  const Vec6d sw = e.P.diagonal().segment<6>(kIdxW).cwiseMax(0.0).cwiseSqrt();
+  r->sigma_W = soft_iron_matrix(sw.data());
+  r->sigma_V = Vec3d(e.P.diagonal().segment<3>(kIdxV).cwiseMax(0.0).cwiseSqrt());
+  r->covariance = e.P;
+  r->soft_iron_model = soft_iron_model_name(choice.model);
+  if (ekf.config().soft_iron_model == SoftIronModel::kAuto) {
+    r->chi2_anisotropy = choice.chi2_anisotropy;
+    r->chi2_off_diagonal = choice.chi2_off_diagonal;
+  }
+}
+
+namespace {
+
 // The parameters whose σ (r->cov_wV) stayed above half the EKF prior's, by
 // name; V also when the estimate does not stand on the data.
 void mark_undetermined(const EkfConfig& e, bool V_determined, CalibrationResult* r) {
@@ -248,11 +283,7 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
       mark_not_usable(&r, "no magnetometer sample entered the EKF (the attitude filter needs IMU samples first)");
       return r;
     }
-    r.W = ekf->W();
-    r.V = ekf->V();
-    r.sigma_W = ekf->sigma_W();
-    r.sigma_V = ekf->sigma_V();
-    r.covariance = ekf->P();
+    set_ekf_estimate(*ekf, residual_variance_ratio(log, *ekf, r), &r);
     if (F_given) apply_field_strength_over_readings(log, *F_given, &r);
     r.cov_wV = r.covariance->bottomRightCorner<9, 9>();
     mark_undetermined(cfg.ekf, ekf->determined(), &r);

@@ -111,6 +111,8 @@ void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
   symmetrize(P);
   state_.initialized = true;
   state_.reopen_Bc = false;
+  state_.out_model = SoftIronModel::kFull;
+  state_.out_age = 0;
 }
 
 double MagEkf::rotation_variance(const Mat3d& dR, double dt) const {
@@ -192,7 +194,10 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     if ((state_.window.n % config_.init_solve_every == 0 || last) && !solve_init_window()) {
       status = UpdateStatus::kNumericalFailure;
     }
-    if (last) state_.in_init_window = false;  // the recursion takes over from here
+    if (last) {
+      state_.in_init_window = false;  // the recursion takes over from here
+      choose_output_model();
+    }
   } else {
     StateVec& x = state_.x;
     StateCov& P = state_.P;
@@ -253,6 +258,7 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
               P(j, i) = P(i, j);
             }
           }
+          if (++state_.out_age >= kOutputModelEvery) choose_output_model();
         } else {
           status = UpdateStatus::kNumericalFailure;  // state kept as predicted
         }
@@ -286,6 +292,7 @@ bool MagEkf::set_calibration(const Mat3d& W, const Vec3d& V, const Eigen::Matrix
   state_.in_init_window = false;
   state_.reopen_Bc = false;
   state_.field_n = 0;  // another W, V: the mean of the readings' field starts again
+  choose_output_model();
   return true;
 }
 
@@ -305,17 +312,57 @@ bool MagEkf::determined() const {
   return var_V < (V() - state_.V0).squaredNorm() / 9.0;
 }
 
+void MagEkf::choose_output_model() {
+  state_.out_age = 0;
+  SoftIronModel m = config_.soft_iron_model;
+  if (m == SoftIronModel::kAuto) {
+    m = choose_soft_iron_model(state_.x.segment<6>(kIdxW), state_.P.block<6, 6>(kIdxW, kIdxW)).model;
+  }
+  StateVec x = state_.x;
+  StateCov P = state_.P;
+  if (m != SoftIronModel::kFull && !condition_on_soft_iron_model<kStateDim>(m, kIdxW, &x, &P)) {
+    m = SoftIronModel::kFull;
+  }
+  state_.out_model = m;
+  state_.out_w = x.segment<6>(kIdxW);
+  state_.out_V = x.segment<3>(kIdxV);
+}
+
+GaugedEstimate MagEkf::model_estimate(SoftIronModelChoice* choice, double covariance_scale) const {
+  GaugedEstimate e = estimate();
+  SoftIronModelChoice c;
+  c.model = config_.soft_iron_model;
+  if (c.model == SoftIronModel::kAuto) {
+    c = choose_soft_iron_model(e.x.segment<6>(kIdxW), covariance_scale * e.P.block<6, 6>(kIdxW, kIdxW));
+  }
+  if (c.model != SoftIronModel::kFull && !condition_on_soft_iron_model<kStateDim>(c.model, kIdxW, &e.x, &e.P)) {
+    c.model = SoftIronModel::kFull;
+    e = estimate();
+  }
+  if (c.model != SoftIronModel::kFull && !config_.field_strength) {
+    // The det gauge held to first order by the conditioning: exactly again.
+    const double k = std::cbrt(det_w(e.x.segment<6>(kIdxW)));
+    if (k > 0.0) {
+      e.x.segment<6>(kIdxW) /= k;
+      e.x.segment<3>(kIdxBc) *= k;
+    }
+  }
+  if (choice) *choice = c;
+  return e;
+}
+
 Vec3d MagEkf::calibrate(const Vec3d& Bp) const {
   if (!determined()) return prior_(Bp);
   // W⁻¹(Bp − V) with the output W = W_int/s: s·adj(W_int)(Bp − V)/det W_int,
   // one determinant for both the inverse and the det gauge's s (this runs
   // for every reading: the field-range check).
-  const Vec6d w = state_.x.segment<6>(kIdxW);
+  const bool reduced = state_.out_model != SoftIronModel::kFull;
+  const Vec6d w = reduced ? state_.out_w : Vec6d(state_.x.segment<6>(kIdxW));
   const Vec6d g = detail::det_w_gradient(w);  // cofactors, off-diagonals doubled
   const double det = w[0] * g[0] + 0.5 * (w[3] * g[3] + w[4] * g[4]);
   if (!(det > 1e-300)) return InverseModel(W(), V())(Bp);
   const double s = config_.field_strength ? scale() : std::cbrt(det);
-  const Vec3d u = Bp - state_.x.segment<3>(kIdxV);
+  const Vec3d u = Bp - (reduced ? state_.out_V : Vec3d(state_.x.segment<3>(kIdxV)));
   const Vec3d a(g[0] * u.x() + 0.5 * (g[3] * u.y() + g[4] * u.z()),
                 g[1] * u.y() + 0.5 * (g[3] * u.x() + g[5] * u.z()),
                 g[2] * u.z() + 0.5 * (g[4] * u.x() + g[5] * u.y()));

@@ -87,11 +87,7 @@ CalibrationResult OnlineRun::streamed_result() const {
   r.usable = problem.empty();
   r.rms_before = n_causal_ ? std::sqrt(sum_raw_ / n) : 0.0;
   if (r.usable) {
-    r.W = ekf.W();
-    r.V = ekf.V();
-    r.sigma_W = ekf.sigma_W();
-    r.sigma_V = ekf.sigma_V();
-    r.covariance = ekf.P();
+    set_ekf_estimate(ekf, 1.0, &r);  // streamed: no whole-log residuals to scale by
     r.cov_wV = r.covariance->bottomRightCorner<9, 9>();
     r.field_strength = F_est;
     r.rms_after = rms;

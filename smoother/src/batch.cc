@@ -14,36 +14,9 @@
 
 namespace ironcal::smoother {
 
-const char* soft_iron_model_name(SoftIronModel m) {
-  switch (m) {
-    case SoftIronModel::kAuto: return "auto";
-    case SoftIronModel::kFull: return "full";
-    case SoftIronModel::kDiagonal: return "diagonal";
-    case SoftIronModel::kScale: return "scale";
-  }
-  return "?";
-}
-
-SoftIronModel soft_iron_model_from_name(const std::string& name) {
-  for (SoftIronModel m : {SoftIronModel::kAuto, SoftIronModel::kFull, SoftIronModel::kDiagonal, SoftIronModel::kScale}) {
-    if (name == soft_iron_model_name(m)) return m;
-  }
-  throw std::invalid_argument("unknown soft-iron model '" + name + "' (expected auto, full, diagonal or scale)");
-}
-
 namespace {
 
 using namespace detail;
-
-// Wald χ² of A·w = 0 from the estimate w and its covariance C (6×6).
-template <int R>
-double wald(const Eigen::Matrix<double, R, 6>& A, const Vec6d& w, const Eigen::Matrix<double, 6, 6>& C) {
-  const Eigen::Matrix<double, R, 1> a = A * w;
-  const Eigen::Matrix<double, R, R> S = A * C * A.transpose();
-  const Eigen::LDLT<Eigen::Matrix<double, R, R>> l(S);
-  if (l.info() != Eigen::Success || !l.isPositive()) return INFINITY;
-  return a.dot(l.solve(a));
-}
 
 // The long-run variance ratio of the readings' |Bc| residuals at the
 // solution (metrics.h): how much less independent news they carry than the
@@ -230,16 +203,10 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
     // The simplest model the data support, judged on the full fit.
     const Eigen::Matrix<double, 6, 6> Cw = C.topLeftCorner<6, 6>() * residual_variance_ratio(kfs, g[0]);
     const Vec6d w = Eigen::Map<const Vec6d>(g[0].w_block());
-    Eigen::Matrix<double, 5, 6> A_iso = Eigen::Matrix<double, 5, 6>::Zero();
-    A_iso(0, 0) = 1.0, A_iso(0, 1) = -1.0, A_iso(1, 1) = 1.0, A_iso(1, 2) = -1.0;
-    A_iso.bottomRightCorner<3, 3>().setIdentity();
-    Eigen::Matrix<double, 3, 6> A_off = Eigen::Matrix<double, 3, 6>::Zero();
-    A_off.rightCols<3>().setIdentity();
-    est.chi2_anisotropy = wald(A_iso, w, Cw);
-    est.chi2_off_diagonal = wald(A_off, w, Cw);
-    const SoftIronModel m = *est.chi2_anisotropy <= 10.0    ? SoftIronModel::kScale
-                            : *est.chi2_off_diagonal <= 6.0 ? SoftIronModel::kDiagonal
-                                                            : SoftIronModel::kFull;
+    const SoftIronModelChoice choice = choose_soft_iron_model(w, Cw);
+    est.chi2_anisotropy = choice.chi2_anisotropy;
+    est.chi2_off_diagonal = choice.chi2_off_diagonal;
+    const SoftIronModel m = choice.model;
     if (m != SoftIronModel::kFull) {
       constrain(m);
       ceres::Solver::Summary again;

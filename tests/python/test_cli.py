@@ -190,7 +190,7 @@ def test_plots_are_written(tmp_path):
     (["calibrate", LOG, "--method", "smoother", "--window-solve-every", "2.5"], 1, "a whole number >= 1"),
     (["calibrate", LOG, "--method", "smoother", "--window-solve-every", "0"], 1, "a whole number >= 1"),
     (["calibrate", LOG, "--window-solve-every", "4"], 1, "goes with --method smoother"),
-    (["calibrate", LOG, "--soft-iron-model", "scale"], 1, "goes with --method batch"),
+    (["calibrate", LOG, "--method", "smoother", "--soft-iron-model", "scale"], 1, "goes with --method batch"),
     (["calibrate", LOG, "--method", "batch", "--soft-iron-model", "sphere"], 1,
      "expected auto, full, diagonal or scale"),
 ])

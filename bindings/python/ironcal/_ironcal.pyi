@@ -181,10 +181,65 @@ class MahonyConfig:
     @stuck_samples.setter
     def stuck_samples(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
+class SoftIronModel:
+    """
+    The soft-iron model (batch; the EKF's output): AUTO (the simplest the data support), FULL
+    (symmetric W), DIAGONAL, SCALE (W = s*I); smoother.h.
+    
+    Members:
+    
+      AUTO
+    
+      FULL
+    
+      DIAGONAL
+    
+      SCALE
+    """
+    AUTO: typing.ClassVar[SoftIronModel]
+    DIAGONAL: typing.ClassVar[SoftIronModel]
+    FULL: typing.ClassVar[SoftIronModel]
+    SCALE: typing.ClassVar[SoftIronModel]
+    __members__: typing.ClassVar[dict[str, SoftIronModel]]
+    @typing.overload
+    def __eq__(self, other: SoftIronModel) -> bool:
+        ...
+    @typing.overload
+    def __eq__(self, other: typing.Any) -> bool:
+        ...
+    def __getstate__(self) -> int:
+        ...
+    def __hash__(self) -> int:
+        ...
+    def __index__(self) -> int:
+        ...
+    def __init__(self, value: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __int__(self) -> int:
+        ...
+    @typing.overload
+    def __ne__(self, other: SoftIronModel) -> bool:
+        ...
+    @typing.overload
+    def __ne__(self, other: typing.Any) -> bool:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, state: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def __str__(self) -> str:
+        ...
+    @property
+    def name(self) -> str:
+        ...
+    @property
+    def value(self) -> int:
+        ...
 class EkfConfig:
     """
     12-state EKF settings (see ekf.h).
     """
+    soft_iron_model: SoftIronModel
     def __init__(self, **kwargs) -> None:
         ...
     def __repr__(self) -> str:
@@ -416,60 +471,6 @@ class Loss:
         ...
     @typing.overload
     def __ne__(self, other: Loss) -> bool:
-        ...
-    @typing.overload
-    def __ne__(self, other: typing.Any) -> bool:
-        ...
-    def __repr__(self) -> str:
-        ...
-    def __setstate__(self, state: typing.SupportsInt | typing.SupportsIndex) -> None:
-        ...
-    def __str__(self) -> str:
-        ...
-    @property
-    def name(self) -> str:
-        ...
-    @property
-    def value(self) -> int:
-        ...
-class SoftIronModel:
-    """
-    The batch's soft-iron model: AUTO (the simplest the data support), FULL
-    (symmetric W), DIAGONAL, SCALE (W = s*I); smoother.h.
-    
-    Members:
-    
-      AUTO
-    
-      FULL
-    
-      DIAGONAL
-    
-      SCALE
-    """
-    AUTO: typing.ClassVar[SoftIronModel]
-    DIAGONAL: typing.ClassVar[SoftIronModel]
-    FULL: typing.ClassVar[SoftIronModel]
-    SCALE: typing.ClassVar[SoftIronModel]
-    __members__: typing.ClassVar[dict[str, SoftIronModel]]
-    @typing.overload
-    def __eq__(self, other: SoftIronModel) -> bool:
-        ...
-    @typing.overload
-    def __eq__(self, other: typing.Any) -> bool:
-        ...
-    def __getstate__(self) -> int:
-        ...
-    def __hash__(self) -> int:
-        ...
-    def __index__(self) -> int:
-        ...
-    def __init__(self, value: typing.SupportsInt | typing.SupportsIndex) -> None:
-        ...
-    def __int__(self) -> int:
-        ...
-    @typing.overload
-    def __ne__(self, other: SoftIronModel) -> bool:
         ...
     @typing.overload
     def __ne__(self, other: typing.Any) -> bool:

@@ -200,6 +200,10 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
 CalibrationResult new_result(const SensorLog& log, Method method,
                              const std::optional<double>& field_strength);
 void finish_result(const SensorLog& log, const CalibrationOptions& options, CalibrationResult* r);
+// An EKF's final estimate into r: W, V, σ and covariance under the output's
+// soft-iron model (MagEkf::model_estimate), the model's name and, with auto,
+// the χ² it was chosen by; covariance_scale as MagEkf::model_estimate.
+void set_ekf_estimate(const MagEkf& ekf, double covariance_scale, CalibrationResult* r);
 // Ends a result that has no estimate: usable = false, the reason as message
 // and as the quality report's verdict.
 void mark_not_usable(CalibrationResult* r, const std::string& why);

@@ -56,6 +56,7 @@
 #include <Eigen/Core>
 
 #include "ironcal/conventions.h"
+#include "ironcal/soft_iron_model.h"
 #include "ironcal/residuals.h"
 #include "ironcal/status.h"
 
@@ -90,6 +91,11 @@ struct EkfConfig {
   std::optional<double> init_window = 600.0;
   int init_solve_every = 20;          // epochs between window solves
   double init_sigma_V = 2.0;          // µT; the window closes once every σ of V is below
+  // The soft-iron model of the output (calibrate(), model_estimate()): the
+  // state always carries the full W; auto gives the estimate conditioned on
+  // the simplest model its covariance supports (soft_iron_model.h), chosen
+  // again every kOutputModelEvery recursive updates; kFull: the state's own.
+  SoftIronModel soft_iron_model = SoftIronModel::kAuto;
   Gauge gauge() const {
     return field_strength ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
   }
@@ -139,6 +145,13 @@ struct EkfState {
   Vec6d w0 = Vec6d::Zero();  // the prior mean of w and V: config's, or a re-opening's
   Vec3d V0 = Vec3d::Zero();  // µT
   StatusCounts stats;        // updates by status
+  // The output's soft-iron model (EkfConfig::soft_iron_model) and, when it
+  // is not the full one, the internal w, V conditioned on it; updates since
+  // it was chosen.
+  SoftIronModel out_model = SoftIronModel::kFull;
+  Vec6d out_w = Vec6d::Zero();
+  Vec3d out_V = Vec3d::Zero();
+  int out_age = 0;
 };
 
 // The estimate expressed in a gauge.
@@ -194,6 +207,15 @@ class MagEkf {
 
   // Gauged outputs (see Gauge above).
   GaugedEstimate estimate() const { return apply_gauge(state_.x, state_.P, config_, field_norm()); }
+  // The gauged estimate under the output's soft-iron model (the config's,
+  // or with auto the one chosen on this estimate — *choice says which and
+  // by what χ²): estimate() conditioned on the model's constraint.
+  // covariance_scale multiplies P for the choice alone: a whole-log run
+  // passes the residuals' long-run variance ratio (correlated readings carry
+  // less news than the filter counts); the per-reading output uses 1.
+  GaugedEstimate model_estimate(SoftIronModelChoice* choice = nullptr, double covariance_scale = 1.0) const;
+  // Recursive updates between choices of the output's model.
+  static constexpr int kOutputModelEvery = 10;
   // Whether the estimate stands on the data rather than on the prior: its
   // largest σ of V is below init_sigma_V, or below a third of the distance
   // of V from the prior mean V0 (the prior is then off by more than 3σ)
@@ -209,7 +231,8 @@ class MagEkf {
   // The calibrated reading (µT, |result| ≈ field strength): W⁻¹(Bp − V)
   // with the estimate where determined(), else with the prior W0, V0 (in
   // the output gauge), so that an undetermined estimate never makes the
-  // output worse than the raw reading.
+  // output worse than the raw reading. Under the output's soft-iron model
+  // (EkfConfig::soft_iron_model).
   Vec3d calibrate(const Vec3d& Bp) const;
   // The prior mean in use, W0 in the output gauge (det W0 = 1 without a
   // field strength) and V0 (µT).
@@ -237,6 +260,7 @@ class MagEkf {
   double field_norm() const;  // the F gauge's internal field magnitude (see apply_gauge)  // rad², (σm/F)²: the window's decay scale
   double rotation_variance(const Mat3d& dR, double dt) const;
   double scale() const;
+  void choose_output_model();
 
   // Start-up window: fixed size, whatever its length (see solve_init_window).
   EkfConfig config_;

@@ -31,6 +31,7 @@
 
 #include "ironcal/calibrate.h"
 #include "ironcal/calibrator.h"
+#include "ironcal/soft_iron_model.h"
 
 namespace ceres {
 class Problem;
@@ -41,17 +42,10 @@ namespace ironcal::smoother {
 
 enum class Loss { kNone, kHuber, kCauchy };
 
-// How many parameters the batch's W has: the symmetric 3×3 (full, 6), a
-// diagonal (3), or a scale (W = s·I: hard iron and scale only). Auto solves
-// the full model, then keeps the simplest one the data support (Akaike's
-// criterion in its Wald form, on the full fit's covariance scaled by the
-// residuals' long-run variance ratio): W's departure from s·I (5 dof) kept
-// if its χ² exceeds 10, the off-diagonals (3 dof) if theirs exceeds 6 —
-// parameters kept when they explain more than they cost.
-enum class SoftIronModel { kAuto, kFull, kDiagonal, kScale };
-const char* soft_iron_model_name(SoftIronModel m);  // "auto", "full", "diagonal", "scale"
-// Parses soft_iron_model_name(); throws std::invalid_argument listing the names.
-SoftIronModel soft_iron_model_from_name(const std::string& name);
+// The batch's soft-iron model (soft_iron_model.h): auto solves the full
+// model, then keeps the simplest one the data support, judged on the full
+// fit's covariance scaled by the residuals' long-run variance ratio; a
+// reduced model is solved again, held by a stiff residual.
 
 // The smoother's own settings: keyframes, residual weights, loss, solver,
 // window. The whole-log entry (pipeline.h) takes these alone; the frontend
