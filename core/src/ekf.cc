@@ -314,18 +314,41 @@ bool MagEkf::determined() const {
 
 void MagEkf::choose_output_model() {
   state_.out_age = 0;
+  state_.out_model = SoftIronModel::kFull;
+  if (config_.soft_iron_model == SoftIronModel::kFull) return;
+  // The constraint a = A·w of soft_iron_model.h, its covariance S = A·P_ww·Aᵀ
+  // and P·Aᵀ, for the w and V rows only (the output needs no more), spelt
+  // out: this runs every kOutputModelEvery updates.
+  const StateVec& x = state_.x;
+  const auto Pw = state_.P.block<9, 6>(kIdxW, kIdxW);  // rows w, V; columns w
+  Eigen::Matrix<double, 9, 5> PAt;
+  PAt.col(0) = Pw.col(0) - Pw.col(1);
+  PAt.col(1) = Pw.col(1) - Pw.col(2);
+  PAt.rightCols<3>() = Pw.rightCols<3>();
+  Mat5d S;
+  S.row(0) = PAt.row(0) - PAt.row(1);
+  S.row(1) = PAt.row(1) - PAt.row(2);
+  S.bottomRows<3>() = PAt.middleRows<3>(3);
+  Vec5d a;
+  a << x[kIdxW] - x[kIdxW + 1], x[kIdxW + 1] - x[kIdxW + 2], x[kIdxW + 3], x[kIdxW + 4], x[kIdxW + 5];
   SoftIronModel m = config_.soft_iron_model;
-  if (m == SoftIronModel::kAuto) {
-    m = choose_soft_iron_model(state_.x.segment<6>(kIdxW), state_.P.block<6, 6>(kIdxW, kIdxW)).model;
+  if (m == SoftIronModel::kAuto) m = choose_soft_iron_model(a, S).model;
+  Eigen::Matrix<double, 9, 1> d;
+  if (m == SoftIronModel::kScale) {
+    const Eigen::LDLT<Mat5d> l(S);
+    if (l.info() != Eigen::Success || !l.isPositive()) return;
+    d = PAt * l.solve(a);
+  } else if (m == SoftIronModel::kDiagonal) {
+    const Eigen::LDLT<Mat3d> l(S.bottomRightCorner<3, 3>());
+    if (l.info() != Eigen::Success || !l.isPositive()) return;
+    d = PAt.rightCols<3>() * l.solve(a.tail<3>());
+  } else {
+    return;
   }
-  StateVec x = state_.x;
-  StateCov P = state_.P;
-  if (m != SoftIronModel::kFull && !condition_on_soft_iron_model<kStateDim>(m, kIdxW, &x, &P)) {
-    m = SoftIronModel::kFull;
-  }
+  if (!d.allFinite()) return;
   state_.out_model = m;
-  state_.out_w = x.segment<6>(kIdxW);
-  state_.out_V = x.segment<3>(kIdxV);
+  state_.out_w = x.segment<6>(kIdxW) - d.head<6>();
+  state_.out_V = x.segment<3>(kIdxV) - d.tail<3>();
 }
 
 GaugedEstimate MagEkf::model_estimate(SoftIronModelChoice* choice, double covariance_scale) const {
@@ -333,7 +356,8 @@ GaugedEstimate MagEkf::model_estimate(SoftIronModelChoice* choice, double covari
   SoftIronModelChoice c;
   c.model = config_.soft_iron_model;
   if (c.model == SoftIronModel::kAuto) {
-    c = choose_soft_iron_model(e.x.segment<6>(kIdxW), covariance_scale * e.P.block<6, 6>(kIdxW, kIdxW));
+    c = choose_soft_iron_model(Vec6d(e.x.segment<6>(kIdxW)),
+                               Eigen::Matrix<double, 6, 6>(covariance_scale * e.P.block<6, 6>(kIdxW, kIdxW)));
   }
   if (c.model != SoftIronModel::kFull && !condition_on_soft_iron_model<kStateDim>(c.model, kIdxW, &e.x, &e.P)) {
     c.model = SoftIronModel::kFull;

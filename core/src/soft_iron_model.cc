@@ -9,26 +9,13 @@ namespace ironcal {
 namespace {
 
 // Rows of the constraint A·w = 0: W − s·I (5) or the off-diagonals (3).
-Eigen::Matrix<double, 5, 6> anisotropy_rows() {
-  Eigen::Matrix<double, 5, 6> A = Eigen::Matrix<double, 5, 6>::Zero();
-  A(0, 0) = 1.0;
-  A(0, 1) = -1.0;
-  A(1, 1) = 1.0;
-  A(1, 2) = -1.0;
-  A.bottomRightCorner<3, 3>().setIdentity();
-  return A;
-}
+Eigen::Matrix<double, 5, 6> anisotropy_rows() { return soft_iron_constraint_rows(); }
 
-Eigen::Matrix<double, 3, 6> off_diagonal_rows() {
-  Eigen::Matrix<double, 3, 6> A = Eigen::Matrix<double, 3, 6>::Zero();
-  A.rightCols<3>().setIdentity();
-  return A;
-}
+Eigen::Matrix<double, 3, 6> off_diagonal_rows() { return soft_iron_constraint_rows().bottomRows<3>(); }
 
 template <int R>
-double wald(const Eigen::Matrix<double, R, 6>& A, const Vec6d& w, const Eigen::Matrix<double, 6, 6>& C) {
-  const Eigen::Matrix<double, R, 1> a = A * w;
-  const Eigen::LDLT<Eigen::Matrix<double, R, R>> l(A * C * A.transpose());
+double wald(const Eigen::Matrix<double, R, 1>& a, const Eigen::Matrix<double, R, R>& S) {
+  const Eigen::LDLT<Eigen::Matrix<double, R, R>> l(S);
   if (l.info() != Eigen::Success || !l.isPositive()) return INFINITY;
   const double q = a.dot(l.solve(a));
   return std::isfinite(q) ? q : INFINITY;
@@ -70,10 +57,25 @@ SoftIronModel soft_iron_model_from_name(const std::string& name) {
   throw std::invalid_argument("unknown soft-iron model '" + name + "' (expected auto, full, diagonal or scale)");
 }
 
+Eigen::Matrix<double, 5, 6> soft_iron_constraint_rows() {
+  Eigen::Matrix<double, 5, 6> A = Eigen::Matrix<double, 5, 6>::Zero();
+  A(0, 0) = 1.0;
+  A(0, 1) = -1.0;
+  A(1, 1) = 1.0;
+  A(1, 2) = -1.0;
+  A.bottomRightCorner<3, 3>().setIdentity();
+  return A;
+}
+
 SoftIronModelChoice choose_soft_iron_model(const Vec6d& w, const Eigen::Matrix<double, 6, 6>& C) {
+  const Eigen::Matrix<double, 5, 6> A = soft_iron_constraint_rows();
+  return choose_soft_iron_model(Vec5d(A * w), Mat5d(A * C * A.transpose()));
+}
+
+SoftIronModelChoice choose_soft_iron_model(const Vec5d& a, const Mat5d& S) {
   SoftIronModelChoice c;
-  c.chi2_anisotropy = wald(anisotropy_rows(), w, C);
-  c.chi2_off_diagonal = wald(off_diagonal_rows(), w, C);
+  c.chi2_anisotropy = wald<5>(a, S);
+  c.chi2_off_diagonal = wald<3>(a.tail<3>(), S.bottomRightCorner<3, 3>());
   c.model = c.chi2_anisotropy <= 10.0    ? SoftIronModel::kScale
             : c.chi2_off_diagonal <= 6.0 ? SoftIronModel::kDiagonal
                                          : SoftIronModel::kFull;

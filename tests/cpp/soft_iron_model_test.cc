@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "ironcal/calibrate.h"
+#include "ironcal/calibrator.h"
 #include "ironcal/ekf.h"
 #include "ironcal/simulator.h"
 
@@ -87,6 +88,26 @@ TEST(SoftIronModel, EkfOutputOnShortGentleMotion) {
   }
   ASSERT_GT(n, 100);
   EXPECT_LT(err_a, err_f);
+  // The per-row path's w, V (spelt out for speed) are the state's Gaussian
+  // conditioned on the model.
+  CalibratorConfig auto_cfg = o.config;
+  auto_cfg.ekf.soft_iron_model = SoftIronModel::kAuto;
+  Calibrator run(auto_cfg);
+  int compared = 0;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i]) run.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+    if (!log.has_mag[i]) continue;
+    run.update_mag(log.t[i], log.mag[i]);
+    const EkfState& st = run.ekf().state();
+    if (st.out_age != 0 || st.out_model == SoftIronModel::kFull || st.in_init_window) continue;
+    StateVec x = st.x;  // chosen at this update: compare
+    StateCov P = st.P;
+    ASSERT_TRUE(condition_on_soft_iron_model<kStateDim>(st.out_model, kIdxW, &x, &P));
+    EXPECT_LT((st.out_w - x.segment<6>(kIdxW)).norm(), 1e-12);
+    EXPECT_LT((st.out_V - x.segment<3>(kIdxV)).norm(), 1e-9);
+    ++compared;
+  }
+  EXPECT_GT(compared, 5);
 }
 
 }  // namespace

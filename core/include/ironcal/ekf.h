@@ -215,7 +215,7 @@ class MagEkf {
   // less news than the filter counts); the per-reading output uses 1.
   GaugedEstimate model_estimate(SoftIronModelChoice* choice = nullptr, double covariance_scale = 1.0) const;
   // Recursive updates between choices of the output's model.
-  static constexpr int kOutputModelEvery = 10;
+  static constexpr int kOutputModelEvery = 25;
   // Whether the estimate stands on the data rather than on the prior: its
   // largest σ of V is below init_sigma_V, or below a third of the distance
   // of V from the prior mean V0 (the prior is then off by more than 3σ)

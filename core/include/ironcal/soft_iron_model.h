@@ -28,6 +28,14 @@ struct SoftIronModelChoice {
 // (5 dof, above 10) decides between the scale model and more; the
 // off-diagonals (3 dof, above 6) between a diagonal W and the full one.
 SoftIronModelChoice choose_soft_iron_model(const Vec6d& w, const Eigen::Matrix<double, 6, 6>& C);
+// The same from the constraint's values a = [W11 − W22, W22 − W33, W12, W13,
+// W23] and their covariance S (5×5; the off-diagonals' is its lower-right
+// 3×3 block).
+using Vec5d = Eigen::Matrix<double, 5, 1>;
+using Mat5d = Eigen::Matrix<double, 5, 5>;
+SoftIronModelChoice choose_soft_iron_model(const Vec5d& a, const Mat5d& S);
+// The rows A of that constraint, a = A·w.
+Eigen::Matrix<double, 5, 6> soft_iron_constraint_rows();
 
 // The Gaussian N(x, P) conditioned on the model's linear constraint on the
 // w block at `at` (diagonal: W12 = W13 = W23 = 0; scale: also W11 = W22 =
