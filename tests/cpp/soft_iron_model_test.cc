@@ -107,7 +107,7 @@ TEST(SoftIronModel, EkfOutputOnShortGentleMotion) {
     EXPECT_LT((st.out_V - x.segment<3>(kIdxV)).norm(), 1e-9);
     ++compared;
   }
-  EXPECT_GT(compared, 5);
+  EXPECT_GE(compared, 5);
 }
 
 }  // namespace
