@@ -329,9 +329,14 @@ int cmd_calibrate(int argc, char** argv) {
       throw UsageError("--soft-iron-model goes with --method batch, ekf, gyro-ekf or online");
     }
     try {
+      // The batch's own model; its frontend EKF keeps the default (a model
+      // forced on the screening EKF would bias what it lets through).
       const SoftIronModel m = soft_iron_model_from_name(a.get("soft-iron-model"));
-      opt.smoother.soft_iron_model = m;
-      opt.config.ekf.soft_iron_model = m;
+      if (opt.method == Method::kBatch) {
+        opt.smoother.soft_iron_model = m;
+      } else {
+        opt.config.ekf.soft_iron_model = m;
+      }
     } catch (const std::invalid_argument& e) {
       throw UsageError(std::string("--soft-iron-model: ") + e.what());
     }
