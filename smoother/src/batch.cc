@@ -13,7 +13,6 @@
 #include "problem.h"
 
 namespace ironcal::smoother {
-
 namespace {
 
 using namespace detail;
@@ -161,39 +160,46 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   so.parameter_tolerance = 1e-10;
   ProgressPrinter progress;
   if (c.progress) so.callbacks.push_back(&progress);
-  ceres::Solver::Summary summary;
+  // Each solve's report and solution into est (and *parts): the full
+  // model's, then the reduced model's if auto chooses one.
   const auto t0 = std::chrono::steady_clock::now();
-  ceres::Solve(so, &P, &summary);
-  if (c.progress) std::fprintf(stderr, "\n");
-  est.solver.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  est.solver.iterations = static_cast<int>(summary.iterations.size()) - 1;
-  est.solver.initial_cost = summary.initial_cost;
-  est.solver.final_cost = summary.final_cost;
-  est.solver.converged = summary.termination_type == ceres::CONVERGENCE;
-  est.solver.message = summary.message;
-  fill_globals(c, g[0], &est);
-  est.time_offset_estimated = offset;
-  est.keyframes = total;
-  first = 0;
-  for (std::size_t j = 0; j < kfs.size(); ++j) {
-    for (std::size_t k = 0; k < kfs[j].size(); ++k) {
-      est.t.push_back(kfs[j][k].t);
-      est.q_es.push_back(to_quat(blocks[first + k].q));
+  const std::size_t parts_at = parts ? parts->size() : 0;
+  auto solve_and_record = [&](bool again) {
+    ceres::Solver::Summary summary;
+    ceres::Solve(so, &P, &summary);
+    if (c.progress) std::fprintf(stderr, "\n");
+    est.solver.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    est.solver.iterations = (again ? est.solver.iterations : 0) + static_cast<int>(summary.iterations.size()) - 1;
+    if (!again) est.solver.initial_cost = summary.initial_cost;
+    est.solver.final_cost = summary.final_cost;
+    est.solver.converged = summary.termination_type == ceres::CONVERGENCE;
+    est.solver.message = summary.message;
+    fill_globals(c, g[0], &est);
+    est.time_offset_estimated = offset;
+    est.keyframes = total;
+    est.t.clear();
+    est.q_es.clear();
+    if (parts) parts->resize(parts_at);
+    std::size_t at = 0;
+    for (std::size_t j = 0; j < kfs.size(); ++j) {
+      for (std::size_t k = 0; k < kfs[j].size(); ++k) {
+        est.t.push_back(kfs[j][k].t);
+        est.q_es.push_back(to_quat(blocks[at + k].q));
+      }
+      at += kfs[j].size();
+      if (parts) {
+        CalibrationResult::LogPart p;
+        p.keyframes = kfs[j].size();
+        p.gyro_bias = Vec3d(g[j].b[0], g[j].b[1], g[j].b[2]);
+        p.mag_time_offset = g[j].dt;
+        p.earth_field = Vec3d(g[j].m_e[0], g[j].m_e[1], g[j].m_e[2]);
+        parts->push_back(p);
+      }
     }
-    first += kfs[j].size();
-    if (parts) {
-      CalibrationResult::LogPart p;
-      p.keyframes = kfs[j].size();
-      p.gyro_bias = Vec3d(g[j].b[0], g[j].b[1], g[j].b[2]);
-      p.mag_time_offset = g[j].dt;
-      p.earth_field = Vec3d(g[j].m_e[0], g[j].m_e[1], g[j].m_e[2]);
-      parts->push_back(p);
-    }
-  }
-  if (!summary.IsSolutionUsable()) {
-    est.message = "solver failed: " + summary.message;
-    return est;
-  }
+    if (!summary.IsSolutionUsable()) est.message = "solver failed: " + summary.message;
+    return summary.IsSolutionUsable();
+  };
+  if (!solve_and_record(false)) return est;
   const int threads = resolve_threads(c.num_threads);
   std::vector<Globals*> gp;
   for (Globals& gj : g) gp.push_back(&gj);
@@ -209,30 +215,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
     const SoftIronModel m = choice.model;
     if (m != SoftIronModel::kFull) {
       constrain(m);
-      ceres::Solver::Summary again;
-      ceres::Solve(so, &P, &again);
-      est.solver.iterations += static_cast<int>(again.iterations.size()) - 1;
-      est.solver.final_cost = again.final_cost;
-      est.solver.converged = again.termination_type == ceres::CONVERGENCE;
-      est.solver.message = again.message;
-      est.solver.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      if (!again.IsSolutionUsable()) {
-        est.message = "solver failed: " + again.message;
-        return est;
-      }
-      fill_globals(c, g[0], &est);
-      est.time_offset_estimated = offset;
-      first = 0;
-      for (std::size_t j = 0; j < kfs.size(); ++j) {
-        for (std::size_t k = 0; k < kfs[j].size(); ++k) est.q_es[first + k] = to_quat(blocks[first + k].q);
-        first += kfs[j].size();
-        if (parts) {
-          CalibrationResult::LogPart& p = (*parts)[parts->size() - kfs.size() + j];
-          p.gyro_bias = Vec3d(g[j].b[0], g[j].b[1], g[j].b[2]);
-          p.mag_time_offset = g[j].dt;
-          p.earth_field = Vec3d(g[j].m_e[0], g[j].m_e[1], g[j].m_e[2]);
-        }
-      }
+      if (!solve_and_record(true)) return est;
       have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
     }
   }
