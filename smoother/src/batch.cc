@@ -20,14 +20,14 @@ using namespace detail;
 // The long-run variance ratio of the readings' |Bc| residuals at the
 // solution (metrics.h): how much less independent news they carry than the
 // solve counts.
-double residual_variance_ratio(const std::vector<std::vector<Keyframe>>& kfs, const Globals& g) {
+double residual_variance_ratio(const std::vector<std::vector<const Keyframe*>>& kfs, const Globals& g) {
   const InverseModel model(soft_iron_matrix(g.w_block()), Vec3d(g.V_block()[0], g.V_block()[1], g.V_block()[2]));
   const double F = Vec3d(g.m_e[0], g.m_e[1], g.m_e[2]).norm();
   std::vector<double> e;
   for (const auto& log : kfs) {
-    for (const Keyframe& k : log) {
-      e.push_back(model(k.Bp).norm() - F);
-      for (const AttachedReading& a : k.readings) e.push_back(model(a.Bp).norm() - F);
+    for (const Keyframe* k : log) {
+      e.push_back(model(k->Bp).norm() - F);
+      for (const AttachedReading& a : k->readings) e.push_back(model(a.Bp).norm() - F);
     }
   }
   return std::max(1.0, long_run_variance_ratio(e).ratio);
@@ -72,11 +72,11 @@ struct LogKeyframes {
 SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const SmootherConfig& c, bool oracle,
                             std::vector<CalibrationResult::LogPart>* parts) {
   SmootherEstimate est;
-  std::vector<std::vector<Keyframe>> kfs(logs_in.size());
+  std::vector<std::vector<const Keyframe*>> kfs(logs_in.size());  // the oracle's: those with a reference
   std::size_t total = 0;
   for (std::size_t j = 0; j < logs_in.size(); ++j) {
     for (const auto& k : *logs_in[j].kfs) {
-      if (!oracle || k.q_ref) kfs[j].push_back(k);
+      if (!oracle || k.q_ref) kfs[j].push_back(&k);
     }
     total += kfs[j].size();
   }
@@ -106,15 +106,16 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   std::size_t first = 0;
   for (std::size_t j = 0; j < kfs.size(); ++j) {
     if (j > 0) g[j].shared = &g[0];
-    const double yaw = init_globals(c, f_ref, kfs[j].front(), kfs[j].front().q_init, &g[j]);
+    const double yaw = init_globals(c, f_ref, *kfs[j].front(), kfs[j].front()->q_init, &g[j]);
     const Vec3d b = snapshot_of(logs_in[j].builder->frontend()).gyro_bias;
     for (int i = 0; i < 3; ++i) g[j].b[i] = b[i];
     const Eigen::Quaterniond turn(Eigen::AngleAxisd(yaw, Vec3d::UnitZ()));
     Vec3d m_sum = Vec3d::Zero();
     for (std::size_t k = 0; k < kfs[j].size(); ++k) {
-      const Eigen::Quaterniond q = oracle ? *kfs[j][k].q_ref : turn * kfs[j][k].q_init;
+      const Keyframe& kf = *kfs[j][k];
+      const Eigen::Quaterniond q = oracle ? *kf.q_ref : turn * kf.q_init;
       blocks[first + k].q = from_quat(q);
-      m_sum += q * model(kfs[j][k].Bp);
+      m_sum += q * model(kf.Bp);
     }
     Vec3d m0 = m_sum / static_cast<double>(kfs[j].size());
     if (!oracle) m0.x() = 0.0;
@@ -128,9 +129,9 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   first = 0;
   for (std::size_t j = 0; j < kfs.size(); ++j) {
     for (std::size_t k = 0; k < kfs[j].size(); ++k) {
-      Keyframe kf = kfs[j][k];
-      if (oracle) kf.linked = false;
-      add_keyframe_residuals(P, c, kf, blocks[first + k], k > 0 ? &blocks[first + k - 1] : nullptr, g[j], sh);
+      // The oracle's attitudes are held: no gyro links.
+      add_keyframe_residuals(P, c, *kfs[j][k], blocks[first + k], k > 0 && !oracle ? &blocks[first + k - 1] : nullptr,
+                             g[j], sh);
       if (oracle) P.SetParameterBlockConstant(blocks[first + k].q.data());
     }
     if (oracle) P.SetParameterBlockConstant(g[j].b.data());
@@ -183,7 +184,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
     std::size_t at = 0;
     for (std::size_t j = 0; j < kfs.size(); ++j) {
       for (std::size_t k = 0; k < kfs[j].size(); ++k) {
-        est.t.push_back(kfs[j][k].t);
+        est.t.push_back(kfs[j][k]->t);
         est.q_es.push_back(to_quat(blocks[at + k].q));
       }
       at += kfs[j].size();
@@ -204,7 +205,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   std::vector<Globals*> gp;
   for (Globals& gj : g) gp.push_back(&gj);
   Eigen::MatrixXd C;
-  bool have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
+  bool have_cov = joint_covariance(P, sh, blocks, gp, offset, threads, &C);
   if (have_cov && c.soft_iron_model == SoftIronModel::kAuto) {
     // The simplest model the data support, judged on the full fit.
     const Eigen::Matrix<double, 6, 6> Cw = C.topLeftCorner<6, 6>() * residual_variance_ratio(kfs, g[0]);
@@ -216,7 +217,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
     if (m != SoftIronModel::kFull) {
       constrain(m);
       if (!solve_and_record(true)) return est;
-      have_cov = joint_covariance(P, blocks, gp, offset, threads, &C);
+      have_cov = joint_covariance(P, sh, blocks, gp, offset, threads, &C);
     }
   }
   if (have_cov) sigmas_of(C, kfs.size(), offset, &est, parts);

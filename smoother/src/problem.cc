@@ -102,14 +102,16 @@ void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g
 void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Keyframe& kf,
                             KeyframeBlocks& blocks, KeyframeBlocks* prev, Globals& g, Shared& sh) {
   P.AddParameterBlock(blocks.q.data(), 4, sh.quat.get());
-  auto add_mag = [&](const Vec3d& Bp, const Vec3d& gyr, const Eigen::Quaterniond& dq, const Mat3d& J) {
-    const MagReadingResidual f{MagAttitudeResidual{Bp, 1.0 / c.frontend.ekf.sigma_m}, gyr,
-                               Eigen::Vector4d(dq.w(), dq.x(), dq.y(), dq.z()), J};
-    return P.AddResidualBlock(new MagReadingCost(f), sh.loss.get(), blocks.q.data(), g.m_e.data(), g.w_block(),
-                              g.V_block(), g.b.data(), &g.dt);
-  };
-  blocks.mag = add_mag(kf.Bp, kf.gyr, Eigen::Quaterniond::Identity(), Mat3d::Zero());
-  for (const AttachedReading& a : kf.readings) blocks.attached.push_back(add_mag(a.Bp, a.gyr, a.dq, a.J_b));
+  const double inv_sigma = 1.0 / c.frontend.ekf.sigma_m;
+  std::vector<MagReadingResidual> readings;
+  readings.reserve(1 + kf.readings.size());
+  readings.push_back({MagAttitudeResidual{kf.Bp, inv_sigma}, kf.gyr, Eigen::Vector4d(1, 0, 0, 0), Mat3d::Zero()});
+  for (const AttachedReading& a : kf.readings) {
+    readings.push_back(
+        {MagAttitudeResidual{a.Bp, inv_sigma}, a.gyr, Eigen::Vector4d(a.dq.w(), a.dq.x(), a.dq.y(), a.dq.z()), a.J_b});
+  }
+  blocks.mag = P.AddResidualBlock(new KeyframeMagCost(std::move(readings), sh.loss.get(), &sh.linearisation), nullptr,
+                                  blocks.q.data(), g.m_e.data(), g.w_block(), g.V_block(), g.b.data(), &g.dt);
   const double an = kf.acc.norm();
   if (std::isfinite(an) && an > 0.5 * kGravity && an < 3.0 * kGravity) {
     const double weight = std::exp(-2.0 * std::abs(1.0 - an / kGravity));
@@ -134,10 +136,10 @@ int resolve_threads(int n) {
   return n > 0 ? n : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 }
 
-bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, Globals& g, bool estimate_offset,
-                       SmootherEstimate* est, int num_threads) {
+bool global_covariance(ceres::Problem& P, Shared& sh, const std::deque<KeyframeBlocks>& kf, Globals& g,
+                       bool estimate_offset, SmootherEstimate* est, int num_threads) {
   Eigen::MatrixXd C;
-  if (!joint_covariance(P, kf, {&g}, estimate_offset, num_threads, &C)) return false;
+  if (!joint_covariance(P, sh, kf, {&g}, estimate_offset, num_threads, &C)) return false;
   sigmas_of(C, 1, estimate_offset, est, nullptr);
   return true;
 }
@@ -170,8 +172,8 @@ void sigmas_of(const Eigen::MatrixXd& C, std::size_t logs, bool estimate_offset,
   }
 }
 
-bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, const std::vector<Globals*>& logs,
-                      bool estimate_offset, int num_threads, Eigen::MatrixXd* C) {
+bool joint_covariance(ceres::Problem& P, Shared& sh, const std::deque<KeyframeBlocks>& kf,
+                      const std::vector<Globals*>& logs, bool estimate_offset, int num_threads, Eigen::MatrixXd* C) {
   // Marginal covariance of the globals by the Schur complement of the
   // Gauss-Newton information H = JᵀJ (tangent space, robust loss applied, as
   // ceres::Covariance): Σ_gg = (H_gg − H_agᵀ·H_aa⁻¹·H_ag)⁻¹, with H_aa the
@@ -219,11 +221,18 @@ bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, c
   eo.parameter_blocks = blocks;
   eo.num_threads = num_threads;
   ceres::CRSMatrix crs;
-  if (!P.Evaluate(eo, nullptr, nullptr, nullptr, &crs)) return false;
+  {
+    const InformationLinearisation info(sh);
+    if (!P.Evaluate(eo, nullptr, nullptr, nullptr, &crs)) return false;
+  }
   // H = JᵀJ accumulated row by row: a row's attitude entries (at most two
-  // keyframes) give H_aa triplets, its global entries H_ag and H_gg.
+  // keyframes, adjacent in the chain) give H_aa's 3 × 3 blocks, its global
+  // entries H_ag and H_gg.
   const int n_g = crs.num_cols - n_att;
-  std::vector<Eigen::Triplet<double>> trips;
+  const int n_kf = n_att / 3;
+  std::vector<Eigen::Matrix3d> diag(static_cast<std::size_t>(n_kf), Eigen::Matrix3d::Zero());
+  std::vector<Eigen::Matrix3d> next(static_cast<std::size_t>(n_kf), Eigen::Matrix3d::Zero());  // (k, k + 1)
+  std::vector<Eigen::Triplet<double>> trips;  // any other pair of keyframes
   Eigen::MatrixXd H_ag = Eigen::MatrixXd::Zero(n_att, n_g), H_gg = Eigen::MatrixXd::Zero(n_g, n_g);
   std::vector<std::pair<int, double>> att, glob;
   for (int r = 0; r < crs.num_rows; ++r) {
@@ -238,11 +247,32 @@ bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, c
       }
     }
     for (const auto& [i, vi] : att) {
-      for (const auto& [j, vj] : att) trips.emplace_back(i, j, vi * vj);
+      for (const auto& [j, vj] : att) {
+        const int ki = i / 3, kj = j / 3;
+        if (ki == kj) {
+          diag[static_cast<std::size_t>(ki)](i % 3, j % 3) += vi * vj;
+        } else if (kj == ki + 1) {
+          next[static_cast<std::size_t>(ki)](i % 3, j % 3) += vi * vj;
+        } else if (ki != kj + 1) {
+          trips.emplace_back(i, j, vi * vj);
+        }
+      }
       for (const auto& [j, vj] : glob) H_ag(i, j) += vi * vj;
     }
     for (const auto& [i, vi] : glob) {
       for (const auto& [j, vj] : glob) H_gg(i, j) += vi * vj;
+    }
+  }
+  for (int k = 0; k < n_kf; ++k) {
+    for (int a = 0; a < 3; ++a) {
+      for (int b = 0; b < 3; ++b) {
+        trips.emplace_back(3 * k + a, 3 * k + b, diag[static_cast<std::size_t>(k)](a, b));
+        if (k + 1 < n_kf) {
+          const double v = next[static_cast<std::size_t>(k)](a, b);
+          trips.emplace_back(3 * k + a, 3 * (k + 1) + b, v);
+          trips.emplace_back(3 * (k + 1) + b, 3 * k + a, v);
+        }
+      }
     }
   }
   Eigen::SparseMatrix<double> H_aa(n_att, n_att);

@@ -9,6 +9,7 @@
 
 #include <ceres/ceres.h>
 
+#include "ironcal/smoother/factors.h"
 #include "ironcal/smoother/smoother.h"
 
 namespace ironcal::smoother::detail {
@@ -31,15 +32,33 @@ struct Globals {
 
 struct KeyframeBlocks {
   std::array<double, 4> q{};    // q_es, [w x y z]
-  ceres::ResidualBlockId mag = nullptr, gravity = nullptr, gyro = nullptr;  // gyro: to the previous
-  std::vector<ceres::ResidualBlockId> attached;  // readings tied to this keyframe
+  // mag: the keyframe's reading and those attached to it (KeyframeMagCost);
+  // gyro: the link to the previous keyframe.
+  ceres::ResidualBlockId mag = nullptr, gravity = nullptr, gyro = nullptr;
 };
 
-// Owns what Ceres does not: the manifold and the loss, shared by all blocks.
+// Owns what Ceres does not: the manifold and the loss, shared by all blocks,
+// and how the magnetometer blocks linearise their loss (KeyframeMagCost):
+// for the solve, or for the information while an InformationLinearisation
+// is alive.
 struct Shared {
   std::unique_ptr<ceres::Manifold> quat{new ceres::QuaternionManifold};
   std::unique_ptr<ceres::LossFunction> loss;
+  RobustLinearisation linearisation = RobustLinearisation::kExactCost;
   explicit Shared(const SmootherConfig& c);
+};
+
+// The magnetometer blocks of sh give the robust cost's Gauss-Newton
+// information (covariance, marginalisation) for the guard's lifetime.
+class InformationLinearisation {
+ public:
+  explicit InformationLinearisation(Shared& sh) : sh_(sh) { sh_.linearisation = RobustLinearisation::kInformation; }
+  ~InformationLinearisation() { sh_.linearisation = RobustLinearisation::kExactCost; }
+  InformationLinearisation(const InformationLinearisation&) = delete;
+  InformationLinearisation& operator=(const InformationLinearisation&) = delete;
+
+ private:
+  Shared& sh_;
 };
 
 ceres::Problem::Options problem_options(bool fast_removal);
@@ -77,14 +96,14 @@ std::array<double, 4> from_quat(const Eigen::Quaterniond& q);
 // keyframe order) marginalised; false if they could not be computed (rank
 // deficiency). The order of the blocks is fixed by kf, not by Ceres
 // (which keeps them by address), so the result is the same run to run.
-bool global_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, Globals& g, bool estimate_offset,
-                       SmootherEstimate* est, int num_threads = 1);
+bool global_covariance(ceres::Problem& P, Shared& sh, const std::deque<KeyframeBlocks>& kf, Globals& g,
+                       bool estimate_offset, SmootherEstimate* est, int num_threads = 1);
 // The same for logs sharing W, V (logs[0] owns them; the attitudes of all
 // in kf): the marginal covariance of [w (6), V (3), then per log b (3),
 // m_e (3)[, δ (1)]] into *C; the rows and columns of a held block (constant
 // in P, e.g. the oracle's gyro bias) are NaN.
-bool joint_covariance(ceres::Problem& P, const std::deque<KeyframeBlocks>& kf, const std::vector<Globals*>& logs,
-                      bool estimate_offset, int num_threads, Eigen::MatrixXd* C);
+bool joint_covariance(ceres::Problem& P, Shared& sh, const std::deque<KeyframeBlocks>& kf,
+                      const std::vector<Globals*>& logs, bool estimate_offset, int num_threads, Eigen::MatrixXd* C);
 // σ of w, V and of log 0's b, δ from that covariance into est; each log's
 // b, δ σ into *parts when given.
 void sigmas_of(const Eigen::MatrixXd& C, std::size_t logs, bool estimate_offset, SmootherEstimate* est,

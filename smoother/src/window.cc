@@ -105,7 +105,6 @@ void WindowSolver::marginalize_oldest() {
   for (auto id : {old.mag, old.gravity, next.gyro, m.prior}) {
     if (id) res.push_back(id);
   }
-  res.insert(res.end(), old.attached.begin(), old.attached.end());
   const bool offset = config_.estimate_time_offset;
   std::vector<double*> params = {old.q.data(), next.q.data(), m.g.m_e.data(), m.g.w.data(),
                                  m.g.V.data(), m.g.b.data()};
@@ -121,7 +120,10 @@ void WindowSolver::marginalize_oldest() {
   std::vector<double> r;
   ceres::CRSMatrix crs;
   double cost = 0.0;
-  m.problem.Evaluate(eo, &cost, &r, nullptr, &crs);
+  {
+    const InformationLinearisation info(m.shared);
+    m.problem.Evaluate(eo, &cost, &r, nullptr, &crs);
+  }
   Eigen::MatrixXd J = Eigen::MatrixXd::Zero(crs.num_rows, crs.num_cols);
   for (int i = 0; i < crs.num_rows; ++i) {
     for (int k = crs.rows[i]; k < crs.rows[i + 1]; ++k) J(i, crs.cols[k]) = crs.values[k];
@@ -201,7 +203,7 @@ SmootherEstimate WindowSolver::estimate() const {
     est.t.push_back(kf_[k].t);
     est.q_es.push_back(to_quat(impl_->blocks[k].q));
   }
-  est.usable = solves_ > 0 && global_covariance(impl_->problem, impl_->blocks, impl_->g, config_.estimate_time_offset, &est);
+  est.usable = solves_ > 0 && global_covariance(impl_->problem, impl_->shared, impl_->blocks, impl_->g, config_.estimate_time_offset, &est);
   if (!est.usable) est.message = "window covariance not computable yet";
   return est;
 }

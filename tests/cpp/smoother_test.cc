@@ -8,7 +8,10 @@
 #include <random>
 
 #include <ceres/autodiff_cost_function.h>
+#include <ceres/loss_function.h>
 #include <ceres/manifold.h>
+#include <ceres/crs_matrix.h>
+#include <ceres/problem.h>
 
 #include "ironcal/log_csv.h"
 #include "ironcal/rotation.h"
@@ -98,6 +101,187 @@ TEST(MagReadingCost, AnalyticJacobiansEqualAutodiffOnTheManifold) {
       // as exact as autodiff of the closed form.
       EXPECT_LT(diff, 1e-7 * scale) << "block " << k << ", trial " << trial;
     }
+  }
+}
+
+// A keyframe's readings at a random point, a few of them outliers, for KeyframeMagCost.
+struct KeyframePoint {
+  std::vector<MagReadingResidual> readings;
+  double q[4];
+  Vec3d m_e;
+  Vec6d w;
+  Vec3d V, b;
+  double dt;
+  const double* params[6];
+  static constexpr int kSizes[6] = {4, 3, 6, 3, 3, 1};
+
+  explicit KeyframePoint(std::uint32_t seed) {
+    std::mt19937 rng(seed);
+    std::normal_distribution<double> n(0.0, 1.0);
+    auto v3 = [&](double s) { return Vec3d(s * n(rng), s * n(rng), s * n(rng)); };
+    const Eigen::Quaterniond qk = quat_exp(v3(1.5));
+    q[0] = qk.w(), q[1] = qk.x(), q[2] = qk.y(), q[3] = qk.z();
+    m_e = Vec3d(0.0, 20.0, -40.0);
+    w << 1.0 + 0.05 * n(rng), 1.0 + 0.05 * n(rng), 1.0 + 0.05 * n(rng), 0.03 * n(rng), 0.03 * n(rng), 0.03 * n(rng);
+    V = v3(20.0);
+    b = v3(0.02);
+    dt = 0.01 * n(rng);
+    for (int i = 0; i < 8; ++i) {
+      const Eigen::Quaterniond dq = quat_exp(v3(0.05 * i));
+      MagReadingResidual f{MagAttitudeResidual{Vec3d::Zero(), 1.0 / 0.8}, v3(1.0),
+                           Eigen::Vector4d(dq.w(), dq.x(), dq.y(), dq.z()), i == 0 ? Mat3d::Zero() : skew(v3(0.02))};
+      double r[3];
+      const double* p[6] = {q, m_e.data(), w.data(), V.data(), b.data(), &dt};
+      MagReadingCost(f).Evaluate(p, r, nullptr);  // the reading the model predicts, then noise or an outlier
+      f.mag.Bp = Eigen::Map<Vec3d>(r) * 0.8 + v3(i == 3 ? 15.0 : 1.0);
+      readings.push_back(f);
+    }
+    const double* p[6] = {q, m_e.data(), w.data(), V.data(), b.data(), &dt};
+    std::copy(p, p + 6, params);
+  }
+};
+
+// Residuals and Jacobians (all blocks side by side, 3 rows per reading) of a cost at kp.
+struct Linearised {
+  Eigen::VectorXd r;
+  Eigen::MatrixXd J;  // ambient columns
+};
+Linearised linearise(const ceres::CostFunction& cost, const KeyframePoint& kp) {
+  const int rows = cost.num_residuals();
+  Linearised out{Eigen::VectorXd(rows), Eigen::MatrixXd(rows, 20)};
+  std::vector<std::vector<double>> J(6);
+  double* jp[6];
+  for (int k = 0; k < 6; ++k) {
+    J[k].resize(static_cast<std::size_t>(rows * KeyframePoint::kSizes[k]));
+    jp[k] = J[k].data();
+  }
+  EXPECT_TRUE(cost.Evaluate(kp.params, out.r.data(), jp));
+  for (int k = 0, at = 0; k < 6; at += KeyframePoint::kSizes[k++]) {
+    out.J.middleCols(at, KeyframePoint::kSizes[k]) =
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(jp[k], rows,
+                                                                                           KeyframePoint::kSizes[k]);
+  }
+  return out;
+}
+
+TEST(KeyframeMagCost, WithoutALossItIsEachReadingsCostStacked) {
+  const KeyframePoint kp(11);
+  const RobustLinearisation mode = RobustLinearisation::kExactCost;
+  const KeyframeMagCost cost(kp.readings, nullptr, &mode);
+  ASSERT_EQ(cost.num_residuals(), 24);
+  const Linearised all = linearise(cost, kp);
+  for (std::size_t i = 0; i < kp.readings.size(); ++i) {
+    const Linearised one = linearise(MagReadingCost(kp.readings[i]), kp);
+    const int at = 3 * static_cast<int>(i);
+    EXPECT_LT((all.r.segment(at, 3) - one.r).norm(), 1e-12 * (1.0 + one.r.norm()));
+    EXPECT_LT((all.J.middleRows(at, 3) - one.J).norm(), 1e-12 * (1.0 + one.J.norm()));
+  }
+}
+
+TEST(KeyframeMagCost, TheSolveLinearisationIsTheRobustCostWithItsExactJacobian) {
+  // kExactCost: ½|r|² equals Ceres' robust cost ½·Σρ(s) of the readings one
+  // block each, and the Jacobian is the derivative of r (central
+  // differences; the attitude along the manifold's tangent).
+  const KeyframePoint kp(12);
+  const ceres::CauchyLoss loss(3.0);
+  const RobustLinearisation mode = RobustLinearisation::kExactCost;
+  const KeyframeMagCost cost(kp.readings, &loss, &mode);
+  ceres::Problem::Options po;
+  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem P(po);
+  double q[4];
+  std::copy(kp.q, kp.q + 4, q);
+  Vec3d m_e = kp.m_e, V = kp.V, b = kp.b;
+  Vec6d w = kp.w;
+  double dt = kp.dt;
+  for (const MagReadingResidual& f : kp.readings) {
+    P.AddResidualBlock(new MagReadingCost(f), const_cast<ceres::CauchyLoss*>(&loss), q, m_e.data(), w.data(), V.data(),
+                       b.data(), &dt);
+  }
+  double ceres_cost = 0.0;
+  ASSERT_TRUE(P.Evaluate(ceres::Problem::EvaluateOptions(), &ceres_cost, nullptr, nullptr, nullptr));
+  const Linearised lin = linearise(cost, kp);
+  EXPECT_NEAR(0.5 * lin.r.squaredNorm(), ceres_cost, 1e-10 * ceres_cost);
+  // Numerical Jacobian in the tangent (attitude: Plus(q, δ)) against the analytic one times PlusJacobian.
+  const ceres::QuaternionManifold manifold;
+  double pj[12];
+  manifold.PlusJacobian(kp.q, pj);
+  Eigen::MatrixXd J_tan(lin.J.rows(), 19);
+  J_tan.leftCols(3) = lin.J.leftCols(4) * Eigen::Map<const Eigen::Matrix<double, 4, 3, Eigen::RowMajor>>(pj);
+  J_tan.rightCols(16) = lin.J.rightCols(16);
+  const double h = 1e-6;
+  for (int c = 0; c < 19; ++c) {
+    Eigen::VectorXd r_pm[2];
+    for (int sgn = 0; sgn < 2; ++sgn) {
+      KeyframePoint x = kp;
+      const double d = sgn == 0 ? h : -h;
+      double q_new[4];
+      if (c < 3) {
+        double delta[3] = {0, 0, 0};
+        delta[c] = d;
+        manifold.Plus(kp.q, delta, q_new);
+      } else {
+        std::copy(kp.q, kp.q + 4, q_new);
+      }
+      std::copy(q_new, q_new + 4, x.q);
+      double* euclid[5] = {x.m_e.data(), x.w.data(), x.V.data(), x.b.data(), &x.dt};
+      for (int k = 1, at = 3; k < 6; at += KeyframePoint::kSizes[k++]) {
+        if (c >= at && c < at + KeyframePoint::kSizes[k]) euclid[k - 1][c - at] += d;
+      }
+      const double* p[6] = {x.q, x.m_e.data(), x.w.data(), x.V.data(), x.b.data(), &x.dt};
+      std::copy(p, p + 6, x.params);
+      r_pm[sgn] = Eigen::VectorXd(lin.r.size());
+      ASSERT_TRUE(cost.Evaluate(x.params, r_pm[sgn].data(), nullptr));
+    }
+    const Eigen::VectorXd num = (r_pm[0] - r_pm[1]) / (2.0 * h);
+    EXPECT_LT((num - J_tan.col(c)).norm(), 1e-5 * (1.0 + num.norm())) << "column " << c;
+  }
+}
+
+// ρ(s) = s + s²/20: ρ'' > 0, where ceres::Corrector's α term acts.
+struct ConvexLoss : ceres::LossFunction {
+  void Evaluate(double s, double rho[3]) const override {
+    rho[0] = s + s * s / 20.0;
+    rho[1] = 1.0 + s / 10.0;
+    rho[2] = 0.1;
+  }
+};
+
+TEST(KeyframeMagCost, TheInformationLinearisationIsCeresOwnWithTheLossPerReading) {
+  // kInformation: Jᵀr and JᵀJ equal those ceres::Problem::Evaluate gives for
+  // the same readings one block each with the loss given to Ceres.
+  const KeyframePoint kp(13);
+  for (int which = 0; which < 2; ++which) {
+    // Cauchy (ρ'' < 0: Ceres scales by √ρ' alone), and a loss with ρ'' > 0
+    // (the corrector's α term).
+    std::unique_ptr<ceres::LossFunction> loss(which == 0 ? static_cast<ceres::LossFunction*>(new ceres::CauchyLoss(3.0))
+                                                         : new ConvexLoss);
+    const RobustLinearisation mode = RobustLinearisation::kInformation;
+    const KeyframeMagCost cost(kp.readings, loss.get(), &mode);
+    const Linearised lin = linearise(cost, kp);
+    ceres::Problem::Options po;
+    po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+    ceres::Problem P(po);
+    double q[4];
+    std::copy(kp.q, kp.q + 4, q);
+    Vec3d m_e = kp.m_e, V = kp.V, b = kp.b;
+    Vec6d w = kp.w;
+    double dt = kp.dt;
+    std::vector<double*> blocks = {q, m_e.data(), w.data(), V.data(), b.data(), &dt};
+    for (const MagReadingResidual& f : kp.readings) P.AddResidualBlock(new MagReadingCost(f), loss.get(), blocks);
+    ceres::Problem::EvaluateOptions eo;
+    eo.parameter_blocks = blocks;  // no manifold: ambient columns, as lin.J
+    std::vector<double> r;
+    ceres::CRSMatrix crs;
+    ASSERT_TRUE(P.Evaluate(eo, nullptr, &r, nullptr, &crs));
+    Eigen::MatrixXd J = Eigen::MatrixXd::Zero(crs.num_rows, crs.num_cols);
+    for (int i = 0; i < crs.num_rows; ++i) {
+      for (int k = crs.rows[i]; k < crs.rows[i + 1]; ++k) J(i, crs.cols[k]) = crs.values[k];
+    }
+    const Eigen::VectorXd rv = Eigen::Map<const Eigen::VectorXd>(r.data(), static_cast<Eigen::Index>(r.size()));
+    const Eigen::MatrixXd H_ceres = J.transpose() * J, H = lin.J.transpose() * lin.J;
+    EXPECT_LT((H - H_ceres).norm(), 1e-9 * H_ceres.norm()) << "loss " << which;
+    EXPECT_LT((lin.J.transpose() * lin.r - J.transpose() * rv).norm(), 1e-9 * (J.transpose() * rv).norm());
   }
 }
 

@@ -9,7 +9,10 @@
 #pragma once
 
 #include <ceres/rotation.h>
+#include <ceres/loss_function.h>
 #include <ceres/sized_cost_function.h>
+
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -74,6 +77,38 @@ class MagReadingCost : public ceres::SizedCostFunction<3, 4, 3, 6, 3, 3, 1> {
 
  private:
   MagReadingResidual f_;
+};
+
+// The magnetometer readings of one keyframe (its own and those attached to
+// it) as one residual block: 3 rows per reading, in order, each
+// MagReadingCost's; same blocks. One block per keyframe instead of one per
+// reading: Ceres' cost per block (evaluation, Jacobian layout, JᵀJ terms)
+// is most of a batch solve with all readings attached.
+//
+// The robust loss acts on each reading's squared residual s, inside the
+// block (a loss given to Ceres would act on the block's sum), in one of two
+// linearisations of the same cost ½·Σρ(s):
+// - kExactCost (the solve): each reading's rows are √(ρ(s)/s)·r with their
+//   exact Jacobian, so Ceres' ½|r|² is ½·Σρ(s) and its gradient Σρ'·Jᵀr;
+// - kInformation (covariance, marginalisation): ceres::Corrector's rows,
+//   √ρ'·r and √ρ'·(I − α·r̂r̂ᵀ)·J, whose JᵀJ is the robust cost's
+//   Gauss-Newton information, as ceres::Problem::Evaluate gives with a loss.
+enum class RobustLinearisation { kExactCost, kInformation };
+
+class KeyframeMagCost : public ceres::CostFunction {
+ public:
+  // loss: null for none; both it and *mode outlive the cost (mode is read
+  // at each Evaluate).
+  KeyframeMagCost(std::vector<MagReadingResidual> readings, const ceres::LossFunction* loss,
+                  const RobustLinearisation* mode);
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override;
+  std::size_t readings() const { return readings_.size(); }
+
+ private:
+  std::vector<MagReadingResidual> readings_;
+  std::vector<Mat3d, Eigen::aligned_allocator<Mat3d>> A_t_;  // each reading's ΔR̄ᵀ
+  const ceres::LossFunction* loss_;
+  const RobustLinearisation* mode_;
 };
 
 // Gyro residual between consecutive keyframes k, k+1 (3 values):
