@@ -82,7 +82,7 @@ struct SmootherSettings {
   // 0.5 s at 20 Hz): each keyframe still enters, and the oldest leave, as it
   // comes; the warm-started solve covers those added since the last, and the
   // last keyframe is always solved. The solve is the whole cost: every
-  // keyframe, a 3-minute log at 2.8x real time; every 10th, 27x, with the
+  // keyframe, a 3-minute log at ~6x real time; every 10th, ~45x, with the
   // final W, V within 0.01 uT of solving every keyframe on the BROAD trials.
   int window_solve_every = 10;
   void validate() const;            // throws std::invalid_argument
