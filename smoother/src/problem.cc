@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <thread>
+#include <unordered_map>
 
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
@@ -179,7 +180,9 @@ bool joint_covariance(ceres::Problem& P, Shared& sh, const std::deque<KeyframeBl
   // ceres::Covariance): Σ_gg = (H_gg − H_agᵀ·H_aa⁻¹·H_ag)⁻¹, with H_aa the
   // attitude block — sparse (a chain through the gyro residuals), so a
   // sparse Cholesky solves it in linear time. (ceres::Covariance's sparse QR
-  // of the whole problem took 0.95 s of a 10-minute batch.)
+  // of the whole problem took 0.95 s of a 10-minute batch; the Jacobian as
+  // one CRS matrix from ceres::Problem::Evaluate, 0.06 s of the 3-minute
+  // batch's 0.1 s covariance, hence the blocks one by one.)
   std::vector<double*> globals = {logs[0]->w_block(), logs[0]->V_block()};
   for (Globals* g : logs) {
     globals.push_back(g->b.data());
@@ -216,53 +219,117 @@ bool joint_covariance(ceres::Problem& P, Shared& sh, const std::deque<KeyframeBl
     for (double* x : blocks) n += P.ParameterBlockTangentSize(x);
     return n;
   }();
-  blocks.insert(blocks.end(), globals.begin(), globals.end());
-  ceres::Problem::EvaluateOptions eo;
-  eo.parameter_blocks = blocks;
-  eo.num_threads = num_threads;
-  ceres::CRSMatrix crs;
-  {
-    const InformationLinearisation info(sh);
-    if (!P.Evaluate(eo, nullptr, nullptr, nullptr, &crs)) return false;
+  // Each free block's first column: attitudes in keyframe order, then the globals.
+  std::unordered_map<const double*, int> column;
+  int n_cols = 0;
+  for (double* x : blocks) {
+    column[x] = n_cols;
+    n_cols += P.ParameterBlockTangentSize(x);
   }
-  // H = JᵀJ accumulated row by row: a row's attitude entries (at most two
-  // keyframes, adjacent in the chain) give H_aa's 3 × 3 blocks, its global
-  // entries H_ag and H_gg.
-  const int n_g = crs.num_cols - n_att;
+  for (double* x : globals) {
+    column[x] = n_cols;
+    n_cols += P.ParameterBlockTangentSize(x);
+  }
+  const int n_g = n_cols - n_att;
   const int n_kf = n_att / 3;
-  std::vector<Eigen::Matrix3d> diag(static_cast<std::size_t>(n_kf), Eigen::Matrix3d::Zero());
-  std::vector<Eigen::Matrix3d> next(static_cast<std::size_t>(n_kf), Eigen::Matrix3d::Zero());  // (k, k + 1)
-  std::vector<Eigen::Triplet<double>> trips;  // any other pair of keyframes
-  Eigen::MatrixXd H_ag = Eigen::MatrixXd::Zero(n_att, n_g), H_gg = Eigen::MatrixXd::Zero(n_g, n_g);
-  std::vector<std::pair<int, double>> att, glob;
-  for (int r = 0; r < crs.num_rows; ++r) {
-    att.clear();
-    glob.clear();
-    for (int k = crs.rows[r]; k < crs.rows[r + 1]; ++k) {
-      if (crs.values[k] == 0.0) continue;
-      if (crs.cols[k] < n_att) {
-        att.emplace_back(crs.cols[k], crs.values[k]);
-      } else {
-        glob.emplace_back(crs.cols[k] - n_att, crs.values[k]);
+  // H = JᵀJ block by block (each residual block's Jacobians, the loss and
+  // the manifolds applied: ceres::Problem::EvaluateResidualBlock), in
+  // threads over the residual blocks, each with its own sums: H_aa's 3 × 3
+  // blocks of the chain (a block touches at most two keyframes, adjacent),
+  // H_ag and H_gg.
+  struct Sums {
+    std::vector<Eigen::Matrix3d> diag, next;  // (k, k), (k, k + 1)
+    std::vector<Eigen::Triplet<double>> trips;  // any other pair of keyframes
+    Eigen::MatrixXd H_ag, H_gg;
+    bool ok = true;
+  };
+  std::vector<ceres::ResidualBlockId> ids;
+  P.GetResidualBlocks(&ids);
+  const int n_threads = std::max(1, std::min(num_threads, static_cast<int>(ids.size() / 1000) + 1));
+  std::vector<Sums> sums(static_cast<std::size_t>(n_threads));
+  auto accumulate = [&](int part) {
+    Sums& S = sums[static_cast<std::size_t>(part)];
+    S.diag.assign(static_cast<std::size_t>(n_kf), Eigen::Matrix3d::Zero());
+    S.next.assign(static_cast<std::size_t>(n_kf), Eigen::Matrix3d::Zero());
+    S.H_ag = Eigen::MatrixXd::Zero(n_att, n_g);
+    S.H_gg = Eigen::MatrixXd::Zero(n_g, n_g);
+    std::vector<double*> pbs;
+    std::vector<int> cols, sizes;
+    std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> J;
+    std::vector<double*> jp;
+    const std::size_t begin = ids.size() * static_cast<std::size_t>(part) / static_cast<std::size_t>(n_threads);
+    const std::size_t end = ids.size() * static_cast<std::size_t>(part + 1) / static_cast<std::size_t>(n_threads);
+    for (std::size_t r = begin; r < end; ++r) {
+      P.GetParameterBlocksForResidualBlock(ids[r], &pbs);
+      const int rows = P.GetCostFunctionForResidualBlock(ids[r])->num_residuals();
+      cols.assign(pbs.size(), -1);
+      sizes.assign(pbs.size(), 0);
+      J.resize(pbs.size());
+      jp.assign(pbs.size(), nullptr);
+      bool any = false;
+      for (std::size_t i = 0; i < pbs.size(); ++i) {
+        const auto it = column.find(pbs[i]);
+        if (it == column.end()) continue;  // held, or not asked for
+        cols[i] = it->second;
+        sizes[i] = P.ParameterBlockTangentSize(pbs[i]);
+        J[i].resize(rows, sizes[i]);
+        jp[i] = J[i].data();
+        any = true;
       }
-    }
-    for (const auto& [i, vi] : att) {
-      for (const auto& [j, vj] : att) {
-        const int ki = i / 3, kj = j / 3;
-        if (ki == kj) {
-          diag[static_cast<std::size_t>(ki)](i % 3, j % 3) += vi * vj;
-        } else if (kj == ki + 1) {
-          next[static_cast<std::size_t>(ki)](i % 3, j % 3) += vi * vj;
-        } else if (ki != kj + 1) {
-          trips.emplace_back(i, j, vi * vj);
+      if (!any) continue;
+      if (!P.EvaluateResidualBlock(ids[r], /*apply_loss_function=*/true, nullptr, nullptr, jp.data())) {
+        S.ok = false;
+        return;
+      }
+      for (std::size_t i = 0; i < pbs.size(); ++i) {
+        if (cols[i] < 0) continue;
+        for (std::size_t j = 0; j < pbs.size(); ++j) {
+          if (cols[j] < 0) continue;
+          const Eigen::MatrixXd Hij = J[i].transpose() * J[j];
+          const int ci = cols[i], cj = cols[j];
+          if (ci >= n_att && cj >= n_att) {
+            S.H_gg.block(ci - n_att, cj - n_att, sizes[i], sizes[j]) += Hij;
+          } else if (ci < n_att && cj >= n_att) {
+            S.H_ag.block(ci, cj - n_att, sizes[i], sizes[j]) += Hij;
+          } else if (ci < n_att && cj < n_att) {
+            const int ki = ci / 3, kj = cj / 3;
+            if (ki == kj) {
+              S.diag[static_cast<std::size_t>(ki)] += Hij;
+            } else if (kj == ki + 1) {
+              S.next[static_cast<std::size_t>(ki)] += Hij;
+            } else if (ki != kj + 1) {
+              for (int a = 0; a < 3; ++a) {
+                for (int b = 0; b < 3; ++b) S.trips.emplace_back(ci + a, cj + b, Hij(a, b));
+              }
+            }
+          }
         }
       }
-      for (const auto& [j, vj] : glob) H_ag(i, j) += vi * vj;
     }
-    for (const auto& [i, vi] : glob) {
-      for (const auto& [j, vj] : glob) H_gg(i, j) += vi * vj;
-    }
+  };
+  {
+    const InformationLinearisation info(sh);
+    std::vector<std::thread> workers;
+    for (int part = 1; part < n_threads; ++part) workers.emplace_back(accumulate, part);
+    accumulate(0);
+    for (std::thread& t : workers) t.join();
   }
+  for (std::size_t part = 1; part < sums.size(); ++part) {
+    if (!sums[part].ok) sums[0].ok = false;
+    for (int k = 0; k < n_kf; ++k) {
+      sums[0].diag[static_cast<std::size_t>(k)] += sums[part].diag[static_cast<std::size_t>(k)];
+      sums[0].next[static_cast<std::size_t>(k)] += sums[part].next[static_cast<std::size_t>(k)];
+    }
+    sums[0].trips.insert(sums[0].trips.end(), sums[part].trips.begin(), sums[part].trips.end());
+    sums[0].H_ag += sums[part].H_ag;
+    sums[0].H_gg += sums[part].H_gg;
+  }
+  if (!sums[0].ok) return false;
+  std::vector<Eigen::Matrix3d>& diag = sums[0].diag;
+  std::vector<Eigen::Matrix3d>& next = sums[0].next;
+  std::vector<Eigen::Triplet<double>>& trips = sums[0].trips;
+  const Eigen::MatrixXd& H_ag = sums[0].H_ag;
+  const Eigen::MatrixXd& H_gg = sums[0].H_gg;
   for (int k = 0; k < n_kf; ++k) {
     for (int a = 0; a < 3; ++a) {
       for (int b = 0; b < 3; ++b) {
