@@ -164,6 +164,30 @@ Linearised linearise(const ceres::CostFunction& cost, const KeyframePoint& kp) {
   return out;
 }
 
+// kp's readings one Ceres block each, the loss given to Ceres: the reference
+// KeyframeMagCost is checked against.
+struct PerReadingProblem {
+  double q[4];
+  Vec3d m_e, V, b;
+  Vec6d w;
+  double dt;
+  ceres::Problem P;
+  std::vector<double*> blocks;
+  static ceres::Problem::Options options() {
+    ceres::Problem::Options po;
+    po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+    return po;
+  }
+  PerReadingProblem(const KeyframePoint& kp, const ceres::LossFunction* loss)
+      : m_e(kp.m_e), V(kp.V), b(kp.b), w(kp.w), dt(kp.dt), P(options()) {
+    std::copy(kp.q, kp.q + 4, q);
+    blocks = {q, m_e.data(), w.data(), V.data(), b.data(), &dt};
+    for (const MagReadingResidual& f : kp.readings) {
+      P.AddResidualBlock(new MagReadingCost(f), const_cast<ceres::LossFunction*>(loss), blocks);
+    }
+  }
+};
+
 TEST(KeyframeMagCost, WithoutALossItIsEachReadingsCostStacked) {
   const KeyframePoint kp(11);
   const RobustLinearisation mode = RobustLinearisation::kExactCost;
@@ -186,20 +210,9 @@ TEST(KeyframeMagCost, TheSolveLinearisationIsTheRobustCostWithItsExactJacobian) 
   const ceres::CauchyLoss loss(3.0);
   const RobustLinearisation mode = RobustLinearisation::kExactCost;
   const KeyframeMagCost cost(kp.readings, &loss, &mode);
-  ceres::Problem::Options po;
-  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  ceres::Problem P(po);
-  double q[4];
-  std::copy(kp.q, kp.q + 4, q);
-  Vec3d m_e = kp.m_e, V = kp.V, b = kp.b;
-  Vec6d w = kp.w;
-  double dt = kp.dt;
-  for (const MagReadingResidual& f : kp.readings) {
-    P.AddResidualBlock(new MagReadingCost(f), const_cast<ceres::CauchyLoss*>(&loss), q, m_e.data(), w.data(), V.data(),
-                       b.data(), &dt);
-  }
+  PerReadingProblem ref(kp, &loss);
   double ceres_cost = 0.0;
-  ASSERT_TRUE(P.Evaluate(ceres::Problem::EvaluateOptions(), &ceres_cost, nullptr, nullptr, nullptr));
+  ASSERT_TRUE(ref.P.Evaluate(ceres::Problem::EvaluateOptions(), &ceres_cost, nullptr, nullptr, nullptr));
   const Linearised lin = linearise(cost, kp);
   EXPECT_NEAR(0.5 * lin.r.squaredNorm(), ceres_cost, 1e-10 * ceres_cost);
   // Numerical Jacobian in the tangent (attitude: Plus(q, δ)) against the analytic one times PlusJacobian.
@@ -259,21 +272,12 @@ TEST(KeyframeMagCost, TheInformationLinearisationIsCeresOwnWithTheLossPerReading
     const RobustLinearisation mode = RobustLinearisation::kInformation;
     const KeyframeMagCost cost(kp.readings, loss.get(), &mode);
     const Linearised lin = linearise(cost, kp);
-    ceres::Problem::Options po;
-    po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-    ceres::Problem P(po);
-    double q[4];
-    std::copy(kp.q, kp.q + 4, q);
-    Vec3d m_e = kp.m_e, V = kp.V, b = kp.b;
-    Vec6d w = kp.w;
-    double dt = kp.dt;
-    std::vector<double*> blocks = {q, m_e.data(), w.data(), V.data(), b.data(), &dt};
-    for (const MagReadingResidual& f : kp.readings) P.AddResidualBlock(new MagReadingCost(f), loss.get(), blocks);
+    PerReadingProblem ref(kp, loss.get());
     ceres::Problem::EvaluateOptions eo;
-    eo.parameter_blocks = blocks;  // no manifold: ambient columns, as lin.J
+    eo.parameter_blocks = ref.blocks;  // no manifold: ambient columns, as lin.J
     std::vector<double> r;
     ceres::CRSMatrix crs;
-    ASSERT_TRUE(P.Evaluate(eo, nullptr, &r, nullptr, &crs));
+    ASSERT_TRUE(ref.P.Evaluate(eo, nullptr, &r, nullptr, &crs));
     Eigen::MatrixXd J = Eigen::MatrixXd::Zero(crs.num_rows, crs.num_cols);
     for (int i = 0; i < crs.num_rows; ++i) {
       for (int k = crs.rows[i]; k < crs.rows[i + 1]; ++k) J(i, crs.cols[k]) = crs.values[k];
