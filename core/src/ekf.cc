@@ -222,27 +222,41 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     S.row(1) += Qw.row(1) * Bc.y() + Qw.row(3) * Bc.x() + Qw.row(5) * Bc.z();
     S.row(2) += Qw.row(2) * Bc.z() + Qw.row(4) * Bc.x() + Qw.row(5) * Bc.y();
     S.diagonal().array() += r;
-    // S positive definite by its leading minors (Sylvester), then its closed-
-    // form inverse: at 3×3 far cheaper than Eigen's LLT solve with 12
-    // right-hand sides, which takes its blocked triangular-solve path.
-    const double m2 = S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0);
-    const double det = S.determinant();
-    if (!(S(0, 0) > 0.0 && m2 > 0.0 && det > 0.0) || !std::isfinite(det)) {
+    // S = L·Lᵀ (Cholesky, spelt out at 3×3), M = P·Hᵀ·L⁻ᵀ and z = L⁻¹·y give
+    // the whole update: K·y = M·z, K·S·Kᵀ = M·Mᵀ, NIS = |z|². M·Mᵀ is exactly
+    // symmetric (each entry the same products summed in the same order), so
+    // P − M·Mᵀ is one dense, vectorised product with no mirroring, and no
+    // inverse of S is formed. S is positive definite iff each pivot is.
+    const double d0 = S(0, 0);
+    const double l00 = d0 > 0.0 ? std::sqrt(d0) : NAN;
+    const double l10 = S(1, 0) / l00, l20 = S(2, 0) / l00;
+    const double d1 = S(1, 1) - l10 * l10;
+    const double l11 = d1 > 0.0 ? std::sqrt(d1) : NAN;
+    const double l21 = (S(2, 1) - l20 * l10) / l11;
+    const double d2 = S(2, 2) - l20 * l20 - l21 * l21;
+    const double l22 = d2 > 0.0 ? std::sqrt(d2) : NAN;
+    if (!std::isfinite(l00 + l11 + l22)) {
       status = UpdateStatus::kNumericalFailure;
     } else {
-      const Mat3d S_inv = S.inverse();
-      state_.last_nis = y.dot(S_inv * y);
+      const double i00 = 1.0 / l00, i11 = 1.0 / l11, i22 = 1.0 / l22;
+      Vec3d z;
+      z.x() = y.x() * i00;
+      z.y() = (y.y() - l10 * z.x()) * i11;
+      z.z() = (y.z() - l20 * z.x() - l21 * z.y()) * i22;
+      state_.last_nis = z.squaredNorm();
       if (config_.chi2_gate && state_.last_nis > *config_.chi2_gate) {
         status = UpdateStatus::kGatedDisturbance;
       } else {
-        const Eigen::Matrix<double, kStateDim, 3> K = PHt.lazyProduct(S_inv);
-        const StateVec x_new = x + K * y;
-        // With the optimal gain, (I − KH)P(I − KH)ᵀ + K·R·Kᵀ (Joseph) equals
-        // P − K·S·Kᵀ = P − K·(PHᵀ)ᵀ exactly; this form costs 12·3·12 products
-        // instead of two 12³ ones, and the symmetrisation below keeps P
-        // symmetric.
-        // K and x finite ⇒ the product is (P and PHᵀ are finite already).
-        if (K.allFinite() && x_new.allFinite()) {
+        Eigen::Matrix<double, kStateDim, 3> M;
+        M.col(0) = PHt.col(0) * i00;
+        M.col(1) = (PHt.col(1) - l10 * M.col(0)) * i11;
+        M.col(2) = (PHt.col(2) - l20 * M.col(0) - l21 * M.col(1)) * i22;
+        const StateVec x_new = x + M * z;
+        // P − M·Mᵀ is the Joseph form's value for the optimal gain
+        // ((I − KH)P(I − KH)ᵀ + K·R·Kᵀ = P − K·S·Kᵀ), at 12·12·3 products
+        // instead of two 12³ ones.
+        // M and x finite ⇒ the product is (P is finite already).
+        if (M.allFinite() && x_new.allFinite()) {
           if (config_.field_strength) {  // only that gauge needs it
             // As a ratio to |Bc|: the internal scale drifts (held by the prior
             // alone), the ratio does not.
@@ -251,13 +265,7 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
             state_.field_mean += (m - state_.field_mean) / static_cast<double>(state_.field_n);
           }
           x = x_new;
-          // P −= K·PHᵀᵀ on the lower triangle, mirrored: P stays exactly symmetric.
-          for (int j = 0; j < kStateDim; ++j) {
-            for (int i = j; i < kStateDim; ++i) {
-              P(i, j) -= K.row(i).dot(PHt.row(j));
-              P(j, i) = P(i, j);
-            }
-          }
+          P.noalias() -= M.lazyProduct(M.transpose());
           if (++state_.out_age >= kOutputModelEvery) choose_output_model();
         } else {
           status = UpdateStatus::kNumericalFailure;  // state kept as predicted
@@ -268,12 +276,6 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
   state_.stats.add(status);
   return status;
 }
-
-
-
-
-
-
 
 bool MagEkf::set_calibration(const Mat3d& W, const Vec3d& V, const Eigen::Matrix<double, 9, 9>& cov_wV) {
   if (!state_.initialized || !W.allFinite() || !V.allFinite() || !cov_wV.allFinite()) return false;
@@ -296,13 +298,10 @@ bool MagEkf::set_calibration(const Mat3d& W, const Vec3d& V, const Eigen::Matrix
   return true;
 }
 
-
-
 bool MagEkf::converged() const {
   return state_.initialized &&
          state_.P.diagonal().segment<3>(kIdxV).maxCoeff() < config_.init_sigma_V * config_.init_sigma_V;
 }
-
 
 bool MagEkf::determined() const {
   if (converged()) return true;

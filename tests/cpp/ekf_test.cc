@@ -330,6 +330,8 @@ TEST(MagEkf, HandExpandedUpdateEqualsTheDenseKalmanUpdateOfTheSharedModel) {
                            ekf.config().sigma_m * ekf.config().sigma_m * K * K.transpose();  // Joseph form
     EXPECT_LT((ekf.state().x - x_ref).cwiseAbs().maxCoeff(), 1e-9 * (1.0 + x_ref.cwiseAbs().maxCoeff())) << k;
     EXPECT_LT((ekf.state().P - P_ref).cwiseAbs().maxCoeff(), 1e-9 * (1.0 + P_ref.cwiseAbs().maxCoeff())) << k;
+    EXPECT_TRUE(ekf.state().P == ekf.state().P.transpose()) << "P exactly symmetric, " << k;
+    EXPECT_NEAR(ekf.state().last_nis, y.dot(S.inverse() * y), 1e-9 * (1.0 + ekf.state().last_nis)) << k;
   }
 }
 
