@@ -151,15 +151,15 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
   StateCov& P = state_.P;
   const Vec3d Bc = dR * x.segment<3>(kIdxBc);
   x.segment<3>(kIdxBc) = Bc;
-  // P ← F·P·Fᵀ with F = blkdiag(dR, I9): the Bc rows become dR·P_Bc,: and
-  // the Bc block dR·P_BcBc·dRᵀ; the Bc columns mirror the rows, so P stays
-  // exactly symmetric.
-  const Eigen::Matrix<double, 3, kStateDim> rows = dR.lazyProduct(P.topRows<3>());
+  // P ← F·P·Fᵀ with F = blkdiag(dR, I9): the Bc columns become P_:,Bc·dRᵀ
+  // (12-long columns: vectorised) and the Bc block dR·P_BcBc·dRᵀ; the Bc
+  // rows mirror the columns, so P stays exactly symmetric.
+  const Eigen::Matrix<double, kStateDim, 3> cols = P.leftCols<3>().lazyProduct(dR.transpose());
   const double var_theta = rotation_variance(dR, dt) + extra_var_theta;
-  Mat3d P_bb = rows.leftCols<3>().lazyProduct(dR.transpose());
+  Mat3d P_bb = dR.lazyProduct(cols.topRows<3>());
   P_bb += var_theta * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
-  P.topRightCorner<3, kStateDim - 3>() = rows.rightCols<kStateDim - 3>();
-  P.bottomLeftCorner<kStateDim - 3, 3>() = rows.rightCols<kStateDim - 3>().transpose();
+  P.bottomLeftCorner<kStateDim - 3, 3>() = cols.bottomRows<kStateDim - 3>();
+  P.topRightCorner<3, kStateDim - 3>() = cols.bottomRows<kStateDim - 3>().transpose();
   P.topLeftCorner<3, 3>() = 0.5 * (P_bb + P_bb.transpose());
   if (config_.w_random_walk) {
     const double q = *config_.w_random_walk * *config_.w_random_walk * dt;
