@@ -5,7 +5,8 @@
 // Update (eq. 15):   Bp = W·Bc + V + n, n ~ N(0, σm²·I); H = [W, J_Bp_w, I]
 //                    (eq. 14, 16) from mag_jacobians(); P ← P − K·S·Kᵀ (the
 //                    Joseph form's value for the optimal gain, at a ninth of
-//                    its cost; the NumPy reference keeps Joseph), P kept
+//                    its cost; the NumPy reference keeps Joseph), computed as
+//                    P − M·Mᵀ with M = P·Hᵀ·L⁻ᵀ, S = L·Lᵀ: P stays exactly
 //                    symmetric.
 //
 // Process noise. The paper's eq. (13) is ad hoc; here it is derived from the
