@@ -1,8 +1,8 @@
 // The whole per-sample step (filter + EKF through the Calibrator) on a real
 // log, for instruction counts under callgrind: wall time on a shared VM
 // drifts by 2x between minutes, the instruction count does not.
-//   valgrind --tool=callgrind --toggle-collect='ironcal::measured_pass*' \
-//     build-bench/ironcal_bench_step [LOG.csv]
+//   valgrind --tool=callgrind --toggle-collect='ironcal::measured_pass*'
+//       build-bench/ironcal_bench_step [LOG.csv]   (one command line)
 // divides by the rows it prints (tools/bench/step_instructions.sh does it).
 // The log (default the shared BROAD trial 02, distorted with the paper's
 // Table 2) is run once past the start-up window, then once more, shifted in
