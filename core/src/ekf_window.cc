@@ -84,6 +84,9 @@ bool MagEkf::solve_init_window() {
     const Vec6d w = theta.segment<6>(kIdxW);
     const Mat3d W = soft_iron_matrix(w.data());
     const Vec3d V = theta.segment<3>(kIdxV);
+    // The 13 virtual epochs' Jacobians stacked (39×12): one product for Λ.
+    Eigen::Matrix<double, 39, kStateDim> J;
+    Eigen::Matrix<double, 39, 1> rs;
     for (int i = 0; i < 13; ++i) {
       const auto z = zhat.col(i);
       Mat3d C;
@@ -96,12 +99,15 @@ bool MagEkf::solve_init_window() {
       const Vec3d r = Bp - (W * u + one * V);
       cost += inv_r * r.squaredNorm();
       if (!Lambda) continue;
-      Eigen::Matrix<double, 3, kStateDim> J;
-      J.leftCols<3>() = W * C;
-      J.middleCols<6>(kIdxW) = mag_jacobians(u, w).J_Bp_w;
-      J.rightCols<3>() = one * Mat3d::Identity();
-      Lambda->noalias() += inv_r * J.transpose() * J;
-      b->noalias() += inv_r * J.transpose() * r;
+      rs.segment<3>(3 * i) = r;
+      J.block<3, 3>(3 * i, 0) = W * C;
+      J.block<3, 6>(3 * i, kIdxW) = mag_jacobians(u, w).J_Bp_w;
+      J.block<3, 3>(3 * i, kIdxV) = one * Mat3d::Identity();
+    }
+    if (Lambda) {
+      Lambda->selfadjointView<Eigen::Lower>().rankUpdate(J.transpose(), inv_r);
+      *Lambda = Lambda->selfadjointView<Eigen::Lower>();
+      b->noalias() += inv_r * J.transpose() * rs;
     }
     return cost;
   };
@@ -118,15 +124,20 @@ bool MagEkf::solve_init_window() {
       StateVec delta = ldlt.solve(b);
       if (!delta.allFinite()) break;
       double new_cost = linearize(theta + delta, nullptr, nullptr);
+      bool full_step = true;
       for (int halve = 0; halve < 20 && !(new_cost <= *cost); ++halve) {
         delta *= 0.5;
+        full_step = false;
         new_cost = linearize(theta + delta, nullptr, nullptr);
       }
       if (!(new_cost <= *cost)) break;  // no descent left: at the minimum to round-off
       theta += delta;
-      // Converged on the step alone: a cost-decrease test stops early along
-      // the flat directions of a window taken at rest.
-      const bool converged = delta.norm() < 1e-10 * (1.0 + theta.norm());
+      // Converged once a full step's predicted decrease δᵀb = δᵀΛδ (the
+      // step's squared Mahalanobis length) is below 1e-6: the solution is
+      // then within 1e-3 σ of the minimum in every direction. A test on
+      // the step's Euclidean length took 10-20 iterations at rest, crawling
+      // along directions the prior alone holds, to no effect on the estimate.
+      const bool converged = full_step && delta.dot(b) < 1e-6;
       *cost = linearize(theta, Lambda, &b);
       if (converged) break;
     }

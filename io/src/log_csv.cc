@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <array>
 #include <cctype>
+#include <charconv>
 #include <cstdio>
 #include <sstream>
 
@@ -29,16 +30,34 @@ constexpr std::size_t kMaxLine = 1 << 20;
 // cell loses its quotes ("" inside stands for "); surrounding blanks and a
 // trailing CR are dropped.
 void split(const std::string& line, char delim, std::vector<std::string>* out) {
-  out->clear();
+  // The cells' strings are reused from line to line: no allocation per cell.
+  std::size_t n = 0;
+  auto blank = [delim](char c) { return c == ' ' || c == '\r' || (c == '\t' && delim != '\t'); };
+  if (line.find('"') == std::string::npos) {  // the usual line: cells are plain ranges
+    std::size_t b = 0;
+    while (true) {
+      std::size_t e = line.find(delim, b);
+      const std::size_t next = e == std::string::npos ? line.size() : e;
+      std::size_t cb = b, ce = next;
+      while (ce > cb && blank(line[ce - 1])) --ce;
+      while (cb < ce && blank(line[cb])) ++cb;
+      if (n == out->size()) out->emplace_back();
+      (*out)[n++].assign(line, cb, ce - cb);
+      if (e == std::string::npos) break;
+      b = e + 1;
+    }
+    out->resize(n);
+    return;
+  }
   std::string cell;
   bool quoted = false;
-  auto blank = [delim](char c) { return c == ' ' || c == '\r' || (c == '\t' && delim != '\t'); };
   auto finish = [&] {
     std::size_t e = cell.size();
     while (e > 0 && blank(cell[e - 1])) --e;
     std::size_t b = 0;
     while (b < e && blank(cell[b])) ++b;
-    out->push_back(cell.substr(b, e - b));
+    if (n == out->size()) out->emplace_back();
+    (*out)[n++].assign(cell, b, e - b);
     cell.clear();
   };
   for (std::size_t i = 0; i < line.size(); ++i) {
@@ -57,6 +76,7 @@ void split(const std::string& line, char delim, std::vector<std::string>* out) {
     }
   }
   finish();
+  out->resize(n);
 }
 
 // The header's delimiter: comma, else tab, else semicolon.
@@ -67,16 +87,23 @@ char detect_delimiter(const std::string& header) {
   return ',';
 }
 
-// Empty cell: nullopt. Otherwise a number (nan/inf accepted: the estimator
-// counts them) or an error naming the place.
-bool parse_cell(const std::string& cell, double* v, const std::string& where) {
+// Empty cell: false. Otherwise a number (nan/inf accepted: the estimator
+// counts them) or an error naming the place (where(): built only then).
+template <typename Where>
+bool parse_cell(const std::string& cell, double* v, const Where& where) {
   if (cell.empty()) return false;
-  errno = 0;
+  // std::from_chars: correctly rounded like strtod, without its locale and
+  // errno handling. What it does not take ("+1", hex, out of range) goes to
+  // strtod, which decides.
+  const char* const first = cell.data();
+  const char* const last = first + cell.size();
+  const auto [ptr, ec] = std::from_chars(first, last, *v);
+  if (ec == std::errc() && ptr == last) return true;
   char* end = nullptr;
   *v = std::strtod(cell.c_str(), &end);
   if (end == cell.c_str() || *end != '\0') {
     const bool decimal_comma = *end == ',';
-    throw std::invalid_argument(where + ": '" + cell.substr(0, 40) + "' is not a number" +
+    throw std::invalid_argument(where() + ": '" + cell.substr(0, 40) + "' is not a number" +
                                 (decimal_comma ? " (a decimal comma? numbers need a decimal point)" : ""));
   }
   return true;
@@ -294,27 +321,29 @@ bool CsvLogReader::next(LogRow* row) {
     const bool last_without_newline = m.in.eof();
     split(line, m.delim, &m.cells);
     const std::vector<std::string>& cells = m.cells;
-    const std::string where = m.name + ":" + std::to_string(m.line_no);
+    auto where = [&m] { return m.name + ":" + std::to_string(m.line_no); };
     if (cells.size() != header.size()) {
       if (last_without_newline && cells.size() < header.size()) {
         m.rep.truncated_last_line = 1;  // the logger stopped mid-row
         break;
       }
-      throw std::invalid_argument(where + ": expected " + std::to_string(header.size()) +
+      throw std::invalid_argument(where() + ": expected " + std::to_string(header.size()) +
                                   " cells, got " + std::to_string(cells.size()));
     }
     auto read3 = [&](int first, Vec3d* v) -> bool {  // false: all three empty
       int present = 0;
       for (int k = 0; k < 3; ++k) {
         double x = nan;
-        if (parse_cell(cells[m.idx[first + k]], &x, where + ", column '" + required[first + k] + "'")) ++present;
+        auto at = [&] { return where() + ", column '" + required[first + k] + "'"; };
+        if (parse_cell(cells[m.idx[first + k]], &x, at)) ++present;
         (*v)[k] = x;
       }
       return present > 0;
     };
     double t = nan;
-    if (!parse_cell(cells[m.idx[0]], &t, where + ", column 't'")) {
-      throw std::invalid_argument(where + ", column 't': empty time");
+    auto at_t = [&] { return where() + ", column 't'"; };
+    if (!parse_cell(cells[m.idx[0]], &t, at_t)) {
+      throw std::invalid_argument(at_t() + ": empty time");
     }
     const bool g = read3(1, &row->gyr);
     const bool a = read3(4, &row->acc);
@@ -325,7 +354,8 @@ bool CsvLogReader::next(LogRow* row) {
       int present = 0;
       for (int k = 0; k < 4; ++k) {
         wxyz[k] = nan;
-        if (parse_cell(cells[m.ref_idx[k]], &wxyz[k], where + ", reference quaternion")) ++present;
+        auto at = [&] { return where() + ", reference quaternion"; };
+        if (parse_cell(cells[m.ref_idx[k]], &wxyz[k], at)) ++present;
       }
       const double norm = std::sqrt(wxyz[0] * wxyz[0] + wxyz[1] * wxyz[1] + wxyz[2] * wxyz[2] + wxyz[3] * wxyz[3]);
       row->has_ref = present == 4 && std::isfinite(norm) && std::abs(norm - 1.0) < 1e-3;

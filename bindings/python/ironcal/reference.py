@@ -303,15 +303,18 @@ class MagEkf:
             except np.linalg.LinAlgError:
                 break
             new_cost = self._window_cost(theta + delta, False)[0]
+            full_step = True
             for _ in range(20):
                 if new_cost <= cost:
                     break
                 delta = 0.5 * delta
+                full_step = False
                 new_cost = self._window_cost(theta + delta, False)[0]
             if not new_cost <= cost:
                 break
             theta = theta + delta
-            converged = np.linalg.norm(delta) < 1e-10 * (1 + np.linalg.norm(theta))
+            # A full step's predicted decrease δᵀb = δᵀΛδ below 1e-6: within 1e-3 σ of the minimum.
+            converged = full_step and delta @ b < 1e-6
             cost, L, b = self._window_cost(theta)
             if converged:
                 break
