@@ -33,16 +33,16 @@ void split(const std::string& line, char delim, std::vector<std::string>* out) {
   // The cells' strings are reused from line to line: no allocation per cell.
   std::size_t n = 0;
   auto blank = [delim](char c) { return c == ' ' || c == '\r' || (c == '\t' && delim != '\t'); };
+  auto put = [&](const std::string& src, std::size_t b, std::size_t e) {  // src[b, e), trimmed
+    while (e > b && blank(src[e - 1])) --e;
+    while (b < e && blank(src[b])) ++b;
+    if (n == out->size()) out->emplace_back();
+    (*out)[n++].assign(src, b, e - b);
+  };
   if (line.find('"') == std::string::npos) {  // the usual line: cells are plain ranges
-    std::size_t b = 0;
-    while (true) {
-      std::size_t e = line.find(delim, b);
-      const std::size_t next = e == std::string::npos ? line.size() : e;
-      std::size_t cb = b, ce = next;
-      while (ce > cb && blank(line[ce - 1])) --ce;
-      while (cb < ce && blank(line[cb])) ++cb;
-      if (n == out->size()) out->emplace_back();
-      (*out)[n++].assign(line, cb, ce - cb);
+    for (std::size_t b = 0;;) {
+      const std::size_t e = line.find(delim, b);
+      put(line, b, e == std::string::npos ? line.size() : e);
       if (e == std::string::npos) break;
       b = e + 1;
     }
@@ -51,15 +51,6 @@ void split(const std::string& line, char delim, std::vector<std::string>* out) {
   }
   std::string cell;
   bool quoted = false;
-  auto finish = [&] {
-    std::size_t e = cell.size();
-    while (e > 0 && blank(cell[e - 1])) --e;
-    std::size_t b = 0;
-    while (b < e && blank(cell[b])) ++b;
-    if (n == out->size()) out->emplace_back();
-    (*out)[n++].assign(cell, b, e - b);
-    cell.clear();
-  };
   for (std::size_t i = 0; i < line.size(); ++i) {
     const char c = line[i];
     if (c == '"') {
@@ -70,12 +61,13 @@ void split(const std::string& line, char delim, std::vector<std::string>* out) {
         quoted = !quoted;
       }
     } else if (c == delim && !quoted) {
-      finish();
+      put(cell, 0, cell.size());
+      cell.clear();
     } else {
       cell += c;
     }
   }
-  finish();
+  put(cell, 0, cell.size());
   out->resize(n);
 }
 

@@ -2,6 +2,7 @@
 
 #include <fstream>
 #include <iterator>
+#include <limits>
 #include <sstream>
 
 #include <zlib.h>
@@ -87,6 +88,30 @@ TEST(LogCsv, NanAndPartlyEmptyTriplesAreReadAsNonFinite) {
   EXPECT_TRUE(log.has_mag[0]);
   EXPECT_FALSE(log.gyr[0].allFinite());
   EXPECT_FALSE(log.mag[0].allFinite());
+}
+
+TEST(LogCsv, CellsAndNumbersAreReadAsStrtodReadsThem) {
+  // Quoted and padded cells, CRLF, and the number forms std::from_chars does
+  // not take ("+", hex, out of range), which go to strtod.
+  const SensorLog log = read(std::string(kHeader) +
+                             "0, 1.5 ,\"2\",+3,0x1p3,.5,5.,1e400,-inf,1e-310\r\n"
+                             "\"0.01\",1,2,3,4,5,6,7,8,9\n"
+                             "0.02,1,2,3,4,5,6,7,8,9\n");
+  ASSERT_EQ(log.size(), 3u);
+  EXPECT_EQ(log.gyr[0], Vec3d(1.5, 2, 3));
+  EXPECT_EQ(log.acc[0], Vec3d(8, 0.5, 5));
+  EXPECT_EQ(log.mag[0].x(), std::numeric_limits<double>::infinity());
+  EXPECT_EQ(log.mag[0].y(), -std::numeric_limits<double>::infinity());
+  EXPECT_EQ(log.mag[0].z(), 1e-310);
+  EXPECT_DOUBLE_EQ(log.t[1], 0.01);
+  EXPECT_EQ(log.mag[2], Vec3d(7, 8, 9));
+  EXPECT_THAT([] { read(std::string(kHeader) + "0,1,2,3,4,5,6,7,8,1.5e\n"); },
+              ThrowsMessage<std::invalid_argument>(HasSubstr("log.csv:2, column 'mz': '1.5e' is not a number")));
+  EXPECT_THAT([] { read("t;gx;gy;gz;ax;ay;az;mx;my;mz\n0;1;2;3;4;5;6;7;8;1,5\n"); },
+              ThrowsMessage<std::invalid_argument>(HasSubstr("decimal comma")));
+  // A row with fewer cells after a full one: counted, not read from the last row's cells.
+  EXPECT_THAT([] { read(std::string(kHeader) + "0,1,2,3,4,5,6,7,8,9\n0.01,1,2\n0.02,1,2,3,4,5,6,7,8,9\n"); },
+              ThrowsMessage<std::invalid_argument>(HasSubstr("log.csv:3: expected 10 cells, got 3")));
 }
 
 TEST(LogCsv, HeadersWithUnitsAreRecognisedAndConverted) {
