@@ -208,9 +208,11 @@ void experiment_accuracy(const ReproduceOptions& o, std::ostream& out) {
     out << (kp == 0.0 ? " kp " : ", kp ") << kp << ": " << (c5 ? fmt("%.2f", (c5->V - s.V).norm()) : std::string("-")) << " uT";
   }
   out << "  (|V - V_true|)\n";
-  out << "  not reproduced: here the gyro-only EKF is the more accurate one in the first seconds. The filter's\n"
-         "  accelerometer corrections enter dR as rotation the sensor did not make (see MahonyConfig::kp_scale),\n"
-         "  while a 0.2 deg/s bias costs the gyro-only EKF little over 12 s. The filter-fed EKF wins on drift\n"
+  out << "  why the two EKFs agree here: both take dR from the rotation the gyro measured. The filter's\n"
+         "  accelerometer corrections move its attitude estimate, not the sensor, so they stay out of dR\n"
+         "  (MahonyState::q_gyro) and its gain does not change the EKF (the kp line above); what the filter adds\n"
+         "  is the gyro bias it estimates at rest, and this log has no rest. The paper's 5 s gain of its\n"
+         "  filter-fed EKF over the gyro-only one is not reproduced. The filter-fed EKF wins on drift\n"
          "  (experiment 3). The batch over the first T s also estimates the gyro bias, which a few seconds of\n"
          "  data do not determine: it trades bias against W and V until about 10 s.\n";
 }
@@ -258,9 +260,10 @@ void experiment_stability(const ReproduceOptions& o, std::ostream& out) {
   out << "  paper (its hardware): 10 static minutes 4.12 uT (ours) vs 11.10 uT (gyro-only); Table 3, added bias\n"
          "  0.1 to 0.5 deg/s: 1.90 to 5.47 uT (\"-\": a value of the paper not quoted here).\n";
   out << "  why ours differ: the paper's drift includes the noise of each reading (sigma_m = 0.84 uT per axis:\n"
-         "  the largest change over 60 000 noisy readings is several uT); ours isolates the calibration's drift. The filter-fed EKF drifts little because the accelerometer holds\n"
-         "  the tilt and the rest detector estimates the gyro bias; the gyro-only EKF's attitude rotates with the\n"
-         "  bias, and the EKF moves W, V to follow the readings it can no longer predict.\n";
+         "  the largest change over 60 000 noisy readings is several uT); ours isolates the calibration's drift.\n"
+         "  The filter-fed EKF drifts little because the filter's rest detector (it needs the accelerometer)\n"
+         "  estimates the gyro bias, and dR is the gyro rotation less that bias; the gyro-only EKF's dR rotates with\n"
+         "  the bias, and the EKF moves W, V to follow the readings it can no longer predict.\n";
 }
 
 }  // namespace

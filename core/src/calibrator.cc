@@ -56,7 +56,7 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
     status = UpdateStatus::kSkippedNotInitialized;
   } else if (status == UpdateStatus::kUsed) {
     const double t_meas = t - config_.mag_time_offset;
-    const Eigen::Quaterniond q = filter_.attitude_at(t_meas);
+    const Eigen::Quaterniond q = filter_.rotation_at(t_meas);
     // Re-initialised attitude, or rotation the gyro could not measure
     // (saturated, stuck): Bc cannot be carried across.
     const std::uint64_t reinit = filter_.state().reinit_count + filter_.state().rotation_lost;
@@ -66,9 +66,7 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
       if (reinit != s_.filter_reinit_seen || dt > config_.max_mag_gap) {
         ekf_.reopen_Bc();
       } else {
-        const Mat3d dR = MahonyFilter::delta_R(s_.q_prev, q);
-        const double var = filter_.state().correction_var - s_.correction_var_prev;
-        ekf_.predict(dR, dt, var);
+        ekf_.predict(MahonyFilter::delta_R(s_.q_prev, q), dt);
       }
     }
     // Bc now lives at this epoch whatever the update does (a gated or failed
@@ -87,7 +85,6 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
     s_.q_prev = q;
     s_.t_prev = t_meas;
     s_.filter_reinit_seen = reinit;
-    s_.correction_var_prev = filter_.state().correction_var;
   }
   s_.mag_stats.add(status);
   return status;

@@ -88,6 +88,8 @@ UpdateStatus MahonyFilter::update(double t, const Vec3d& gyr, const Vec3d& acc) 
       track_rest(dt, gyr, acc);
     }
     Vec3d omega = gyr - state_.gyro_bias;
+    state_.q_gyro = (state_.q_gyro * quat_exp(omega * dt)).normalized();
+    state_.omega_gyro = omega;
     status = UpdateStatus::kUsedGyroOnly;
     if (config_.use_accelerometer && std::isfinite(n) && n >= config_.acc_min && n <= config_.acc_max &&
         !acc_clipped) {
@@ -98,7 +100,6 @@ UpdateStatus MahonyFilter::update(double t, const Vec3d& gyr, const Vec3d& acc) 
       state_.e_integral += e * dt;
       const Vec3d correction = kp_for(n) * e + config_.ki * state_.e_integral;
       omega += correction;
-      state_.correction_var += correction.squaredNorm() * dt * dt;
       status = UpdateStatus::kUsed;
     } else if (!config_.use_accelerometer) {
       status = UpdateStatus::kUsed;
@@ -142,6 +143,10 @@ void MahonyFilter::track_rest(double dt, const Vec3d& gyr, const Vec3d& acc) {
 
 Eigen::Quaterniond MahonyFilter::attitude_at(double t) const {
   return (state_.q_es * quat_exp(state_.omega_corrected * (t - state_.t))).normalized();
+}
+
+Eigen::Quaterniond MahonyFilter::rotation_at(double t) const {
+  return (state_.q_gyro * quat_exp(state_.omega_gyro * (t - state_.t))).normalized();
 }
 
 Mat3d MahonyFilter::delta_R(const Eigen::Quaterniond& q_es_t0, const Eigen::Quaterniond& q_es_t1) {

@@ -104,12 +104,36 @@ TEST(MahonyFilter, GyroOnlyModeIntegratesTheGyroExactly) {
     f.update(s.t_imu[k], s.gyr[k], s.acc[k]);
     if (k == 0) q0 = f.state().q_es;
   }
-  EXPECT_EQ(f.state().correction_var, 0.0);
+  EXPECT_LT(rotation_angle_between(f.state().q_gyro, q0.conjugate() * f.state().q_es), 1e-9);
   // Relative rotation from the first sample equals the truth's (noise-free gyro
   // samples are the exact mean rate over each interval).
   const Eigen::Quaterniond rel_est = q0.conjugate() * f.state().q_es;
   const Eigen::Quaterniond rel_true = s.q_es_imu.front().conjugate() * s.q_es_imu.back();
   EXPECT_LT(rotation_angle_between(rel_est, rel_true), 1e-9);
+}
+
+TEST(MahonyFilter, AccelerometerCorrectionsStayOutOfTheMeasuredRotation) {
+  // At rest, initialised level, then the accelerometer reports a 20° tilt
+  // the gyro never saw: the attitude turns towards it, the measured
+  // rotation the EKF's dR comes from does not.
+  MahonyConfig c;
+  c.init_samples = 1;
+  c.rest_bias_estimation = false;
+  MahonyFilter f(c);
+  const Vec3d w(0.001, -0.002, 0.003);
+  f.update(0.0, w, Vec3d(0, 0, kGravity));
+  const double tilt = 20.0 * M_PI / 180.0;
+  const Vec3d tilted(0, std::sin(tilt) * kGravity, std::cos(tilt) * kGravity);
+  Eigen::Quaterniond gyro = Eigen::Quaterniond::Identity();
+  Vec3d wk = w;
+  for (int k = 1; k <= 1000; ++k) {
+    wk = w * (1.0 + 0.01 * (k % 2));  // varies: constant samples would be "stuck"
+    ASSERT_EQ(f.update(0.01 * k, wk, tilted), UpdateStatus::kUsed);
+    gyro = (gyro * quat_exp(wk * 0.01)).normalized();
+  }
+  EXPECT_GT(rotation_angle_between(f.state().q_es, gyro), 0.15);  // 12° of the 20° after 10 s
+  EXPECT_LT(rotation_angle_between(f.rotation_at(10.0), gyro), 1e-9);
+  EXPECT_LT(rotation_angle_between(f.rotation_at(10.005), gyro * quat_exp(wk * 0.005)), 1e-9);
 }
 
 TEST(MahonyFilter, DeltaRCarriesBcBetweenEpochs) {

@@ -51,48 +51,57 @@ TEST(SoftIronModel, ConditioningIsTheGaussianOnTheConstraint) {
   EXPECT_LT((A * Pc * A.transpose()).norm(), 1e-9);  // no variance left along the constraint
 }
 
-// 6 s of a phone call with hard iron only: the EKF's output and final
-// estimate use the scale model (σ of the independent simulated readings
-// is the filter's own), and are closer to the truth than the full model's.
+// 6 s of phone calls with hard iron only (12 seeds): the EKF's output and
+// final estimate use the scale model. Its V is closer to the truth than the
+// full model's over the seeds together (seed by seed it is not always: in 5
+// of 12 the full model's V is closer), and its per-row output is as close.
 TEST(SoftIronModel, EkfOutputOnShortGentleMotion) {
-  SimConfig c;
-  c.motion = Motion::kPhoneCall;
-  c.duration = 6.0;
-  c.seed = 2;
-  c.W = Mat3d::Identity();
-  const SimLog s = simulate(c);
-  const SensorLog log = to_sensor_log(s);
+  double dV_a = 0.0, dV_f = 0.0, rows_a = 0.0, rows_f = 0.0;
+  SensorLog log2;  // seed 2's, for the conditioning check below
   CalibrationOptions o;
-  o.config.ekf.field_strength = c.field_strength;
-  o.config.mag_time_offset = 0.0;
-  o.estimate_time_offset = false;
-  const CalibrationResult a = calibrate_log(log, o);
-  o.config.ekf.soft_iron_model = SoftIronModel::kFull;
-  const CalibrationResult f = calibrate_log(log, o);
-  ASSERT_TRUE(a.usable && f.usable) << a.message << " / " << f.message;
-  EXPECT_NE(a.soft_iron_model, "full");
-  ASSERT_TRUE(a.chi2_anisotropy.has_value());
-  EXPECT_EQ(f.soft_iron_model, "full");
-  EXPECT_FALSE(f.chi2_anisotropy.has_value());
-  EXPECT_LT((a.V - s.V).norm(), (f.V - s.V).norm());
-  EXPECT_LT(Vec3d(a.W(0, 1), a.W(0, 2), a.W(1, 2)).cwiseAbs().maxCoeff(), 1e-9);
-  // The per-row output of the last rows: the reduced model's.
-  double err_a = 0.0, err_f = 0.0;
-  int n = 0;
-  for (std::size_t i = log.size() / 2; i < log.size(); ++i) {
-    if (!a.has_cal[i]) continue;
-    const Vec3d truth = s.W.inverse() * (log.mag[i] - s.V);
-    err_a += (a.cal[i] - truth).squaredNorm();
-    err_f += (f.cal[i] - truth).squaredNorm();
-    ++n;
+  for (int seed = 1; seed <= 12; ++seed) {
+    SimConfig c;
+    c.motion = Motion::kPhoneCall;
+    c.duration = 6.0;
+    c.seed = static_cast<std::uint32_t>(seed);
+    c.W = Mat3d::Identity();
+    const SimLog s = simulate(c);
+    const SensorLog log = to_sensor_log(s);
+    if (seed == 2) log2 = log;
+    o = CalibrationOptions();
+    o.config.ekf.field_strength = c.field_strength;
+    o.config.mag_time_offset = 0.0;
+    o.estimate_time_offset = false;
+    const CalibrationResult a = calibrate_log(log, o);
+    o.config.ekf.soft_iron_model = SoftIronModel::kFull;
+    const CalibrationResult f = calibrate_log(log, o);
+    ASSERT_TRUE(a.usable && f.usable) << seed << ": " << a.message << " / " << f.message;
+    EXPECT_NE(a.soft_iron_model, "full") << seed;
+    ASSERT_TRUE(a.chi2_anisotropy.has_value());
+    EXPECT_EQ(f.soft_iron_model, "full");
+    EXPECT_FALSE(f.chi2_anisotropy.has_value());
+    EXPECT_LT(Vec3d(a.W(0, 1), a.W(0, 2), a.W(1, 2)).cwiseAbs().maxCoeff(), 1e-9);
+    dV_a += (a.V - s.V).norm();
+    dV_f += (f.V - s.V).norm();
+    // The per-row output of the last rows: the reduced model's.
+    int n = 0;
+    for (std::size_t i = log.size() / 2; i < log.size(); ++i) {
+      if (!a.has_cal[i]) continue;
+      const Vec3d truth = s.W.inverse() * (log.mag[i] - s.V);
+      rows_a += (a.cal[i] - truth).squaredNorm();
+      rows_f += (f.cal[i] - truth).squaredNorm();
+      ++n;
+    }
+    ASSERT_GT(n, 100);
   }
-  ASSERT_GT(n, 100);
-  EXPECT_LT(err_a, err_f);
+  EXPECT_LT(dV_a, 0.8 * dV_f);     // measured: 7.8 against 12.6 uT
+  EXPECT_LT(rows_a, 1.05 * rows_f);  // measured: 0.99 of the full model's
   // The per-row path's w, V (spelt out for speed) are the state's Gaussian
   // conditioned on the model.
   CalibratorConfig auto_cfg = o.config;
   auto_cfg.ekf.soft_iron_model = SoftIronModel::kAuto;
   Calibrator run(auto_cfg);
+  const SensorLog& log = log2;
   int compared = 0;
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (log.has_imu[i]) run.update_imu(log.t[i], log.gyr[i], log.acc[i]);

@@ -110,7 +110,8 @@ class MahonyFilter:
         self.init_count = 0
         self.acc_sum = np.zeros(3)
         self.reinit_count = 0
-        self.correction_var = 0.0
+        self.q_gyro = np.array([1.0, 0, 0, 0])   # measured rotation: gyro − bias, no corrections
+        self.omega_gyro = np.zeros(3)
         self.bias = np.zeros(3)
         self.acc_lp = np.zeros(3)
         self.gyr_lp = np.zeros(3)
@@ -171,6 +172,9 @@ class MahonyFilter:
         if self.c.use_accelerometer and self.c.rest_bias_estimation and np.all(np.isfinite(acc)):
             self._rest(dt, gyr, acc)
         omega = gyr - self.bias
+        self.q_gyro = qmul(self.q_gyro, qexp(omega * dt))
+        self.q_gyro /= np.linalg.norm(self.q_gyro)
+        self.omega_gyro = omega
         status = "used_gyro_only"
         if self.c.use_accelerometer and np.isfinite(n) and self.c.acc_min <= n <= self.c.acc_max:
             up = qrot(qconj(self.q), np.array([0, 0, 1.0]))   # v̂ = R_esᵀ·z_e
@@ -178,7 +182,6 @@ class MahonyFilter:
             self.e_int = self.e_int + e * dt
             corr = self.kp(n) * e + self.c.ki * self.e_int     # ω + Kp·e + Ki·∫e
             omega = omega + corr
-            self.correction_var += float(corr @ corr) * dt * dt
             status = "used"
         elif not self.c.use_accelerometer:
             status = "used"
@@ -190,6 +193,11 @@ class MahonyFilter:
 
     def attitude_at(self, t):
         q = qmul(self.q, qexp(self.omega * (t - self.t)))
+        return q / np.linalg.norm(q)
+
+    def rotation_at(self, t):
+        """The measured rotation (gyro − bias, no accelerometer corrections) at t: what ΔR comes from."""
+        q = qmul(self.q_gyro, qexp(self.omega_gyro * (t - self.t)))
         return q / np.linalg.norm(q)
 
 
@@ -421,7 +429,6 @@ class Calibrator:
         self.t_last = None
         self.Bp_last = None
         self.reinit_seen = 0
-        self.corr_prev = 0.0
 
     def update_imu(self, t, gyr, acc):
         return self.filter.update(t, np.asarray(gyr, float), np.asarray(acc, float))
@@ -440,19 +447,18 @@ class Calibrator:
         if not self.filter.initialized:
             return "skipped_not_initialized"
         tm = t - self.c.mag_time_offset
-        q = self.filter.attitude_at(tm)
+        q = self.filter.rotation_at(tm)
         if self.have_prev:
             if self.filter.reinit_count != self.reinit_seen or tm - self.t_prev > self.c.max_mag_gap:
                 self.ekf.reopen = True
             else:
-                dR = qmat(q).T @ qmat(self.q_prev)      # ΔR = R_es(t1)ᵀ·R_es(t0)
-                self.ekf.predict(dR, tm - self.t_prev, self.filter.correction_var - self.corr_prev)
+                dR = qmat(q).T @ qmat(self.q_prev)      # ΔR = R(t1)ᵀ·R(t0), R: measured rotation
+                self.ekf.predict(dR, tm - self.t_prev)
         s = self.ekf.update(Bp)
         self.have_prev = True
         self.q_prev = q
         self.t_prev = tm
         self.reinit_seen = self.filter.reinit_count
-        self.corr_prev = self.filter.correction_var
         return s
 
 

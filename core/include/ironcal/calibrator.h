@@ -63,10 +63,9 @@ struct CalibratorState {
     MagScreen screen;
     StatusCounts mag_stats;        // magnetometer samples by status
     bool have_prev = false;        // a magnetometer epoch has entered the EKF
-    Eigen::Quaterniond q_prev = Eigen::Quaterniond::Identity();  // attitude at that epoch
+    Eigen::Quaterniond q_prev = Eigen::Quaterniond::Identity();  // measured rotation at that epoch
     double t_prev = 0.0;           // its time (stamp − offset)
     std::uint64_t filter_reinit_seen = 0;
-    double correction_var_prev = 0.0;  // filter's correction_var at that epoch
   } stream;
 };
 

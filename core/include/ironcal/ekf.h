@@ -180,8 +180,8 @@ class MagEkf {
   explicit MagEkf(const EkfConfig& config = EkfConfig());
 
   // Prediction with the rotation increment dR (Bc_k = dR·Bc_{k−1}) over dt s.
-  // extra_var_theta (rad²) adds to σθ², e.g. the attitude filter's own
-  // corrections over the interval (MahonyState::correction_var).
+  // extra_var_theta (rad²) adds to σθ²: a caller's own uncertainty of dR
+  // over the interval beyond the EKF's rotation noise.
   // No-op before the first update. Non-finite input: state kept, returns false.
   bool predict(const Mat3d& dR, double dt, double extra_var_theta = 0.0);
 

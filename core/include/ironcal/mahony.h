@@ -14,10 +14,9 @@ namespace ironcal {
 
 struct MahonyConfig {
   // rad/s per unit gravity error: Kp at |a| = g. The paper uses 1. The
-  // corrections are rotation the gyro did not measure and they enter dR; on
-  // simulated walking, phone-call and shaking motion Kp = 1 biased the EKF's
-  // V by 1–2 µT (5–10σ), Kp = 0.1 by 0.2–0.8 µT (≤ 2.4σ). Rest detection
-  // (below) removes the gyro bias that a strong Kp would otherwise fight.
+  // corrections steer the attitude (q_es), not the rotation the EKF
+  // propagates Bc with (MahonyState::q_gyro). Rest detection (below)
+  // removes the gyro bias that a strong Kp would otherwise fight.
   double kp_scale = 0.1;
   bool adaptive_kp = true;         // false: fixed Kp = kp_scale (for comparison)
   double ki = 0.0;                 // rad/s^2 per unit error, integral gain (paper: 0)
@@ -63,10 +62,13 @@ struct MahonyState {
   std::uint64_t rotation_lost = 0;        // saturated or stuck samples: rotation not fully measured
   Vec3d last_gyr = Vec3d::Zero(), last_acc = Vec3d::Zero();  // for the stuck test
   int same_count = 0;                     // consecutive samples equal to the last
-  // Σ (|Kp·e + Ki·∫e|·dt)² (rad²) since start: the rotation the filter added
-  // that the gyro did not measure. It is right when it cancels gyro drift and
-  // wrong under linear acceleration, so the EKF counts it as rotation noise.
-  double correction_var = 0.0;
+  // The rotation the gyro measured since the (re-)initialisation: gyro minus
+  // the rest-estimated bias, integrated without the accelerometer's
+  // corrections, and its last rate. The EKF's dR comes from it: a correction
+  // moves the attitude estimate towards gravity, but the sensor did not
+  // rotate by it, so the field in the sensor frame did not either.
+  Eigen::Quaterniond q_gyro = Eigen::Quaterniond::Identity();
+  Vec3d omega_gyro = Vec3d::Zero();       // rad/s
   Vec3d gyro_bias = Vec3d::Zero();        // rad/s, estimated at rest
   Vec3d acc_lowpass = Vec3d::Zero();      // m/s², for rest detection
   Vec3d gyro_lowpass = Vec3d::Zero();     // rad/s, for rest detection
@@ -89,9 +91,13 @@ class MahonyFilter {
   // corrected rate (exact at t = state().t). Used to query the attitude at
   // magnetometer epochs between IMU samples.
   Eigen::Quaterniond attitude_at(double t) const;
+  // The measured rotation (MahonyState::q_gyro) at time t, extrapolated the
+  // same way: what the EKF's dR is taken from (delta_R of two epochs).
+  Eigen::Quaterniond rotation_at(double t) const;
 
   // Rotation increment between two magnetometer epochs, in the form the EKF
-  // propagates with: Bc(t1) = dR · Bc(t0), dR = R_es(t1)^T · R_es(t0).
+  // propagates with: Bc(t1) = dR · Bc(t0), dR = R(t1)^T · R(t0) (R: q_es or
+  // q_gyro, sensor to a fixed frame).
   static Mat3d delta_R(const Eigen::Quaterniond& q_es_t0, const Eigen::Quaterniond& q_es_t1);
 
   // Gain the filter applies for an accelerometer magnitude (rad/s).
