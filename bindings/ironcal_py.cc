@@ -53,6 +53,9 @@ PYBIND11_MODULE(_ironcal, m) {
       .def(py::init<const MahonyConfig&>(), py::arg("config") = MahonyConfig())
       .def("update", &MahonyFilter::update, py::arg("t"), py::arg("gyr"), py::arg("acc"))
       .def("attitude_at", [](const MahonyFilter& f, double t) { return quat_to_wxyz(f.attitude_at(t)); })
+      .def("rotation_at", [](const MahonyFilter& f, double t) { return quat_to_wxyz(f.rotation_at(t)); },
+           "The rotation the gyro measured (less the rest-estimated bias, no accelerometer corrections) at t, "
+           "w x y z: what the EKF's dR is taken from.")
       .def_property_readonly("q_es", [](const MahonyFilter& f) { return quat_to_wxyz(f.state().q_es); })
       .def_property_readonly("gyro_bias", [](const MahonyFilter& f) { return f.state().gyro_bias; })
       .def_property_readonly("initialized", &MahonyFilter::initialized)

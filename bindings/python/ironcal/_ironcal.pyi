@@ -684,6 +684,10 @@ class MahonyFilter:
         ...
     def kp_for(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> float:
         ...
+    def rotation_at(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[4, 1]"]:
+        """
+        The rotation the gyro measured (less the rest-estimated bias, no accelerometer corrections) at t, w x y z: what the EKF's dR is taken from.
+        """
     def update(self, t: typing.SupportsFloat | typing.SupportsIndex, gyr: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], acc: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
         ...
     @property
