@@ -148,6 +148,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("sigma_bias", &smoother::SmootherSettings::sigma_bias)
       .def_readwrite("sigma_time_offset", &smoother::SmootherSettings::sigma_time_offset)
       .def_readwrite("loss", &smoother::SmootherSettings::loss)
+      .def_readwrite("full_weight_rate", &smoother::SmootherSettings::full_weight_rate)
       .def_readwrite("loss_scale", &smoother::SmootherSettings::loss_scale)
       .def_readwrite("max_iterations", &smoother::SmootherSettings::max_iterations)
       .def_readwrite("soft_iron_model", &smoother::SmootherSettings::soft_iron_model)

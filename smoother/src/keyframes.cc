@@ -26,6 +26,7 @@ void SmootherSettings::validate() const {
   req(pos(sigma_gravity), "sigma_gravity", sigma_gravity, "> 0");
   req(pos(sigma_bias), "sigma_bias", sigma_bias, "> 0");
   req(pos(sigma_time_offset), "sigma_time_offset", sigma_time_offset, "> 0");
+  req(std::isfinite(full_weight_rate) && full_weight_rate >= 0.0, "full_weight_rate", full_weight_rate, ">= 0");
   req(pos(loss_scale), "loss_scale", loss_scale, "> 0");
   req(max_iterations >= 1, "max_iterations", max_iterations, ">= 1");
   req(pos(window_length), "window_length", window_length, "> 0");

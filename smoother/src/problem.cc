@@ -100,10 +100,16 @@ void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g
   add_determinant_gauge(P, c, g);
 }
 
+double rotation_weight(const SmootherSettings& c, const Keyframe& kf) {
+  if (c.full_weight_rate <= 0.0 || !kf.linked || !(kf.dt > 0.0)) return 1.0;
+  const double angle = 2.0 * std::acos(std::min(1.0, std::abs(kf.dq_bar.w())));
+  return std::clamp(angle / kf.dt / c.full_weight_rate, kMinRotationWeight, 1.0);
+}
+
 void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Keyframe& kf,
                             KeyframeBlocks& blocks, KeyframeBlocks* prev, Globals& g, Shared& sh) {
   P.AddParameterBlock(blocks.q.data(), 4, sh.quat.get());
-  const double inv_sigma = 1.0 / c.frontend.ekf.sigma_m;
+  const double inv_sigma = std::sqrt(rotation_weight(c, kf)) / c.frontend.ekf.sigma_m;
   std::vector<MagReadingResidual> readings;
   readings.reserve(1 + kf.readings.size());
   readings.push_back({MagAttitudeResidual{kf.Bp, inv_sigma}, kf.gyr, Eigen::Vector4d(1, 0, 0, 0), Mat3d::Zero()});

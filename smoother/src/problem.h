@@ -80,6 +80,13 @@ void add_calibration_priors(ceres::Problem& P, const SmootherConfig& c, Globals&
 void add_log_priors(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge, bool estimate_offset);
 void add_determinant_gauge(ceres::Problem& P, const SmootherConfig& c, Globals& g);
 
+// The weight of a keyframe's magnetometer readings (SmootherSettings::
+// full_weight_rate): min(1, ω̄/full_weight_rate), ω̄ the mean rotation rate
+// since the previous keyframe, at least kMinRotationWeight; 1 for a keyframe
+// with no gyro link.
+inline constexpr double kMinRotationWeight = 1e-3;
+double rotation_weight(const SmootherSettings& c, const Keyframe& kf);
+
 // Residuals of one keyframe: magnetometer, gravity, and the gyro link to
 // `prev` (when kf.linked and prev is not null).
 void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Keyframe& kf,

@@ -505,6 +505,45 @@ TEST(SlidingWindow, NoFieldStrengthOnTheWholeDistortedTrial02) {
   EXPECT_LT((w.result.V - (W * own.estimate.V + V)).norm(), 0.3);  // measured 0.09 µT
 }
 
+// Trial 07 rests 26 s before it rotates fast; the window starts with the
+// motion and never sees the rest. Counted per second, the rest pulled the
+// batch's V (and so the reference W·V0 + V) 0.3–0.4 µT from the window's;
+// weighed per attitude, the two agree.
+TEST(SlidingWindow, NoFieldStrengthOnTheWholeDistortedTrial07) {
+  const std::string path = test::shared_data("broad/07_undisturbed_fast_rotation_B.csv");
+  if (!test::exists(path)) GTEST_SKIP() << path << " not present";
+  const SensorLog clean = read_log_csv(path);
+  const SmootherRun own = calibrate_log_batch(clean, options(44.3), SmootherConfig());
+  Mat3d W_strong;  // eigenvalues 0.88–1.06, |V| ≈ 40 µT (tools/check_defaults.py)
+  W_strong << 0.9255, -0.0401, -0.0212, -0.0401, 0.9693, -0.0635, -0.0212, -0.0635, 1.0152;
+  const std::pair<Mat3d, Vec3d> distortions[] = {{paper_table2_W(), paper_table2_V()},
+                                                 {W_strong, Vec3d(25.0, -20.0, 24.0)}};
+  for (const auto& [W, V] : distortions) {
+    const SmootherRun w = calibrate_log_window(test::distort(clean, W, V), CalibrationOptions(), SmootherConfig());
+    ASSERT_TRUE(w.result.usable) << w.result.message;
+    EXPECT_LT((w.result.V - (W * own.estimate.V + V)).norm(), 0.3);  // measured 0.14, 0.12 µT
+  }
+}
+
+TEST(SmootherBatch, ARestWeighsAsOneAttitudeNotAsItsDuration) {
+  // The batch over the whole trial 07 against the batch over its motion
+  // alone (from 26.5 s): the 26 s of rest add one attitude, and should move
+  // V by little. Counted per second (full_weight_rate 0) they move it more.
+  const std::string path = test::shared_data("broad/07_undisturbed_fast_rotation_B.csv");
+  if (!test::exists(path)) GTEST_SKIP() << path << " not present";
+  const SensorLog log = read_log_csv(path);
+  const SensorLog motion = test::slice(log, 26.5, 1e9);
+  SmootherConfig per_second;
+  per_second.full_weight_rate = 0.0;
+  const Vec3d V_motion = calibrate_log_batch(motion, options(44.3), SmootherConfig()).estimate.V;
+  const Vec3d V_weighed = calibrate_log_batch(log, options(44.3), SmootherConfig()).estimate.V;
+  const Vec3d V_per_second = calibrate_log_batch(log, options(44.3), per_second).estimate.V;
+  std::printf("rest moves V by %.3f uT weighed per attitude, %.3f uT per second\n", (V_weighed - V_motion).norm(),
+              (V_per_second - V_motion).norm());
+  EXPECT_LT((V_weighed - V_motion).norm(), 0.5 * (V_per_second - V_motion).norm());
+  EXPECT_LT((V_weighed - V_motion).norm(), 0.1);
+}
+
 TEST(SmootherBatch, RobustLossIgnoresATransientDisturbance) {
   // A magnet passing by: the reading 10 µT longer, along itself, for 3 s in
   // the middle of the motion (a change of |Bp| no attitude can explain).

@@ -67,6 +67,13 @@ struct SmootherSettings {
   double sigma_gravity = 0.05;      // rad, gravity direction at |a| = g
   double sigma_bias = 0.02;         // rad/s, prior σ of each gyro bias component (mean 0)
   double sigma_time_offset = 0.05;  // s, prior σ of δ around frontend.mag_time_offset
+  // Readings at one attitude repeat one error: the magnetometer's slow
+  // noise and the model's error there do not average out over time spent at
+  // that attitude, only over attitudes covered. So a keyframe's readings
+  // weigh min(1, ω̄/full_weight_rate), ω̄ its mean rotation rate since the
+  // previous keyframe (at rest ~0.001 rad/s; never below 0.001), in the
+  // batch and the window alike (docs/design.md). 0: every keyframe weighs 1.
+  double full_weight_rate = 0.1;    // rad/s (5.7°/s)
   Loss loss = Loss::kCauchy;        // on the magnetometer residual (units of σm)
   double loss_scale = 3.0;
   int max_iterations = 100;         // batch; the window uses window_iterations
