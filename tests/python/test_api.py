@@ -92,10 +92,11 @@ def test_ceres_oracle_batch_agrees_with_scipy():
     # A small problem both can state exactly: attitudes held at the truth,
     # keyframe readings only, no robust loss, time offset and bias held. The
     # unknowns are m_e, w, V; residuals: magnetometer, the w and V priors,
-    # the field-strength and heading-free gauge (|m_e| = F).
+    # the field-strength and heading-free gauge (|m_e| = F). Every keyframe
+    # weighs 1 (full_weight_rate 0), as the SciPy cost below states it.
     log = ironcal.simulate("phone_call", duration=10.0, seed=2, mag_rate=20.0, imu_rate=100.0)
     sc = ironcal.SmootherSettings(attach_readings=False, loss=ironcal.Loss.NONE,
-                                keyframe_rate=20.0)
+                                keyframe_rate=20.0, full_weight_rate=0.0)
     F = 52.6
     r = ironcal.calibrate(log.t, log.gyr, log.acc, log.mag, method="batch", field_strength=F,
                           smoother_config=sc, ref_q=log.ref_q, hold_reference_attitude=True,
