@@ -71,8 +71,9 @@ struct SmootherSettings {
   // noise and the model's error there do not average out over time spent at
   // that attitude, only over attitudes covered. So a keyframe's readings
   // weigh min(1, ω̄/full_weight_rate), ω̄ its mean rotation rate since the
-  // previous keyframe (at rest ~0.001 rad/s; never below 0.001), in the
-  // batch and the window alike (docs/design.md). 0: every keyframe weighs 1.
+  // previous keyframe (a rest: ω̄ of a few mrad/s; the weight never falls
+  // below 0.001), in the batch and the window alike (docs/design.md).
+  // 0: every keyframe weighs 1.
   double full_weight_rate = 0.1;    // rad/s (5.7°/s)
   Loss loss = Loss::kCauchy;        // on the magnetometer residual (units of σm)
   double loss_scale = 3.0;
