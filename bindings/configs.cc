@@ -100,6 +100,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("w_random_walk", &EkfConfig::w_random_walk)
       .def_readwrite("V_random_walk", &EkfConfig::V_random_walk)
       .def_readwrite("chi2_gate", &EkfConfig::chi2_gate)
+      .def_readwrite("full_weight_rate", &EkfConfig::full_weight_rate)
       .def_readwrite("init_window", &EkfConfig::init_window)
       .def_readwrite("init_solve_every", &EkfConfig::init_solve_every)
       .def_readwrite("init_sigma_V", &EkfConfig::init_sigma_V)

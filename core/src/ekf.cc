@@ -25,6 +25,35 @@ void require(bool ok, const char* field, double value, const char* rule) {
 }
 
 bool positive_finite(double v) { return std::isfinite(v) && v > 0.0; }
+
+// Cholesky factor L of S + r·I (S symmetric 3×3, lower triangle read),
+// spelt out, with the inverse pivots; ok iff S + r·I is positive definite.
+struct Chol3 {
+  double l10, l20, l21, i00, i11, i22;
+  bool ok;
+  Chol3(const Mat3d& S, double r) {
+    const double d0 = S(0, 0) + r;
+    const double l00 = d0 > 0.0 ? std::sqrt(d0) : NAN;
+    l10 = S(1, 0) / l00;
+    l20 = S(2, 0) / l00;
+    const double d1 = S(1, 1) + r - l10 * l10;
+    const double l11 = d1 > 0.0 ? std::sqrt(d1) : NAN;
+    l21 = (S(2, 1) - l20 * l10) / l11;
+    const double d2 = S(2, 2) + r - l20 * l20 - l21 * l21;
+    const double l22 = d2 > 0.0 ? std::sqrt(d2) : NAN;
+    ok = std::isfinite(l00 + l11 + l22);
+    i00 = 1.0 / l00;
+    i11 = 1.0 / l11;
+    i22 = 1.0 / l22;
+  }
+  Vec3d solve(const Vec3d& y) const {  // L⁻¹·y
+    Vec3d z;
+    z.x() = y.x() * i00;
+    z.y() = (y.y() - l10 * z.x()) * i11;
+    z.z() = (y.z() - l20 * z.x() - l21 * z.y()) * i22;
+    return z;
+  }
+};
 bool nonneg_finite(double v) { return std::isfinite(v) && v >= 0.0; }
 
 }  // namespace
@@ -51,6 +80,7 @@ void EkfConfig::validate() const {
   if (w_random_walk) require(positive_finite(*w_random_walk), "w_random_walk", *w_random_walk, "> 0");
   if (V_random_walk) require(positive_finite(*V_random_walk), "V_random_walk", *V_random_walk, "> 0");
   if (chi2_gate) require(positive_finite(*chi2_gate), "chi2_gate", *chi2_gate, "> 0");
+  require(nonneg_finite(full_weight_rate), "full_weight_rate", full_weight_rate, ">= 0 rad/s");
   if (init_window) require(positive_finite(*init_window), "init_window", *init_window, "> 0 s");
   require(init_solve_every >= 1, "init_solve_every", init_solve_every, ">= 1");
   require(positive_finite(init_sigma_V), "init_sigma_V", init_sigma_V, "> 0");
@@ -140,6 +170,22 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
       extra_var_theta < 0.0) {
     return false;
   }
+  if (config_.full_weight_rate > 0.0 && dt > 0.0) {
+    // The rotation vector of dR from its skew part (sin θ·axis; θ/sin θ
+    // restores the angle: below 0.1 rad by the series of asin(s)/s, relative
+    // error < 1e-9, without sqrt or atan2), averaged over kRateTimeConstant.
+    const Vec3d v = 0.5 * Vec3d(dR(2, 1) - dR(1, 2), dR(0, 2) - dR(2, 0), dR(1, 0) - dR(0, 1));
+    const double s2 = v.squaredNorm();
+    double angle_over_s;
+    if (s2 < 1e-2 && dR.trace() > 1.0) {
+      angle_over_s = 1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * 5.0 / 112.0));
+    } else {
+      const double s = std::sqrt(s2);
+      angle_over_s = s > 0.0 ? std::atan2(s, 0.5 * (dR.trace() - 1.0)) / s : 1.0;
+    }
+    const double a = dt >= kRateTimeConstant ? 1.0 : dt / kRateTimeConstant;
+    state_.rate += a * ((angle_over_s / dt) * v - state_.rate);
+  }
   if (state_.in_init_window) {
     state_.window.C_now = dR * state_.window.C_now;
     state_.window.var_pending += rotation_variance(dR, dt) + extra_var_theta;
@@ -186,10 +232,10 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
       state_.in_init_window = true;
       state_.window = EkfInitWindow();
       state_.window.theta = state_.x;
-      state_.window.add(Bp, window_var_ref());
+      state_.window.add(Bp, window_var_ref(), reading_weight());
     }
   } else if (state_.in_init_window) {
-    state_.window.add(Bp, window_var_ref());
+    state_.window.add(Bp, window_var_ref(), reading_weight());
     const bool last = state_.window.duration >= *config_.init_window;
     if ((state_.window.n % config_.init_solve_every == 0 || last) && !solve_init_window()) {
       status = UpdateStatus::kNumericalFailure;
@@ -206,6 +252,7 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     const Mat3d W = soft_iron_matrix(w.data());
     const Vec3d y = Bp - predict_raw(w.data(), x.data() + kIdxV, Bc);
     const double r = config_.sigma_m * config_.sigma_m;
+    const double r_used = r / reading_weight();
     // P·Hᵀ and S = H·P·Hᵀ + R with H = [W, J_Bp_w, I] taken apart: J_Bp_w
     // has 9 non-zeros (mag_jacobians), so the dense products with H would
     // cost several times as much. ekf_test pins this to the dense update.
@@ -221,36 +268,27 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     S.row(0) += Qw.row(0) * Bc.x() + Qw.row(3) * Bc.y() + Qw.row(4) * Bc.z();
     S.row(1) += Qw.row(1) * Bc.y() + Qw.row(3) * Bc.x() + Qw.row(5) * Bc.z();
     S.row(2) += Qw.row(2) * Bc.z() + Qw.row(4) * Bc.x() + Qw.row(5) * Bc.y();
-    S.diagonal().array() += r;
     // S = L·Lᵀ (Cholesky, spelt out at 3×3), M = P·Hᵀ·L⁻ᵀ and z = L⁻¹·y give
     // the whole update: K·y = M·z, K·S·Kᵀ = M·Mᵀ, NIS = |z|². M·Mᵀ is exactly
     // symmetric (each entry the same products summed in the same order), so
     // P − M·Mᵀ is one dense, vectorised product with no mirroring, and no
     // inverse of S is formed. S is positive definite iff each pivot is.
-    const double d0 = S(0, 0);
-    const double l00 = d0 > 0.0 ? std::sqrt(d0) : NAN;
-    const double l10 = S(1, 0) / l00, l20 = S(2, 0) / l00;
-    const double d1 = S(1, 1) - l10 * l10;
-    const double l11 = d1 > 0.0 ? std::sqrt(d1) : NAN;
-    const double l21 = (S(2, 1) - l20 * l10) / l11;
-    const double d2 = S(2, 2) - l20 * l20 - l21 * l21;
-    const double l22 = d2 > 0.0 ? std::sqrt(d2) : NAN;
-    if (!std::isfinite(l00 + l11 + l22)) {
+    const Chol3 L(S, r_used);
+    if (!L.ok) {
       status = UpdateStatus::kNumericalFailure;
     } else {
-      const double i00 = 1.0 / l00, i11 = 1.0 / l11, i22 = 1.0 / l22;
-      Vec3d z;
-      z.x() = y.x() * i00;
-      z.y() = (y.y() - l10 * z.x()) * i11;
-      z.z() = (y.z() - l20 * z.x() - l21 * z.y()) * i22;
-      state_.last_nis = z.squaredNorm();
+      const Vec3d z = L.solve(y);
+      // The NIS, a disturbance test (gate, change detector), measures the
+      // innovation against the reading's own noise σm², not the weighted
+      // variance: a magnet attached at rest is as surprising as in motion.
+      state_.last_nis = r_used == r ? z.squaredNorm() : Chol3(S, r).solve(y).squaredNorm();
       if (config_.chi2_gate && state_.last_nis > *config_.chi2_gate) {
         status = UpdateStatus::kGatedDisturbance;
       } else {
         Eigen::Matrix<double, kStateDim, 3> M;
-        M.col(0) = PHt.col(0) * i00;
-        M.col(1) = (PHt.col(1) - l10 * M.col(0)) * i11;
-        M.col(2) = (PHt.col(2) - l20 * M.col(0) - l21 * M.col(1)) * i22;
+        M.col(0) = PHt.col(0) * L.i00;
+        M.col(1) = (PHt.col(1) - L.l10 * M.col(0)) * L.i11;
+        M.col(2) = (PHt.col(2) - L.l20 * M.col(0) - L.l21 * M.col(1)) * L.i22;
         const StateVec x_new = x + M * z;
         // P − M·Mᵀ is the Joseph form's value for the optimal gain
         // ((I − KH)P(I − KH)ᵀ + K·R·Kᵀ = P − K·S·Kᵀ), at 12·12·3 products

@@ -28,18 +28,19 @@ double MagEkf::window_var_ref() const {
   return config_.sigma_m * config_.sigma_m / (kF * kF);
 }
 
-void EkfInitWindow::add(const Vec3d& Bp, double var_ref) {
-  // Z = Σ a_k·z_k·z_kᵀ with a_k = exp(−σθ²(epoch k → now) / var_ref).
+void EkfInitWindow::add(const Vec3d& Bp, double var_ref, double weight) {
+  // Z = Σ a_k·g_k·z_k·z_kᵀ with a_k = exp(−σθ²(epoch k → now) / var_ref)
+  // and g_k the epoch's own weight.
   const double decay = std::exp(-var_pending / var_ref);
   Z *= decay;
   weighted_var = decay * (weighted_var + var_pending * weight_sum);
-  weight_sum = decay * weight_sum + 1.0;
+  weight_sum = decay * weight_sum + weight;
   var_pending = 0.0;
   Eigen::Matrix<double, 13, 1> z;
   for (int i = 0; i < 3; ++i) z.segment<3>(3 * i) = C_now.row(i).transpose();
   z.segment<3>(9) = Bp / kBpScale;
   z[12] = 1.0;
-  Z.selfadjointView<Eigen::Lower>().rankUpdate(z);
+  Z.selfadjointView<Eigen::Lower>().rankUpdate(z, weight);
   ++n;
 }
 

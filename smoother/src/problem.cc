@@ -101,9 +101,9 @@ void add_global_residuals(ceres::Problem& P, const SmootherConfig& c, Globals& g
 }
 
 double rotation_weight(const SmootherSettings& c, const Keyframe& kf) {
-  if (c.full_weight_rate <= 0.0 || !kf.linked || !(kf.dt > 0.0)) return 1.0;
+  if (!kf.linked || !(kf.dt > 0.0)) return 1.0;
   const double angle = 2.0 * std::acos(std::min(1.0, std::abs(kf.dq_bar.w())));
-  return std::clamp(angle / kf.dt / c.full_weight_rate, kMinRotationWeight, 1.0);
+  return ironcal::rotation_weight(angle / kf.dt, c.full_weight_rate);
 }
 
 void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Keyframe& kf,

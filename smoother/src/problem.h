@@ -80,11 +80,9 @@ void add_calibration_priors(ceres::Problem& P, const SmootherConfig& c, Globals&
 void add_log_priors(ceres::Problem& P, const SmootherConfig& c, Globals& g, bool heading_gauge, bool estimate_offset);
 void add_determinant_gauge(ceres::Problem& P, const SmootherConfig& c, Globals& g);
 
-// The weight of a keyframe's magnetometer readings (SmootherSettings::
-// full_weight_rate): min(1, ω̄/full_weight_rate), ω̄ the mean rotation rate
-// since the previous keyframe, at least kMinRotationWeight; 1 for a keyframe
-// with no gyro link.
-inline constexpr double kMinRotationWeight = 1e-3;
+// The weight of a keyframe's magnetometer readings: residuals.h's
+// rotation_weight of ω̄, the mean rotation rate since the previous keyframe
+// (SmootherSettings::full_weight_rate); 1 for a keyframe with no gyro link.
 double rotation_weight(const SmootherSettings& c, const Keyframe& kf);
 
 // Residuals of one keyframe: magnetometer, gravity, and the gyro link to

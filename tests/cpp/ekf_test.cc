@@ -6,6 +6,7 @@
 #include <iostream>
 #include <limits>
 #include <new>
+#include <random>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -292,6 +293,10 @@ TEST(EkfConfig, ValidateNamesFieldAndValue) {
   EkfConfig e;
   e.w0.setZero();
   EXPECT_THROW(e.validate(), std::invalid_argument);
+  EkfConfig f;
+  f.full_weight_rate = -0.1;
+  EXPECT_THAT([&] { f.validate(); }, ::testing::ThrowsMessage<std::invalid_argument>(
+                                         ::testing::HasSubstr("EkfConfig.full_weight_rate must be >= 0")));
 }
 
 }  // namespace
@@ -311,9 +316,16 @@ TEST(MagEkf, HandExpandedUpdateEqualsTheDenseKalmanUpdateOfTheSharedModel) {
     if (j > 0) ekf.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
     ekf.update(s.mag[j]);
   }
-  ASSERT_LT(j + 20, s.t_mag.size());
-  for (std::size_t k = j; k < j + 20; ++k) {
-    ekf.predict(MahonyFilter::delta_R(s.q_es_mag[k - 1], s.q_es_mag[k]), 0.01);
+  ASSERT_LT(j + 40, s.t_mag.size());
+  for (std::size_t k = j; k < j + 40; ++k) {
+    // The last 20 at a hundredth of the rotation rate: weights below 1.
+    const double slow = k < j + 20 ? 1.0 : 0.01;
+    const Mat3d dR = so3_exp(slow * so3_log(MahonyFilter::delta_R(s.q_es_mag[k - 1], s.q_es_mag[k])));
+    ekf.predict(dR, 0.01);
+    const double weight = ekf.reading_weight();
+    if (k == j + 39) {
+      EXPECT_LT(weight, 0.9);
+    }
     const EkfState before = ekf.state();
     ASSERT_EQ(ekf.update(s.mag[k]), UpdateStatus::kUsed);
     const StateVec& x = before.x;
@@ -322,17 +334,78 @@ TEST(MagEkf, HandExpandedUpdateEqualsTheDenseKalmanUpdateOfTheSharedModel) {
     const Vec6d w = x.segment<6>(kIdxW);
     const Eigen::Matrix<double, 3, kStateDim> H = mag_jacobians(Bc, w).H();
     const Vec3d y = s.mag[k] - predict_raw(w.data(), x.data() + kIdxV, Bc);
-    const Mat3d S = H * P * H.transpose() + ekf.config().sigma_m * ekf.config().sigma_m * Mat3d::Identity();
+    // The reading's variance σm²/weight (EkfConfig::full_weight_rate); the
+    // NIS against σm² alone.
+    const double r0 = ekf.config().sigma_m * ekf.config().sigma_m;
+    const double r = r0 / weight;
+    const Mat3d S0 = H * P * H.transpose() + r0 * Mat3d::Identity();
+    const Mat3d S = H * P * H.transpose() + r * Mat3d::Identity();
     const Eigen::Matrix<double, kStateDim, 3> K = P * H.transpose() * S.inverse();
     const StateVec x_ref = x + K * y;
     const StateCov I_KH = StateCov::Identity() - K * H;
-    const StateCov P_ref = I_KH * P * I_KH.transpose() +
-                           ekf.config().sigma_m * ekf.config().sigma_m * K * K.transpose();  // Joseph form
+    const StateCov P_ref = I_KH * P * I_KH.transpose() + r * K * K.transpose();  // Joseph form
     EXPECT_LT((ekf.state().x - x_ref).cwiseAbs().maxCoeff(), 1e-9 * (1.0 + x_ref.cwiseAbs().maxCoeff())) << k;
     EXPECT_LT((ekf.state().P - P_ref).cwiseAbs().maxCoeff(), 1e-9 * (1.0 + P_ref.cwiseAbs().maxCoeff())) << k;
     EXPECT_TRUE(ekf.state().P == ekf.state().P.transpose()) << "P exactly symmetric, " << k;
-    EXPECT_NEAR(ekf.state().last_nis, y.dot(S.inverse() * y), 1e-9 * (1.0 + ekf.state().last_nis)) << k;
+    EXPECT_NEAR(ekf.state().last_nis, y.dot(S0.inverse() * y), 1e-9 * (1.0 + ekf.state().last_nis)) << k;
   }
+}
+
+TEST(MagEkf, AReadingWeighsByTheRotationRateAndARestAsOneAttitude) {
+  // The weight follows the rotation rate averaged over kRateTimeConstant.
+  MagEkf ekf;
+  ekf.update(Vec3d(20, 0, -40));
+  const Mat3d turn = so3_exp(Vec3d(0, 0, 0.05 * 0.01));  // 0.05 rad/s at 100 Hz
+  for (int k = 0; k < 200; ++k) ekf.predict(turn, 0.01);
+  EXPECT_NEAR(ekf.reading_weight(), 0.5, 1e-9);
+  for (int k = 0; k < 200; ++k) ekf.predict(Mat3d::Identity(), 0.01);
+  EXPECT_EQ(ekf.reading_weight(), kMinRotationWeight);
+  EkfConfig off;
+  off.full_weight_rate = 0.0;
+  MagEkf unweighted(off);
+  unweighted.update(Vec3d(20, 0, -40));
+  unweighted.predict(Mat3d::Identity(), 0.01);
+  EXPECT_EQ(unweighted.reading_weight(), 1.0);
+
+  // A minute at rest after 30 s of figure 8: weighed, it adds about as much
+  // information on V as the last readings in motion (the rate average
+  // decays over ~20 readings), a twentieth of what it adds unweighed.
+  const SimLog s = sim(Motion::kFigure8, 30.0);
+  MagEkf weighted;
+  for (MagEkf* e : {&weighted, &unweighted}) {
+    for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
+      if (j > 0) e->predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
+      e->update(s.mag[j]);
+    }
+    ASSERT_FALSE(e->state().in_init_window);
+  }
+  const double info_before_w = weighted.P().block<3, 3>(kIdxV, kIdxV).inverse().trace();
+  const double info_before_u = unweighted.P().block<3, 3>(kIdxV, kIdxV).inverse().trace();
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, weighted.config().sigma_m);
+  const Vec3d Bp_rest = s.mag.back();
+  double nis_w = 0.0, nis_u = 0.0;
+  for (int k = 0; k < 6000; ++k) {
+    Vec3d Bp = Bp_rest + Vec3d(noise(rng), noise(rng), noise(rng));
+    if (k == 5999) Bp += Vec3d(30, 0, 0);  // a magnet attached at rest
+    for (MagEkf* e : {&weighted, &unweighted}) {
+      e->predict(Mat3d::Identity(), 0.01);
+      e->update(Bp);
+    }
+    if (k == 5999) {
+      nis_w = weighted.state().last_nis;
+      nis_u = unweighted.state().last_nis;
+    }
+  }
+  const double gain_w = weighted.P().block<3, 3>(kIdxV, kIdxV).inverse().trace() - info_before_w;
+  const double gain_u = unweighted.P().block<3, 3>(kIdxV, kIdxV).inverse().trace() - info_before_u;
+  EXPECT_GT(gain_u, 0.0);
+  EXPECT_LT(gain_w, 0.1 * gain_u);
+  // The NIS is measured against σm whatever the weight: the magnet is as
+  // surprising at rest as in motion (the change detector and the gate rely
+  // on it).
+  EXPECT_GT(nis_w, 100.0);
+  EXPECT_GT(nis_u, 100.0);
 }
 
 }  // namespace

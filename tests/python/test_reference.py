@@ -33,6 +33,7 @@ def compare(log, config, rtol, rtol_end=1e-9):
 def configs():
     plain = ironcal.CalibratorConfig()
     plain.ekf.init_window = None  # plain EKF start (paper)
+    plain.ekf.full_weight_rate = 0.0  # and every reading weighs 1 (paper)
     window = ironcal.CalibratorConfig()  # default: start-up window
     gated = ironcal.CalibratorConfig(mag_time_offset=0.012)
     gated.ekf.chi2_gate = 16.27

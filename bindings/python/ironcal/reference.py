@@ -16,6 +16,7 @@ import numpy as np
 
 G = 9.80665          # standard gravity, m/s² (ISO 80000-3)
 STATE_DIM = 12       # x = [Bc (3), W11 W22 W33 W12 W13 W23 (6), V (3)]  (paper eq. 11)
+RATE_TIME_CONSTANT = 0.05  # s, averaging time of the rotation rate that weighs a reading (MagEkf)
 IBC, IW, IV = 0, 3, 9
 
 
@@ -211,6 +212,12 @@ class MagEkf:
         self.reopen = False
         self.in_window = False
         self.last_nis = 0.0
+        self.rate = np.zeros(3)   # rad/s, rotation rate averaged over RATE_TIME_CONSTANT
+
+    def weight(self):
+        """A reading's weight: min(1, |rate| / full_weight_rate), at least 1e-3 (residuals.h)."""
+        f = self.c.full_weight_rate
+        return 1.0 if f <= 0 else float(np.clip(np.linalg.norm(self.rate) / f, 1e-3, 1.0))
 
     def _prior(self):
         c = self.c
@@ -247,6 +254,9 @@ class MagEkf:
             return True
         if not (np.all(np.isfinite(dR)) and np.isfinite(dt) and dt >= 0 and np.isfinite(extra) and extra >= 0):
             return False
+        if self.c.full_weight_rate > 0 and dt > 0:
+            a = min(1.0, dt / RATE_TIME_CONSTANT)
+            self.rate = self.rate + a * (_so3_log(dR) / dt - self.rate)
         if self.in_window:
             self.C = dR @ self.C
             self.var_pending += self._rot_var(dR, dt) + extra
@@ -365,13 +375,13 @@ class MagEkf:
                 self.C = np.eye(3)
                 self.var_pending = 0.0
                 self.duration = 0.0
-                self.win_Bp, self.win_C, self.win_a, self.win_var = [Bp], [np.eye(3)], [1.0], [0.0]
+                self.win_Bp, self.win_C, self.win_a, self.win_var = [Bp], [np.eye(3)], [self.weight()], [0.0]
             return "initialized"
         if self.in_window:
             # Each epoch's weight decays by exp(−σθ² since it / (σm/F)²) (see ekf.h).
             var_ref = (self.c.sigma_m / 50.0) ** 2
             decay = np.exp(-self.var_pending / var_ref)
-            self.win_a = [a * decay for a in self.win_a] + [1.0]
+            self.win_a = [a * decay for a in self.win_a] + [self.weight()]
             self.win_var = [v + self.var_pending for v in self.win_var] + [0.0]
             self.var_pending = 0.0
             self.win_Bp.append(Bp)
@@ -385,9 +395,11 @@ class MagEkf:
         Bc, w = self.x[:3], self.x[IW:IW + 6]
         H = H_matrix(Bc, w)
         y = Bp - (soft_iron_matrix(w) @ Bc + self.x[IV:])    # innovation (paper eq. 15)
-        R = self.c.sigma_m ** 2 * np.eye(3)                   # σm²·I
+        R = self.c.sigma_m ** 2 / self.weight() * np.eye(3)   # σm²·I, over the reading's weight
         S = H @ self.P @ H.T + R
-        self.last_nis = float(y @ np.linalg.solve(S, y))
+        # The NIS against the reading's own noise σm², whatever its weight.
+        S0 = H @ self.P @ H.T + self.c.sigma_m ** 2 * np.eye(3)
+        self.last_nis = float(y @ np.linalg.solve(S0, y))
         if self.c.chi2_gate is not None and self.last_nis > self.c.chi2_gate:
             return "gated_disturbance"
         K = self.P @ H.T @ np.linalg.inv(S)

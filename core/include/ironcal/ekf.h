@@ -83,6 +83,12 @@ struct EkfConfig {
   std::optional<double> w_random_walk;  // 1/√s; set: W drifts (slowly changing iron)
   std::optional<double> V_random_walk;  // µT/√s; set: V drifts
   std::optional<double> chi2_gate;    // set: reject updates whose NIS (3 dof) exceeds it
+  // rad/s; a reading weighs rotation_weight(ω̄, full_weight_rate)
+  // (residuals.h): its variance is σm²/weight, ω̄ the mean rotation rate over
+  // the last kRateTimeConstant, as the smoother weighs a keyframe. A rest
+  // then counts as about one attitude, not as its duration. 0: every
+  // reading weighs 1 (the paper's EKF).
+  double full_weight_rate = 0.1;
   // s, longest start-up window; unset: plain EKF. Long by default: the
   // window's decay makes its length harmless, while a recursion started
   // before V is determined (at rest) gains spurious information — the
@@ -119,8 +125,9 @@ struct EkfInitWindow {
   double duration = 0.0;            // s
   long n = 0;                       // epochs
   StateVec theta = StateVec::Zero();  // last solution, at the first epoch
-  // Adds an epoch; older ones are down-weighted by exp(−var_pending / var_ref).
-  void add(const Vec3d& Bp, double var_ref);
+  // Adds an epoch of the given weight (EkfConfig::full_weight_rate); older
+  // ones are down-weighted by exp(−var_pending / var_ref).
+  void add(const Vec3d& Bp, double var_ref, double weight = 1.0);
   double var_theta() const { return weight_sum > 0.0 ? weighted_var / weight_sum : 0.0; }
   // rad: RMS angle of the weighted epochs' rotations C_k about their mean
   // (from Z's moments; |C_k − C̄|²_F ≈ 2θ² for small angles).
@@ -137,6 +144,9 @@ struct EkfState {
   bool reopen_Bc = false;       // next update re-initialises Bc from the measurement
   bool in_init_window = false;  // collecting the start-up window
   double last_nis = 0.0;        // normalised innovation squared of the last update
+  // rad/s: the rotation rate, averaged over kRateTimeConstant (predict());
+  // it weighs the next reading (EkfConfig::full_weight_rate).
+  Vec3d rate = Vec3d::Zero();
   // Mean of |W⁻¹(Bp − V)| / |Bc| over the recent recursive updates (the
   // last ~3000) and their number: the |Bc| = F gauge's scale (a ratio, so
   // that the drift of the internal scale does not enter).
@@ -215,6 +225,12 @@ class MagEkf {
   // passes the residuals' long-run variance ratio (correlated readings carry
   // less news than the filter counts); the per-reading output uses 1.
   GaugedEstimate model_estimate(SoftIronModelChoice* choice = nullptr, double covariance_scale = 1.0) const;
+  // s: the averaging time of the rotation rate that weighs a reading — the
+  // smoother's keyframe interval at its default 20 Hz, so that both weigh
+  // the same motion alike.
+  static constexpr double kRateTimeConstant = 0.05;
+  // The weight the next reading gets (EkfConfig::full_weight_rate).
+  double reading_weight() const { return rotation_weight(state_.rate.norm(), config_.full_weight_rate); }
   // Recursive updates between choices of the output's model.
   static constexpr int kOutputModelEvery = 25;
   // Whether the estimate stands on the data rather than on the prior: its

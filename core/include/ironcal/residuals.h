@@ -16,6 +16,21 @@
 
 namespace ironcal {
 
+// The weight of a reading taken while the sensor turned at `rate` (rad/s):
+// min(1, rate/full_weight_rate), at least kMinRotationWeight; 1 when
+// full_weight_rate is 0 (off). Readings at one attitude repeat one error —
+// the magnetometer's slow noise, the model's error there — that does not
+// average out with time spent at that attitude, only over attitudes
+// covered; so a rest weighs as about one attitude, not as its duration.
+// The EKF (EkfConfig::full_weight_rate) and the smoother
+// (SmootherSettings::full_weight_rate) weigh their readings by it.
+inline constexpr double kMinRotationWeight = 1e-3;
+inline double rotation_weight(double rate, double full_weight_rate) {
+  if (!(full_weight_rate > 0.0)) return 1.0;
+  const double w = rate / full_weight_rate;
+  return w >= 1.0 ? 1.0 : (w > kMinRotationWeight ? w : kMinRotationWeight);
+}
+
 // Predicted raw reading Bp = W(w)·Bc + V (paper eq. 10). T: double or ceres::Jet.
 template <typename T>
 Vec3<T> predict_raw(const T* w, const T* V, const Vec3<T>& Bc) {
