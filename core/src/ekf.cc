@@ -25,6 +25,7 @@ void require(bool ok, const char* field, double value, const char* rule) {
 }
 
 bool positive_finite(double v) { return std::isfinite(v) && v > 0.0; }
+bool nonneg_finite(double v) { return std::isfinite(v) && v >= 0.0; }
 
 // Cholesky factor L of S + r·I (S symmetric 3×3, lower triangle read),
 // spelt out, with the inverse pivots; ok iff S + r·I is positive definite.
@@ -54,7 +55,6 @@ struct Chol3 {
     return z;
   }
 };
-bool nonneg_finite(double v) { return std::isfinite(v) && v >= 0.0; }
 
 }  // namespace
 
