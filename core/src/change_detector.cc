@@ -48,7 +48,11 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
     mean += a * (x - mean);
   };
   const EkfState& st = ekf_.state();
-  const bool settled = st.initialized && !st.in_init_window && s != UpdateStatus::kInitialized;
+  // Started: the NIS is watched from the EKF's second reading on, in the
+  // start-up window too (a change there would be solved as a calibration).
+  // Settled: a rollback replaces a recursion, not a window.
+  const bool started = st.initialized && s != UpdateStatus::kInitialized;
+  const bool settled = started && !st.in_init_window;
   // While a rollback is possible: does the kept calibration explain the
   // readings again?
   if (d.pending) {
@@ -67,7 +71,7 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
       record(ChangeEvent::Kind::kAccepted, t);
     }
   }
-  if (!settled) {
+  if (!started) {
     d.have_nis = false;
     return;
   }
@@ -92,7 +96,7 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
     d.alarm_time = 0.0;
     ew(d.nis_baseline, nis, c.long_tau);
     const Snapshot& last = d.ring[(d.ring_next + 3) % 4];
-    if (t - last.t >= 0.5) {
+    if (t - last.t >= 0.5 && ekf_.determined()) {  // an estimate that stands on the prior is not kept
       const GaugedEstimate g = ekf_.estimate();
       d.ring[d.ring_next] = Snapshot{t, soft_iron_matrix(g.x.data() + kIdxW), g.x.segment<3>(kIdxV),
                                    g.P.bottomRightCorner<9, 9>(), g.x.segment<3>(kIdxBc).norm()};
@@ -125,7 +129,15 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
       d.pending = true;
     }
   }
-  ekf_.reopen(g.x.segment<6>(kIdxW), g.x.segment<3>(kIdxV));
+  // An estimate not yet determined is no better a prior than the one it
+  // started from (the change would have been solved into it).
+  if (ekf_.determined()) {
+    ekf_.reopen(g.x.segment<6>(kIdxW), g.x.segment<3>(kIdxV));
+  } else {
+    const Vec6d w0 = st.w0;  // copies: reopen() replaces the state they are in
+    const Vec3d V0 = st.V0;
+    ekf_.reopen(w0, V0);
+  }
   d.t_reopened = t;
   d.have_nis = false;
   record(ChangeEvent::Kind::kReopened, t);

@@ -56,6 +56,34 @@ struct Chol3 {
   }
 };
 
+// The innovation of a reading Bp at (x, P): y = Bp − (W·Bc + V), P·Hᵀ and
+// H·P·Hᵀ, with H = [W, J_Bp_w, I] taken apart: J_Bp_w has 9 non-zeros
+// (mag_jacobians), so the dense products with H would cost several times
+// as much. ekf_test pins the update built on it to the dense one.
+struct Innovation {
+  Vec3d y;
+  Eigen::Matrix<double, kStateDim, 3> PHt;
+  Mat3d S;  // H·P·Hᵀ, without the measurement noise
+  Innovation(const StateVec& x, const StateCov& P, const Vec3d& Bp) {
+    const Vec3d Bc = x.segment<3>(kIdxBc);
+    const Vec6d w = x.segment<6>(kIdxW);
+    const Mat3d W = soft_iron_matrix(w.data());
+    y = Bp - predict_raw(w.data(), x.data() + kIdxV, Bc);
+    PHt = P.middleCols<3>(kIdxBc).lazyProduct(W.transpose());
+    PHt += P.middleCols<3>(kIdxV);
+    const auto Pw = P.middleCols<6>(kIdxW);  // columns W11 W22 W33 W12 W13 W23
+    PHt.col(0) += Pw.col(0) * Bc.x() + Pw.col(3) * Bc.y() + Pw.col(4) * Bc.z();
+    PHt.col(1) += Pw.col(1) * Bc.y() + Pw.col(3) * Bc.x() + Pw.col(5) * Bc.z();
+    PHt.col(2) += Pw.col(2) * Bc.z() + Pw.col(4) * Bc.x() + Pw.col(5) * Bc.y();
+    const auto Qw = PHt.middleRows<6>(kIdxW);
+    S = W.lazyProduct(PHt.middleRows<3>(kIdxBc));
+    S += PHt.middleRows<3>(kIdxV);
+    S.row(0) += Qw.row(0) * Bc.x() + Qw.row(3) * Bc.y() + Qw.row(4) * Bc.z();
+    S.row(1) += Qw.row(1) * Bc.y() + Qw.row(3) * Bc.x() + Qw.row(5) * Bc.z();
+    S.row(2) += Qw.row(2) * Bc.z() + Qw.row(4) * Bc.x() + Qw.row(5) * Bc.y();
+  }
+};
+
 }  // namespace
 
 const char* gauge_name(Gauge g) {
@@ -190,8 +218,8 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
     state_.window.C_now = dR * state_.window.C_now;
     state_.window.var_pending += rotation_variance(dR, dt) + extra_var_theta;
     state_.window.duration += dt;
-    state_.x.segment<3>(kIdxBc) = dR * state_.x.segment<3>(kIdxBc);
-    return true;
+    // The state (the latest solve) is propagated like the recursion's: the
+    // next reading's NIS is measured against it.
   }
   StateVec& x = state_.x;
   StateCov& P = state_.P;
@@ -235,6 +263,12 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
       state_.window.add(Bp, window_var_ref(), reading_weight());
     }
   } else if (state_.in_init_window) {
+    // The window's readings are solved jointly, not gated; their NIS against
+    // the latest solve tells the change detector of a change in the window
+    // (a magnet attached at rest, before V is determined).
+    const Innovation in(state_.x, state_.P, Bp);
+    const Chol3 L(in.S, config_.sigma_m * config_.sigma_m);
+    state_.last_nis = L.ok ? L.solve(in.y).squaredNorm() : std::numeric_limits<double>::quiet_NaN();
     state_.window.add(Bp, window_var_ref(), reading_weight());
     const bool last = state_.window.duration >= *config_.init_window;
     if ((state_.window.n % config_.init_solve_every == 0 || last) && !solve_init_window()) {
@@ -247,27 +281,12 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
   } else {
     StateVec& x = state_.x;
     StateCov& P = state_.P;
-    const Vec3d Bc = x.segment<3>(kIdxBc);
-    const Vec6d w = x.segment<6>(kIdxW);
-    const Mat3d W = soft_iron_matrix(w.data());
-    const Vec3d y = Bp - predict_raw(w.data(), x.data() + kIdxV, Bc);
+    const Innovation in(x, P, Bp);
+    const Vec3d& y = in.y;
+    const auto& PHt = in.PHt;
+    const Mat3d& S = in.S;
     const double r = config_.sigma_m * config_.sigma_m;
     const double r_used = r / reading_weight();
-    // P·Hᵀ and S = H·P·Hᵀ + R with H = [W, J_Bp_w, I] taken apart: J_Bp_w
-    // has 9 non-zeros (mag_jacobians), so the dense products with H would
-    // cost several times as much. ekf_test pins this to the dense update.
-    Eigen::Matrix<double, kStateDim, 3> PHt = P.middleCols<3>(kIdxBc).lazyProduct(W.transpose());
-    PHt += P.middleCols<3>(kIdxV);
-    const auto Pw = P.middleCols<6>(kIdxW);  // columns W11 W22 W33 W12 W13 W23
-    PHt.col(0) += Pw.col(0) * Bc.x() + Pw.col(3) * Bc.y() + Pw.col(4) * Bc.z();
-    PHt.col(1) += Pw.col(1) * Bc.y() + Pw.col(3) * Bc.x() + Pw.col(5) * Bc.z();
-    PHt.col(2) += Pw.col(2) * Bc.z() + Pw.col(4) * Bc.x() + Pw.col(5) * Bc.y();
-    const auto Qw = PHt.middleRows<6>(kIdxW);
-    Mat3d S = W.lazyProduct(PHt.middleRows<3>(kIdxBc));
-    S += PHt.middleRows<3>(kIdxV);
-    S.row(0) += Qw.row(0) * Bc.x() + Qw.row(3) * Bc.y() + Qw.row(4) * Bc.z();
-    S.row(1) += Qw.row(1) * Bc.y() + Qw.row(3) * Bc.x() + Qw.row(5) * Bc.z();
-    S.row(2) += Qw.row(2) * Bc.z() + Qw.row(4) * Bc.x() + Qw.row(5) * Bc.y();
     // S = L·Lᵀ (Cholesky, spelt out at 3×3), M = P·Hᵀ·L⁻ᵀ and z = L⁻¹·y give
     // the whole update: K·y = M·z, K·S·Kᵀ = M·Mᵀ, NIS = |z|². M·Mᵀ is exactly
     // symmetric (each entry the same products summed in the same order), so
@@ -298,7 +317,8 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
           if (config_.field_strength) {  // only that gauge needs it
             // As a ratio to |Bc|: the internal scale drifts (held by the prior
             // alone), the ratio does not.
-            const double m = InverseModel(W, x.segment<3>(kIdxV))(Bp).norm() / std::max(Bc.norm(), 1e-12);
+            const double m = InverseModel(soft_iron_matrix(x.data() + kIdxW), x.segment<3>(kIdxV))(Bp).norm() /
+                             std::max(x.segment<3>(kIdxBc).norm(), 1e-12);
             state_.field_n = std::min<long>(state_.field_n + 1, 3000);
             state_.field_mean += (m - state_.field_mean) / static_cast<double>(state_.field_n);
           }

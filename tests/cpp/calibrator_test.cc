@@ -21,9 +21,11 @@ struct ChangeRun {
   double t_reconverged = NAN;  // first time after the change that |V − V_now| < 0.5 µT and stays
 };
 
-ChangeRun run(const Vec3d& dV, double t_change, double t_back, double duration, bool enabled = true) {
+ChangeRun run(const Vec3d& dV, double t_change, double t_back, double duration, bool enabled = true,
+              double rest_before = 0.0) {
   SimConfig c;
   c.duration = duration;
+  c.rest_before = rest_before;
   c.seed = 4;
   SimLog s = simulate(c);
   for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
@@ -89,6 +91,26 @@ TEST(ChangeDetection, NoAlarmOnCleanDataAndATransientIsRolledBack) {
   EXPECT_GE(r.reopened, 1u);
   EXPECT_EQ(r.rolled_back, 1u);
   EXPECT_EQ(r.decision, ChangeEvent::Kind::kRolledBack);
+}
+
+TEST(ChangeDetection, AChangeInTheStartUpWindowRestartsItFromThePrior) {
+  // A magnet attached 2 s before the motion, while the start-up window is
+  // still open at rest (V undetermined): the window's readings are watched
+  // too, so the change restarts the window instead of being solved into it.
+  const Vec3d dV(12.0, -6.0, 9.0);
+  const ChangeRun r = run(dV, 28.0, INFINITY, 60.0, true, 30.0);
+  std::printf("magnet attached at rest at 28 s, motion from 30 s: detected at %.2f s, |V - V_new| < 0.5 uT "
+              "from %.2f s on, |V_end - V_new| %.3f uT\n",
+              r.detected, r.t_reconverged, (r.V_end - (SimConfig().V + dV)).norm());
+  ASSERT_FALSE(std::isnan(r.detected));
+  EXPECT_GE(r.detected, 28.0);
+  EXPECT_LT(r.detected - 28.0, 2.0);
+  EXPECT_EQ(r.rolled_back, 0u);
+  EXPECT_LT((r.V_end - (SimConfig().V + dV)).norm(), 0.3);
+  // Solved into the window instead, the change held V off for 7 s of motion.
+  EXPECT_LT(r.t_reconverged - 30.0, 5.0);
+  // The same rest and motion with no change: no alarm in the window either.
+  EXPECT_EQ(run(Vec3d::Zero(), 1e9, 1e9, 60.0, true, 30.0).reopened, 0u);
 }
 
 TEST(Calibrator, SaturatedOrStuckGyroReopensBc) {

@@ -257,12 +257,10 @@ class MagEkf:
         if self.c.full_weight_rate > 0 and dt > 0:
             a = min(1.0, dt / RATE_TIME_CONSTANT)
             self.rate = self.rate + a * (_so3_log(dR) / dt - self.rate)
-        if self.in_window:
+        if self.in_window:   # the latest solve is propagated as below: the next NIS is against it
             self.C = dR @ self.C
             self.var_pending += self._rot_var(dR, dt) + extra
             self.duration += dt
-            self.x[:3] = dR @ self.x[:3]
-            return True
         # Bc_k = ΔR·Bc_{k−1} (paper eq. 12); F = blkdiag(ΔR, I9).
         F = np.eye(STATE_DIM)
         F[:3, :3] = dR
@@ -378,6 +376,10 @@ class MagEkf:
                 self.win_Bp, self.win_C, self.win_a, self.win_var = [Bp], [np.eye(3)], [self.weight()], [0.0]
             return "initialized"
         if self.in_window:
+            # The NIS against the latest solve, for the change detector; not gated.
+            H = H_matrix(self.x[:3], self.x[IW:IW + 6])
+            y = Bp - (soft_iron_matrix(self.x[IW:IW + 6]) @ self.x[:3] + self.x[IV:])
+            self.last_nis = float(y @ np.linalg.solve(H @ self.P @ H.T + self.c.sigma_m ** 2 * np.eye(3), y))
             # Each epoch's weight decays by exp(−σθ² since it / (σm/F)²) (see ekf.h).
             var_ref = (self.c.sigma_m / 50.0) ** 2
             decay = np.exp(-self.var_pending / var_ref)

@@ -13,12 +13,15 @@
 namespace ironcal {
 
 // The EKF's normalised
-// innovation NIS (χ², 3 dof: mean 3) is averaged over short_tau; a change is
+// innovation NIS (χ², 3 dof: mean 3; in the start-up window too) is averaged
+// over short_tau; a change is
 // declared when that mean stays above both min_nis and ratio × its long-run
 // baseline (long_tau) for hold seconds. The estimate then re-opens: a fresh
 // EKF (start-up window and all) with the current W, V as its prior mean and
-// the prior's σ. The calibration from before the change (a snapshot taken
-// before the alarm began) is kept, and its attitude-free residual
+// the prior's σ — or, if the estimate is not yet determined
+// (MagEkf::determined), with the prior it had. The calibration from before
+// the change (a snapshot of a determined estimate taken before the alarm
+// began) is kept, and its attitude-free residual
 // |W⁻¹(Bp − V)| − F watched: back within quiet_sigma·σm (RMS over
 // short_tau) for hold seconds means the change was transient, and that
 // calibration is restored (rolled back); settle seconds after the last

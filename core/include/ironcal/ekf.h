@@ -143,7 +143,9 @@ struct EkfState {
   bool initialized = false;
   bool reopen_Bc = false;       // next update re-initialises Bc from the measurement
   bool in_init_window = false;  // collecting the start-up window
-  double last_nis = 0.0;        // normalised innovation squared of the last update
+  // Normalised innovation squared of the last update (against σm²); in the
+  // start-up window, against the latest solve (NaN where not computable).
+  double last_nis = 0.0;
   // rad/s: the rotation rate, averaged over kRateTimeConstant (predict());
   // it weighs the next reading (EkfConfig::full_weight_rate).
   Vec3d rate = Vec3d::Zero();
