@@ -173,20 +173,7 @@ void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
   state_.out_age = 0;
 }
 
-double MagEkf::rotation_variance(const Mat3d& dR, double dt) const {
-  // The angle of dR from its skew part, sin θ = |v|/2, and its trace. Below
-  // 0.1 rad (one sample's rotation) θ² = asin²(sin θ) by its series
-  // (relative error < 1e-9, ample for a variance), without sqrt or atan2;
-  // beyond it atan2, exact at every angle.
-  const Vec3d v(dR(2, 1) - dR(1, 2), dR(0, 2) - dR(2, 0), dR(1, 0) - dR(0, 1));
-  const double s2 = 0.25 * v.squaredNorm();
-  double angle2;
-  if (s2 < 1e-2 && dR.trace() > 1.0) {
-    angle2 = s2 * (1.0 + s2 * (1.0 / 3.0 + s2 * (8.0 / 45.0 + s2 * 4.0 / 35.0)));
-  } else {
-    const double angle = std::atan2(std::sqrt(s2), 0.5 * (dR.trace() - 1.0));
-    angle2 = angle * angle;
-  }
+double MagEkf::rotation_variance(double angle2, double dt) const {
   const double an2 =
       config_.gyro_noise * config_.gyro_noise + config_.attitude_noise * config_.attitude_noise;
   return an2 * dt + config_.rotation_scale_noise * config_.rotation_scale_noise * angle2;
@@ -198,25 +185,28 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
       extra_var_theta < 0.0) {
     return false;
   }
+  // The rotation vector of dR from its skew part, v = sin θ·axis, and θ/sin θ:
+  // below 0.1 rad by the series of asin(s)/s (relative error < 1e-9, without
+  // sqrt or atan2), beyond it by atan2, exact at every angle. θ² sets the
+  // rotation noise; (θ/sin θ)·v/dt, averaged over kRateTimeConstant, is the
+  // rate that weighs the next reading.
+  const Vec3d v = 0.5 * Vec3d(dR(2, 1) - dR(1, 2), dR(0, 2) - dR(2, 0), dR(1, 0) - dR(0, 1));
+  const double s2 = v.squaredNorm();
+  double angle_over_s;
+  if (s2 < 1e-2 && dR.trace() > 1.0) {
+    angle_over_s = 1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * 5.0 / 112.0));
+  } else {
+    const double s = std::sqrt(s2);
+    angle_over_s = s > 0.0 ? std::atan2(s, 0.5 * (dR.trace() - 1.0)) / s : 1.0;
+  }
+  const double var_theta = rotation_variance(angle_over_s * angle_over_s * s2, dt) + extra_var_theta;
   if (config_.full_weight_rate > 0.0 && dt > 0.0) {
-    // The rotation vector of dR from its skew part (sin θ·axis; θ/sin θ
-    // restores the angle: below 0.1 rad by the series of asin(s)/s, relative
-    // error < 1e-9, without sqrt or atan2), averaged over kRateTimeConstant.
-    const Vec3d v = 0.5 * Vec3d(dR(2, 1) - dR(1, 2), dR(0, 2) - dR(2, 0), dR(1, 0) - dR(0, 1));
-    const double s2 = v.squaredNorm();
-    double angle_over_s;
-    if (s2 < 1e-2 && dR.trace() > 1.0) {
-      angle_over_s = 1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * 5.0 / 112.0));
-    } else {
-      const double s = std::sqrt(s2);
-      angle_over_s = s > 0.0 ? std::atan2(s, 0.5 * (dR.trace() - 1.0)) / s : 1.0;
-    }
     const double a = dt >= kRateTimeConstant ? 1.0 : dt / kRateTimeConstant;
     state_.rate += a * ((angle_over_s / dt) * v - state_.rate);
   }
   if (state_.in_init_window) {
     state_.window.C_now = dR * state_.window.C_now;
-    state_.window.var_pending += rotation_variance(dR, dt) + extra_var_theta;
+    state_.window.var_pending += var_theta;
     state_.window.duration += dt;
     // The state (the latest solve) is propagated like the recursion's: the
     // next reading's NIS is measured against it.
@@ -229,7 +219,6 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
   // (12-long columns: vectorised) and the Bc block dR·P_BcBc·dRᵀ; the Bc
   // rows mirror the columns, so P stays exactly symmetric.
   const Eigen::Matrix<double, kStateDim, 3> cols = P.leftCols<3>().lazyProduct(dR.transpose());
-  const double var_theta = rotation_variance(dR, dt) + extra_var_theta;
   Mat3d P_bb = dR.lazyProduct(cols.topRows<3>());
   P_bb += var_theta * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
   P.bottomLeftCorner<kStateDim - 3, 3>() = cols.bottomRows<kStateDim - 3>();

@@ -277,7 +277,7 @@ class MagEkf {
   bool solve_init_window();
   double window_var_ref() const;
   double field_norm() const;  // the F gauge's internal field magnitude (see apply_gauge)  // rad², (σm/F)²: the window's decay scale
-  double rotation_variance(const Mat3d& dR, double dt) const;
+  double rotation_variance(double angle2, double dt) const;  // σθ² of a rotation by √angle2 rad over dt s
   double scale() const;
   void choose_output_model();
 
