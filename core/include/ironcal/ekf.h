@@ -275,8 +275,8 @@ class MagEkf {
  private:
   void initialize_from(const Vec3d& Bp, bool keep_wV);
   bool solve_init_window();
-  double window_var_ref() const;
-  double field_norm() const;  // the F gauge's internal field magnitude (see apply_gauge)  // rad², (σm/F)²: the window's decay scale
+  double window_var_ref() const;  // rad², (σm/F)²: the window's decay scale
+  double field_norm() const;      // the F gauge's internal field magnitude (see apply_gauge)
   double rotation_variance(double angle2, double dt) const;  // σθ² of a rotation by √angle2 rad over dt s
   double scale() const;
   void choose_output_model();
