@@ -105,6 +105,7 @@ int latency(const std::string& path, double speed, double seconds) {
   while (n < log.size() && log.t[n] - log.t[0] <= seconds) ++n;
   std::printf("latency: %s, first %.0f s (%zu rows) at %.1fx real time\n", path.c_str(), seconds, n, speed);
   std::vector<double> alone, pair, alone_rec, pair_rec;
+  std::vector<std::size_t> pair_kind;  // per recursive row of the pair: 0 plain, 1 keyframe sent, 2 hand-back taken
   CalibrationResult::HandBacks last;
   for (int rep = 0; rep < 2; ++rep) {
     {
@@ -117,10 +118,22 @@ int latency(const std::string& path, double speed, double seconds) {
     }
     {
       smoother::OnlineCalibrator oc;  // worker thread
+      // Which recursive rows sent a keyframe or took a hand-back (read
+      // outside the timed step).
+      CalibrationResult::HandBacks before;
       const auto l = paced(log, n, speed, [&](std::size_t i) {
         if (log.has_imu[i]) oc.update_imu(log.t[i], log.gyr[i], log.acc[i]);
         if (log.has_mag[i]) oc.update_mag(log.t[i], log.mag[i]);
-      }, [&] { return oc.ekf().initialized() && !oc.ekf().state().in_init_window; }, &pair_rec);
+      }, [&] {
+        const bool rec = oc.ekf().initialized() && !oc.ekf().state().in_init_window;
+        const CalibrationResult::HandBacks c = oc.counts();
+        const std::size_t kind = c.applied + c.stale + c.rejected > before.applied + before.stale + before.rejected
+                                     ? 2
+                                     : (c.keyframes + c.dropped > before.keyframes + before.dropped ? 1 : 0);
+        before = c;
+        if (rec) pair_kind.push_back(kind);
+        return rec;
+      }, &pair_rec);
       oc.finish();
       pair.insert(pair.end(), l.begin(), l.end());
       last = oc.counts();
@@ -134,6 +147,17 @@ int latency(const std::string& path, double speed, double seconds) {
   line("pair with worker", pair);
   line("ekf alone, recursive rows", alone_rec);
   line("pair with worker, recursive rows", pair_rec);
+  const char* kinds[] = {"neither", "a keyframe sent", "a hand-back taken"};
+  for (std::size_t k = 0; k < 3; ++k) {
+    std::vector<double> v;
+    for (std::size_t i = 0; i < pair_rec.size(); ++i) {
+      if (pair_kind[i] == k) v.push_back(pair_rec[i]);
+    }
+    if (v.empty()) continue;
+    std::printf("latency pair with worker, recursive rows with %s: median %.0f ns, p99 %.0f ns, p99.9 %.0f ns, "
+                "max %.0f ns (%zu rows)\n",
+                kinds[k], pct(v, 0.5), pct(v, 0.99), pct(v, 0.999), pct(v, 1.0), v.size());
+  }
   std::printf("latency ratio pair/alone, recursive rows: median %.2f, p99 %.2f, p99.9 %.2f\n",
               pct(pair_rec, 0.5) / pct(alone_rec, 0.5), pct(pair_rec, 0.99) / pct(alone_rec, 0.99),
               pct(pair_rec, 0.999) / pct(alone_rec, 0.999));
