@@ -324,24 +324,89 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
   return status;
 }
 
+namespace {
+
+// The output's soft-iron model (EkfConfig::soft_iron_model) on the estimate
+// w, V with covariance rows Pw (w, V) and columns w, written to *m, *out_w,
+// *out_V (those two only for a reduced model). The constraint a = A·w of
+// soft_iron_model.h, its covariance S = A·P_ww·Aᵀ and P·Aᵀ, for the w and V
+// rows only (the output needs no more), spelt out: this runs every
+// kOutputModelEvery updates.
+void output_model(SoftIronModel config_model, const Vec6d& w, const Vec3d& V,
+                  const Eigen::Matrix<double, 9, 6>& Pw, SoftIronModel* model, Vec6d* out_w, Vec3d* out_V) {
+  *model = SoftIronModel::kFull;
+  if (config_model == SoftIronModel::kFull) return;
+  Eigen::Matrix<double, 9, 5> PAt;
+  PAt.col(0) = Pw.col(0) - Pw.col(1);
+  PAt.col(1) = Pw.col(1) - Pw.col(2);
+  PAt.rightCols<3>() = Pw.rightCols<3>();
+  Mat5d S;
+  S.row(0) = PAt.row(0) - PAt.row(1);
+  S.row(1) = PAt.row(1) - PAt.row(2);
+  S.bottomRows<3>() = PAt.middleRows<3>(3);
+  Vec5d a;
+  a << w[0] - w[1], w[1] - w[2], w[3], w[4], w[5];
+  SoftIronModel m = config_model;
+  if (m == SoftIronModel::kAuto) m = choose_soft_iron_model(a, S).model;
+  Eigen::Matrix<double, 9, 1> d;
+  if (m == SoftIronModel::kScale) {
+    const Eigen::LDLT<Mat5d> l(S);
+    if (l.info() != Eigen::Success || !l.isPositive()) return;
+    d = PAt * l.solve(a);
+  } else if (m == SoftIronModel::kDiagonal) {
+    const Eigen::LDLT<Mat3d> l(S.bottomRightCorner<3, 3>());
+    if (l.info() != Eigen::Success || !l.isPositive()) return;
+    d = PAt.rightCols<3>() * l.solve(a.tail<3>());
+  } else {
+    return;
+  }
+  if (!d.allFinite()) return;
+  *model = m;
+  *out_w = w - d.head<6>();
+  *out_V = V - d.tail<3>();
+}
+
+}  // namespace
+
+PreparedCalibration MagEkf::prepare_calibration(const EkfConfig& config, const Mat3d& W, const Vec3d& V,
+                                                const Eigen::Matrix<double, 9, 9>& cov_wV) {
+  PreparedCalibration c;
+  if (!W.allFinite() || !V.allFinite() || !cov_wV.allFinite()) return c;
+  if (Eigen::LLT<Eigen::Matrix<double, 9, 9>>(cov_wV).info() != Eigen::Success) return c;
+  c.lu.compute(W);
+  if (!c.lu.isInvertible()) return c;
+  c.w = soft_iron_params(W);
+  c.V = V;
+  c.cov = 0.5 * (cov_wV + cov_wV.transpose());
+  output_model(config.soft_iron_model, c.w, c.V, c.cov.leftCols<6>(), &c.out_model, &c.out_w, &c.out_V);
+  c.ok = true;
+  return c;
+}
+
 bool MagEkf::set_calibration(const Mat3d& W, const Vec3d& V, const Eigen::Matrix<double, 9, 9>& cov_wV) {
-  if (!state_.initialized || !W.allFinite() || !V.allFinite() || !cov_wV.allFinite()) return false;
-  if (Eigen::LLT<Eigen::Matrix<double, 9, 9>>(cov_wV).info() != Eigen::Success) return false;
-  const Eigen::FullPivLU<Mat3d> lu(W);
-  if (!lu.isInvertible()) return false;
+  return state_.initialized && set_calibration(prepare_calibration(config_, W, V, cov_wV));
+}
+
+bool MagEkf::set_calibration(const PreparedCalibration& c) {
+  if (!state_.initialized || !c.ok) return false;
   StateVec& x = state_.x;
   const Vec3d Bp_pred =
       predict_raw(x.data() + kIdxW, x.data() + kIdxV, Vec3d(x.segment<3>(kIdxBc)));
-  x.segment<6>(kIdxW) = soft_iron_params(W);
-  x.segment<3>(kIdxV) = V;
-  x.segment<3>(kIdxBc) = lu.solve(Bp_pred - V);
+  x.segment<6>(kIdxW) = c.w;
+  x.segment<3>(kIdxV) = c.V;
+  x.segment<3>(kIdxBc) = c.lu.solve(Bp_pred - c.V);
   state_.P.block<3, 9>(kIdxBc, kIdxW).setZero();
   state_.P.block<9, 3>(kIdxW, kIdxBc).setZero();
-  state_.P.bottomRightCorner<9, 9>() = 0.5 * (cov_wV + cov_wV.transpose());
+  state_.P.bottomRightCorner<9, 9>() = c.cov;
   state_.in_init_window = false;
   state_.reopen_Bc = false;
   state_.field_n = 0;  // another W, V: the mean of the readings' field starts again
-  choose_output_model();
+  state_.out_age = 0;
+  state_.out_model = c.out_model;
+  if (c.out_model != SoftIronModel::kFull) {
+    state_.out_w = c.out_w;
+    state_.out_V = c.out_V;
+  }
   return true;
 }
 
@@ -360,41 +425,8 @@ bool MagEkf::determined() const {
 
 void MagEkf::choose_output_model() {
   state_.out_age = 0;
-  state_.out_model = SoftIronModel::kFull;
-  if (config_.soft_iron_model == SoftIronModel::kFull) return;
-  // The constraint a = A·w of soft_iron_model.h, its covariance S = A·P_ww·Aᵀ
-  // and P·Aᵀ, for the w and V rows only (the output needs no more), spelt
-  // out: this runs every kOutputModelEvery updates.
-  const StateVec& x = state_.x;
-  const auto Pw = state_.P.block<9, 6>(kIdxW, kIdxW);  // rows w, V; columns w
-  Eigen::Matrix<double, 9, 5> PAt;
-  PAt.col(0) = Pw.col(0) - Pw.col(1);
-  PAt.col(1) = Pw.col(1) - Pw.col(2);
-  PAt.rightCols<3>() = Pw.rightCols<3>();
-  Mat5d S;
-  S.row(0) = PAt.row(0) - PAt.row(1);
-  S.row(1) = PAt.row(1) - PAt.row(2);
-  S.bottomRows<3>() = PAt.middleRows<3>(3);
-  Vec5d a;
-  a << x[kIdxW] - x[kIdxW + 1], x[kIdxW + 1] - x[kIdxW + 2], x[kIdxW + 3], x[kIdxW + 4], x[kIdxW + 5];
-  SoftIronModel m = config_.soft_iron_model;
-  if (m == SoftIronModel::kAuto) m = choose_soft_iron_model(a, S).model;
-  Eigen::Matrix<double, 9, 1> d;
-  if (m == SoftIronModel::kScale) {
-    const Eigen::LDLT<Mat5d> l(S);
-    if (l.info() != Eigen::Success || !l.isPositive()) return;
-    d = PAt * l.solve(a);
-  } else if (m == SoftIronModel::kDiagonal) {
-    const Eigen::LDLT<Mat3d> l(S.bottomRightCorner<3, 3>());
-    if (l.info() != Eigen::Success || !l.isPositive()) return;
-    d = PAt.rightCols<3>() * l.solve(a.tail<3>());
-  } else {
-    return;
-  }
-  if (!d.allFinite()) return;
-  state_.out_model = m;
-  state_.out_w = x.segment<6>(kIdxW) - d.head<6>();
-  state_.out_V = x.segment<3>(kIdxV) - d.tail<3>();
+  output_model(config_.soft_iron_model, state_.x.segment<6>(kIdxW), state_.x.segment<3>(kIdxV),
+               state_.P.block<9, 6>(kIdxW, kIdxW), &state_.out_model, &state_.out_w, &state_.out_V);
 }
 
 GaugedEstimate MagEkf::model_estimate(SoftIronModelChoice* choice, double covariance_scale) const {

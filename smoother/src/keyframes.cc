@@ -154,7 +154,7 @@ bool KeyframeAssembler::mag(double t, const Vec3d& Bp, UpdateStatus s, const Cal
   return completed;
 }
 
-const Keyframe* KeyframeAssembler::flush(const Calibrator& frontend) {
+Keyframe* KeyframeAssembler::flush(const Calibrator& frontend) {
   if (!pending_) return nullptr;
   pending_ = false;
   std::swap(cur_, done_);

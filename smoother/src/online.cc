@@ -98,7 +98,7 @@ void SmootherWorker::before_mag(double, Calibrator& cal) {
     ++stale_;
     return;
   }
-  if (cal.ekf().set_calibration(h->W, h->V, h->cov)) {
+  if (cal.ekf().set_calibration(h->calibration)) {
     ++applied_;
   } else {
     ++rejected_;
@@ -110,7 +110,7 @@ void SmootherWorker::after_mag(double t, const Vec3d& Bp, UpdateStatus s, const 
   if (assembler_.mag(t, Bp, s, cal)) deliver(assembler_.completed());
 }
 
-void SmootherWorker::deliver(const Keyframe& kf) {
+void SmootherWorker::deliver(Keyframe& kf) {
   if (config_.worker == WorkerMode::kSynchronous) {
     ++keyframes_;
     take(kf);
@@ -133,12 +133,15 @@ void SmootherWorker::deliver(const Keyframe& kf) {
     }
     return;
   }
-  *slot = kf;  // into storage reserved for kMaxAttached readings: no allocation
+  // Exchanged, not copied: the slot (free since the worker popped it) has
+  // storage reserved for kMaxAttached readings like the assembler's, so
+  // the real-time thread moves no readings and allocates nothing.
+  std::swap(*slot, kf);
   if (carry_.pending) {
-    slot->J_b = kf.dq_bar.toRotationMatrix().transpose() * carry_.J_b + kf.J_b;
-    slot->dq_bar = (carry_.dq * kf.dq_bar).normalized();
-    slot->dt = carry_.dt + kf.dt;
-    slot->linked = carry_.linked && kf.linked;
+    slot->J_b = slot->dq_bar.toRotationMatrix().transpose() * carry_.J_b + slot->J_b;
+    slot->dq_bar = (carry_.dq * slot->dq_bar).normalized();
+    slot->dt = carry_.dt + slot->dt;
+    slot->linked = carry_.linked && slot->linked;
     carry_.pending = false;
   }
   queue_.push();
@@ -182,9 +185,7 @@ void SmootherWorker::solve_and_offer() {
   }
   HandBack& h = mailbox_.back();
   h.epoch = epoch_;
-  h.W = e.W;
-  h.V = e.V;
-  h.cov = *e.cov_wV;
+  h.calibration = MagEkf::prepare_calibration(config_.calibrator.ekf, e.W, e.V, *e.cov_wV);
   mailbox_.publish();
   offered_.fetch_add(1, std::memory_order_relaxed);
 }
@@ -216,7 +217,7 @@ void SmootherWorker::run() {
 
 void SmootherWorker::finish(Calibrator& cal) {
   if (finished_) return;
-  if (const Keyframe* kf = assembler_.flush(cal)) {
+  if (Keyframe* kf = assembler_.flush(cal)) {
     if (config_.worker == WorkerMode::kThread) {
       // The worker drains the queue before it stops, so waiting for a slot
       // here cannot stall.

@@ -264,6 +264,61 @@ TEST(MagEkf, StateSaveRestoreReproducesTheRunFromInsideTheStartUpWindow) {
   EXPECT_FALSE(a.state().in_init_window);
 }
 
+TEST(MagEkf, SetCalibrationKeepsThePredictedReadingAndItsPreparedHalvesAreBitIdentical) {
+  using Cov9 = Eigen::Matrix<double, 9, 9>;
+  MagEkf fresh;
+  EXPECT_FALSE(fresh.set_calibration(Mat3d::Identity(), Vec3d::Zero(), Cov9::Identity()));  // before the first update
+  const SimLog s = sim(Motion::kFigure8, 20.0);
+  MagEkf a;
+  for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
+    if (j > 0) a.predict(MahonyFilter::delta_R(s.q_es_mag[j - 1], s.q_es_mag[j]), 0.01);
+    a.update(s.mag[j]);
+  }
+  const Vec3d Bp_pred = a.W() * a.Bc() + a.V();  // gauge-free
+  // The truth, known closely: the full model stays; W = I known loosely:
+  // the output's auto model is the scale one.
+  const std::pair<Mat3d, double> cases[] = {{unit_det(s.W), 1e-3}, {Mat3d::Identity(), 0.05}};
+  const SoftIronModel expected[] = {SoftIronModel::kFull, SoftIronModel::kScale};
+  for (int k = 0; k < 2; ++k) {
+    const Mat3d& W = cases[k].first;
+    Cov9 cov = Cov9::Identity() * cases[k].second * cases[k].second;
+    cov.bottomRightCorner<3, 3>() = 0.04 * Mat3d::Identity();
+    MagEkf whole = a, halves = a;
+    ASSERT_TRUE(whole.set_calibration(W, s.V, cov));
+    const PreparedCalibration p = MagEkf::prepare_calibration(halves.config(), W, s.V, cov);
+    ASSERT_TRUE(p.ok);
+    ASSERT_TRUE(halves.set_calibration(p));
+    EXPECT_EQ(whole.state().x, halves.state().x);
+    EXPECT_EQ(whole.state().P, halves.state().P);
+    EXPECT_EQ(whole.state().out_model, expected[k]);
+    EXPECT_EQ(halves.state().out_model, expected[k]);
+    if (expected[k] != SoftIronModel::kFull) {
+      EXPECT_EQ(whole.state().out_w, halves.state().out_w);
+      EXPECT_EQ(whole.state().out_V, halves.state().out_V);
+    }
+    EXPECT_LT((whole.W() - W).norm(), 1e-12);
+    EXPECT_EQ(whole.V(), s.V);
+    EXPECT_LT((whole.W() * whole.Bc() + whole.V() - Bp_pred).norm(), 1e-9);
+    EXPECT_NEAR(whole.sigma_V().x(), 0.2, 1e-12);
+    EXPECT_FALSE(whole.state().in_init_window);
+  }
+  // Refused, the state untouched: a covariance that is not positive
+  // definite, a singular W, a non-finite V.
+  Cov9 bad = Cov9::Identity();
+  bad(0, 0) = -1.0;
+  Mat3d singular = Mat3d::Identity();
+  singular(2, 2) = 0.0;
+  const Vec3d nan_V(std::numeric_limits<double>::quiet_NaN(), 0, 0);
+  MagEkf b = a;
+  EXPECT_FALSE(MagEkf::prepare_calibration(b.config(), Mat3d::Identity(), s.V, bad).ok);
+  EXPECT_FALSE(MagEkf::prepare_calibration(b.config(), singular, s.V, Cov9::Identity()).ok);
+  EXPECT_FALSE(MagEkf::prepare_calibration(b.config(), Mat3d::Identity(), nan_V, Cov9::Identity()).ok);
+  EXPECT_FALSE(b.set_calibration(Mat3d::Identity(), s.V, bad));
+  EXPECT_FALSE(b.set_calibration(PreparedCalibration()));
+  EXPECT_EQ(b.state().x, a.state().x);
+  EXPECT_EQ(b.state().P, a.state().P);
+}
+
 TEST(MagEkf, ChiSquareGateRejectsADisturbance) {
   const SimLog s = sim(Motion::kFigure8, 30.0);
   EkfConfig c;

@@ -55,6 +55,7 @@
 #include <optional>
 
 #include <Eigen/Core>
+#include <Eigen/LU>
 
 #include "ironcal/conventions.h"
 #include "ironcal/soft_iron_model.h"
@@ -182,6 +183,21 @@ struct GaugedEstimate {
 GaugedEstimate apply_gauge(const StateVec& x, const StateCov& P, const EkfConfig& config,
                            double field_norm = std::numeric_limits<double>::quiet_NaN());
 
+// A calibration for MagEkf::set_calibration, checked, with everything that
+// depends on it alone derived: the work a worker thread can do, so that the
+// real-time thread only installs it (MagEkf::prepare_calibration).
+struct PreparedCalibration {
+  bool ok = false;  // finite, W invertible, the covariance positive definite
+  Vec6d w = Vec6d::Zero();
+  Vec3d V = Vec3d::Zero();
+  Eigen::FullPivLU<Mat3d> lu;  // of W
+  Eigen::Matrix<double, 9, 9> cov = Eigen::Matrix<double, 9, 9>::Identity();  // symmetric
+  // The output's soft-iron model on this calibration (EkfState::out_*).
+  SoftIronModel out_model = SoftIronModel::kFull;
+  Vec6d out_w = Vec6d::Zero();
+  Vec3d out_V = Vec3d::Zero();
+};
+
 // µT; a raw reading with a component beyond this (0.1 T, twenty times a
 // magnetometer's usual range) is garbage or in the wrong unit: the EKF
 // refuses it (kSkippedImplausible) rather than let it overflow the state.
@@ -211,6 +227,16 @@ class MagEkf {
   // Returns false (state unchanged) before the first update or on
   // non-finite or non-positive-definite input.
   bool set_calibration(const Mat3d& W, const Vec3d& V, const Eigen::Matrix<double, 9, 9>& cov_wV);
+  // The same in two halves: prepare_calibration (any thread; a function of
+  // its arguments and the config alone) checks the input and derives what
+  // does not depend on the state — W's factorisation, the output's model —
+  // and set_calibration(prepared) installs it (a few writes and a 3×3
+  // solve; never allocates).
+  // ok false: the input would be refused. set_calibration(W, V, cov) is
+  // their composition, bit for bit.
+  static PreparedCalibration prepare_calibration(const EkfConfig& config, const Mat3d& W, const Vec3d& V,
+                                                 const Eigen::Matrix<double, 9, 9>& cov_wV);
+  bool set_calibration(const PreparedCalibration& c);
 
   // Forget Bc (after an attitude gap): the next update re-derives it from W, V.
   void reopen_Bc() { state_.reopen_Bc = true; }

@@ -157,9 +157,8 @@ class SmootherWorker : public OnlineCompanion {
  private:
   struct HandBack {
     std::uint64_t epoch = 0;
-    Mat3d W = Mat3d::Identity();
-    Vec3d V = Vec3d::Zero();
-    CovWV cov = CovWV::Identity();
+    // Prepared on the worker: the real-time thread only installs it.
+    PreparedCalibration calibration;
   };
   struct Link {  // the gyro link of dropped keyframes, to merge into the next
     bool pending = false, linked = true;
@@ -167,7 +166,7 @@ class SmootherWorker : public OnlineCompanion {
     Mat3d J_b = Mat3d::Zero();
     double dt = 0.0;
   };
-  void deliver(const Keyframe& kf);
+  void deliver(Keyframe& kf);  // kf's storage may be exchanged with a queue slot's
   void take(const Keyframe& kf);  // worker side
   void solve_and_offer();         // worker side
   void run();                     // the worker thread

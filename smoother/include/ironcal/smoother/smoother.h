@@ -167,10 +167,13 @@ class KeyframeAssembler {
   // current one. Returns whether a keyframe was completed.
   bool mag(double t, const Vec3d& Bp, UpdateStatus s, const Calibrator& frontend,
            const Eigen::Quaterniond* q_ref = nullptr);
+  // Mutable, so that a consumer may exchange its storage for other storage
+  // reserved alike (SmootherWorker's queue) instead of copying it.
+  Keyframe& completed() { return done_; }
   const Keyframe& completed() const { return done_; }
   // The keyframe still being filled (at the end of a stream), completed
   // now; null if there is none.
-  const Keyframe* flush(const Calibrator& frontend);
+  Keyframe* flush(const Calibrator& frontend);
   std::uint64_t attached() const { return attached_; }    // used readings attached to a keyframe
   std::uint64_t decimated() const { return decimated_; }  // used readings left out (attach_readings off)
 
