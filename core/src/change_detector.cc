@@ -91,8 +91,29 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
   ew(d.nis_recent, nis, c.short_tau);
   const double threshold = std::max(c.min_nis, c.ratio * d.nis_baseline);
   if (d.nis_recent > threshold) {
+    // Over the alarm, the attitude-free residual |W⁻¹(Bp − V)| − F (as the
+    // rollback watches it) of the two calibrations a re-opening could start
+    // from: the newest from before the change, and the config's prior (no
+    // iron), both with the field strength from before the change.
+    const Snapshot& newest = d.ring[(d.ring_next + 3) % 4];
+    if (std::isfinite(newest.t)) {
+      const EkfConfig& ec = ekf_.config();
+      const Mat3d W0 = soft_iron_matrix(ec.w0.data());
+      const InverseModel bare(ec.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant())), ec.V0);
+      const double e_before = InverseModel(newest.W, newest.V)(Bp).norm() - newest.F;
+      const double e_bare = bare(Bp).norm() - newest.F;
+      if (d.alarm_time == 0.0) {
+        d.ms_before = e_before * e_before;
+        d.ms_bare = e_bare * e_bare;
+      } else {
+        ew(d.ms_before, e_before * e_before, c.short_tau);
+        ew(d.ms_bare, e_bare * e_bare, c.short_tau);
+      }
+      d.have_ms = true;
+    }
     d.alarm_time += dt;
   } else {
+    d.have_ms = false;
     d.alarm_time = 0.0;
     ew(d.nis_baseline, nis, c.long_tau);
     const Snapshot& last = d.ring[(d.ring_next + 3) % 4];
@@ -129,9 +150,16 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
       d.pending = true;
     }
   }
-  // An estimate not yet determined is no better a prior than the one it
-  // started from (the change would have been solved into it).
-  if (ekf_.determined()) {
+  // The prior is what the EKF outputs until the new surroundings are
+  // determined: the config's (no iron) where that fits the readings since
+  // the change better than the calibration from before it (the iron was
+  // taken away). Else the current estimate — but one not yet determined is
+  // no better a prior than the one it started from (the change would have
+  // been solved into it).
+  if (d.have_ms && d.ms_bare < d.ms_before) {
+    const EkfConfig& ec = ekf_.config();
+    ekf_.reopen(ec.w0, ec.V0);
+  } else if (ekf_.determined()) {
     ekf_.reopen(g.x.segment<6>(kIdxW), g.x.segment<3>(kIdxV));
   } else {
     const Vec6d w0 = st.w0;  // copies: reopen() replaces the state they are in
@@ -140,6 +168,7 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
   }
   d.t_reopened = t;
   d.have_nis = false;
+  d.have_ms = false;
   record(ChangeEvent::Kind::kReopened, t);
 }
 

@@ -113,6 +113,61 @@ TEST(ChangeDetection, AChangeInTheStartUpWindowRestartsItFromThePrior) {
   EXPECT_EQ(run(Vec3d::Zero(), 1e9, 1e9, 60.0, true, 30.0).reopened, 0u);
 }
 
+TEST(ChangeDetection, AMagnetTakenOffABareSensorReopensFromNoIron) {
+  // A sensor with no iron of its own; a magnet on it from 40 s to 80 s, in
+  // motion throughout. When it comes off, the calibration of the magnet
+  // explains the readings' magnitude worse than no calibration at all: the
+  // re-opened EKF starts from the config's prior (no iron), which is then
+  // its output until the new estimate is determined.
+  SimConfig c;
+  c.duration = 120.0;
+  c.seed = 4;
+  c.W = Mat3d::Identity();
+  c.V = Vec3d::Zero();
+  SimLog s = simulate(c);
+  const Vec3d dV(12.0, -6.0, 9.0);
+  for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
+    if (s.t_mag[j] >= 40.0 && s.t_mag[j] < 80.0) s.mag[j] += dV;
+  }
+  CalibratorConfig cfg;
+  Calibrator cal(cfg);
+  std::vector<double> reopened;
+  double sq = 0.0;
+  int n = 0;
+  std::size_t j = 0;
+  for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
+    cal.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+    for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) {
+      const std::uint64_t before = cal.changes(ChangeEvent::Kind::kReopened);
+      cal.update_mag(s.t_mag[j], s.mag[j]);
+      if (cal.changes(ChangeEvent::Kind::kReopened) > before) {
+        reopened.push_back(s.t_mag[j]);
+        if (s.t_mag[j] > 80.0) {
+          // The prior in use is the config's, not the magnet's.
+          EXPECT_LT((cal.ekf().W0() - Mat3d::Identity()).norm(), 1e-12);
+          EXPECT_EQ(cal.ekf().V0(), Vec3d::Zero());
+        }
+      }
+      // The output over the 3 s after the re-opening: the truth's direction
+      // and size, to the noise, against |dV| = 16 µT off with the magnet's
+      // calibration.
+      if (reopened.size() >= 2 && s.t_mag[j] < reopened.back() + 3.0) {
+        sq += (cal.ekf().calibrate(s.mag[j]) - s.Bc[j]).squaredNorm();
+        ++n;
+      }
+    }
+  }
+  ASSERT_GE(reopened.size(), 2u);
+  EXPECT_LT(reopened[0] - 40.0, 2.0);
+  EXPECT_GT(reopened.back(), 80.0);
+  EXPECT_LT(reopened.back() - 80.0, 2.0);
+  ASSERT_GT(n, 200);
+  const double rms = std::sqrt(sq / n);
+  std::printf("magnet off a bare sensor at 80 s: re-opened at %.2f s; output RMS error over the next 3 s %.2f uT\n",
+              reopened.back(), rms);
+  EXPECT_LT(rms, 2.5);
+}
+
 TEST(Calibrator, SaturatedOrStuckGyroReopensBc) {
   SimConfig c;
   c.duration = 30.0;

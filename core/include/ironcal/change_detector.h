@@ -19,7 +19,11 @@ namespace ironcal {
 // baseline (long_tau) for hold seconds. The estimate then re-opens: a fresh
 // EKF (start-up window and all) with the current W, V as its prior mean and
 // the prior's σ — or, if the estimate is not yet determined
-// (MagEkf::determined), with the prior it had. The calibration from before
+// (MagEkf::determined), with the prior it had; but with the config's prior
+// (no iron) where, over the alarm, that explains the readings' magnitude
+// better than the calibration from before the change (the iron was taken
+// away: its calibration would be the output until the new one is
+// determined). The calibration from before
 // the change (a snapshot of a determined estimate taken before the alarm
 // began) is kept, and its attitude-free residual
 // |W⁻¹(Bp − V)| − F watched: back within quiet_sigma·σm (RMS over
@@ -65,6 +69,11 @@ struct ChangeDetectorState {
   bool pending = false;
   Snapshot kept;
   double kept_ms = 0.0, kept_quiet = 0.0, t_reopened = 0.0;
+  // Over the current alarm: the residual's running mean square under the
+  // newest snapshot and under the config's prior (which a re-opening
+  // starts from).
+  bool have_ms = false;
+  double ms_before = 0.0, ms_bare = 0.0;
   // Snapshots every 0.5 s (a fixed ring: no allocation).
   Snapshot ring[4];
   int ring_next = 0;
