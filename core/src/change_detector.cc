@@ -151,9 +151,9 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
     }
   }
   // The prior is what the EKF outputs until the new surroundings are
-  // determined: the config's (no iron) where that fits the readings since
-  // the change better than the calibration from before it (the iron was
-  // taken away). Else the current estimate — but one not yet determined is
+  // determined: the config's (no iron by default) where that fits the
+  // readings since the change better than the calibration from before it
+  // (the iron was taken away). Else the current estimate — but one not yet determined is
   // no better a prior than the one it started from (the change would have
   // been solved into it).
   if (d.have_ms && d.ms_bare < d.ms_before) {

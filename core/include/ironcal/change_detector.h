@@ -20,10 +20,10 @@ namespace ironcal {
 // EKF (start-up window and all) with the current W, V as its prior mean and
 // the prior's σ — or, if the estimate is not yet determined
 // (MagEkf::determined), with the prior it had; but with the config's prior
-// (no iron) where, over the alarm, that explains the readings' magnitude
-// better than the calibration from before the change (the iron was taken
-// away: its calibration would be the output until the new one is
-// determined). The calibration from before
+// (w0, V0: no iron by default) where, over the alarm, that explains the
+// readings' magnitude better than the calibration from before the change
+// (the iron was taken away: its calibration would be the output until the
+// new one is determined). The calibration from before
 // the change (a snapshot of a determined estimate taken before the alarm
 // began) is kept, and its attitude-free residual
 // |W⁻¹(Bp − V)| − F watched: back within quiet_sigma·σm (RMS over
