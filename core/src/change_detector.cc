@@ -97,11 +97,8 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
     // iron), both with the field strength from before the change.
     const Snapshot& newest = d.ring[(d.ring_next + 3) % 4];
     if (std::isfinite(newest.t)) {
-      const EkfConfig& ec = ekf_.config();
-      const Mat3d W0 = soft_iron_matrix(ec.w0.data());
-      const InverseModel bare(ec.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant())), ec.V0);
       const double e_before = InverseModel(newest.W, newest.V)(Bp).norm() - newest.F;
-      const double e_bare = bare(Bp).norm() - newest.F;
+      const double e_bare = ekf_.config_prior()(Bp).norm() - newest.F;
       if (d.alarm_time == 0.0) {
         d.ms_before = e_before * e_before;
         d.ms_bare = e_bare * e_bare;
@@ -153,9 +150,9 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
   // The prior is what the EKF outputs until the new surroundings are
   // determined: the config's (no iron by default) where that fits the
   // readings since the change better than the calibration from before it
-  // (the iron was taken away). Else the current estimate — but one not yet determined is
-  // no better a prior than the one it started from (the change would have
-  // been solved into it).
+  // (the iron was taken away). Else the current estimate — but one not yet
+  // determined is no better a prior than the one it started from (the
+  // change would have been solved into it).
   if (d.have_ms && d.ms_bare < d.ms_before) {
     const EkfConfig& ec = ekf_.config();
     ekf_.reopen(ec.w0, ec.V0);

@@ -117,6 +117,7 @@ void EkfConfig::validate() const {
 MagEkf::MagEkf(const EkfConfig& config) : config_(config) {
   config_.validate();
   set_prior(config_.w0, config_.V0);
+  config_prior_ = prior_;
 }
 
 void MagEkf::set_prior(const Vec6d& w0, const Vec3d& V0) {

@@ -283,6 +283,9 @@ class MagEkf {
   // field strength) and V0 (µT).
   const Mat3d& W0() const { return W0_; }
   const Vec3d& V0() const { return state_.V0; }
+  // W0⁻¹(Bp − V0) with the config's own prior (in the output gauge), which
+  // a re-opening may replace in the state but not here.
+  const InverseModel& config_prior() const { return config_prior_; }
   Mat3d W() const;
   Vec3d V() const { return state_.x.segment<3>(kIdxV); }
   Vec3d Bc() const;
@@ -312,7 +315,8 @@ class MagEkf {
   void set_prior(const Vec6d& w0, const Vec3d& V0);
   // Derived from state_.w0, V0 (set_prior).
   Mat3d W0_;            // the prior W0 in the output gauge
-  InverseModel prior_;  // W0⁻¹(Bp − V0)
+  InverseModel prior_;         // W0⁻¹(Bp − V0)
+  InverseModel config_prior_;  // the same with the config's w0, V0
   EkfState state_;
 };
 
