@@ -22,6 +22,15 @@ CalibratorConfig online_config(const CalibrationOptions& o, const OnlineCompanio
 
 }  // namespace
 
+bool record_change(const Calibrator& cal, std::vector<ChangeEvent>* events) {
+  const std::optional<ChangeEvent>& change = cal.last_change();
+  if (!change || (!events->empty() && events->back().t == change->t && events->back().kind == change->kind)) {
+    return false;
+  }
+  events->push_back(*change);
+  return true;
+}
+
 OnlineRun::OnlineRun(const CalibrationOptions& options, OnlineCompanion* companion)
     : method_(options.method), cal_(online_config(options, companion)), companion_(companion) {}
 
@@ -39,10 +48,8 @@ OnlineRun::Row OnlineRun::add(double t, const Vec3d* gyr, const Vec3d* acc, cons
   if (companion_) companion_->before_mag(t, cal_);
   row.mag = cal_.update_mag(t, *mag);
   if (companion_) companion_->after_mag(t, *mag, row.mag, cal_);
-  const std::optional<ChangeEvent>& change = cal_.last_change();
-  if (change && (events_.empty() || events_.back().t != change->t || events_.back().kind != change->kind)) {
-    events_.push_back(*change);
-    if (change->kind == ChangeEvent::Kind::kReopened) t_judged_from_ = INFINITY;  // a new estimate
+  if (record_change(cal_, &events_) && events_.back().kind == ChangeEvent::Kind::kReopened) {
+    t_judged_from_ = INFINITY;  // a new estimate
   }
   const MagEkf& ekf = cal_.ekf();
   if (!std::isfinite(t_judged_from_) && ekf.determined()) t_judged_from_ = t;

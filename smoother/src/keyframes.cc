@@ -36,9 +36,9 @@ void SmootherSettings::validate() const {
 }
 
 namespace {
-CalibratorConfig frontend_config(const SmootherConfig& c) {
+CalibratorConfig frontend_config(const SmootherConfig& c, bool detect_changes) {
   CalibratorConfig f = c.frontend;
-  f.change.enabled = false;
+  f.change.enabled = f.change.enabled && detect_changes;
   if (!f.ekf.chi2_gate && c.frontend_chi2_gate) f.ekf.chi2_gate = c.frontend_chi2_gate;
   return f;
 }
@@ -162,8 +162,8 @@ Keyframe* KeyframeAssembler::flush(const Calibrator& frontend) {
   return &done_;
 }
 
-KeyframeBuilder::KeyframeBuilder(const SmootherConfig& config)
-    : cal_(frontend_config(config)), assembler_(config) {
+KeyframeBuilder::KeyframeBuilder(const SmootherConfig& config, bool detect_changes)
+    : cal_(frontend_config(config, detect_changes)), assembler_(config) {
   config.validate();
 }
 

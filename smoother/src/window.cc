@@ -5,6 +5,8 @@
 
 #include <Eigen/Eigenvalues>
 
+#include "ironcal/calibrate.h"
+#include "ironcal/online_run.h"
 #include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
 #include "problem.h"
@@ -212,17 +214,27 @@ Mat3d WindowSolver::W() const { return soft_iron_matrix(impl_->g.w.data()); }
 Vec3d WindowSolver::V() const { return Vec3d(impl_->g.V[0], impl_->g.V[1], impl_->g.V[2]); }
 
 SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config)
-    : builder_(config), window_(config), solve_every_(config.window_solve_every) {}
+    : builder_(config, /*detect_changes=*/true),
+      config_(config),
+      window_(std::make_unique<WindowSolver>(config)),
+      solve_every_(config.window_solve_every) {}
 
 UpdateStatus SlidingWindowSmoother::update_imu(double t, const Vec3d& gyr, const Vec3d& acc) {
   return builder_.add_imu(t, gyr, acc);
 }
 
 void SlidingWindowSmoother::take(const Keyframe& kf) {
-  window_.add(kf);
-  if (!window_.started()) return;
+  if (kf.frontend.epoch != epoch_) {
+    window_ = std::make_unique<WindowSolver>(config_);
+    epoch_ = kf.frontend.epoch;
+    unsolved_ = 0;
+    ++restarts_;
+    restarted_at_ = kf.t;
+  }
+  window_->add(kf);
+  if (!window_->started()) return;
   if (++unsolved_ >= solve_every_) {
-    window_.solve();
+    window_->solve();
     unsolved_ = 0;
   }
 }
@@ -236,14 +248,14 @@ UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
 void SlidingWindowSmoother::finish() {
   if (const Keyframe* kf = builder_.flush()) take(*kf);
   if (unsolved_ > 0) {
-    window_.solve();
+    window_->solve();
     unsolved_ = 0;
   }
 }
 
 Vec3d SlidingWindowSmoother::calibrate(const Vec3d& Bp) const {
-  if (!window_.has_estimate()) return builder_.frontend().ekf().calibrate(Bp);
-  return InverseModel(window_.W(), window_.V())(Bp);
+  if (!window_->has_estimate()) return builder_.frontend().ekf().calibrate(Bp);
+  return InverseModel(window_->W(), window_->V())(Bp);
 }
 
 SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions& options,
@@ -251,6 +263,18 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
   check_log(log, options);
   SmootherConfig config = config_in;
   config.frontend = options.config;
+  if (options.estimate_time_offset && !options.time_offset_candidates.empty()) {
+    // The frontend at the offset the EKF's search picks, as in the online
+    // pair; the window estimates its own around it. A frontend lagging the
+    // IMU uncorrected raises false change alarms on fast rotation (trial
+    // 07: dozens of re-openings at 0 ms, none at the search's 12.5 ms), and
+    // each would restart the window.
+    CalibrationOptions search = options;
+    search.method = Method::kEkf;
+    search.progress = {};
+    search.record_history = false;
+    config.frontend.mag_time_offset = calibrate_log(log, search).mag_time_offset;
+  }
   SmootherRun run;
   CalibrationResult& r = run.result;
   r = new_result(log, Method::kSmoother, options.config.ekf.field_strength);
@@ -259,23 +283,26 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
     if (log.has_imu[i]) r.imu_status[i] = sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
     if (!log.has_mag[i]) continue;
     r.mag_status[i] = sw.update_mag(log.t[i], log.mag[i]);
+    record_change(sw.frontend(), &r.change_events);
     if (sw.frontend().ekf().initialized() && log.mag[i].allFinite()) {
       r.cal[i] = sw.calibrate(log.mag[i]);
       r.has_cal[i] = 1;
     }
   }
   sw.finish();
+  // The final estimate describes the readings since the last restart.
+  if (sw.restarts() > 0) r.t_judged_from = sw.restarted_at();
   r.mag_counts = sw.mag_stats();
   r.imu_counts = sw.frontend().filter().stats();
   run.estimate = sw.estimate();
   const SmootherEstimate& e = run.estimate;
   if (!sw.has_estimate()) {
-    report_prior(log, options,
-                 sw.keyframes_waiting() > 0
-                     ? "the window never started: the frontend EKF never knew V to 2 uT (" +
-                           std::to_string(sw.keyframes_waiting()) + " keyframes waited; too little rotation)"
-                     : "the window never solved (" + e.message + ")",
-                 &r);
+    std::string why = sw.keyframes_waiting() > 0
+                          ? "the window never started: the frontend EKF never knew V to 2 uT (" +
+                                std::to_string(sw.keyframes_waiting()) + " keyframes waited; too little rotation)"
+                          : "the window never solved (" + e.message + ")";
+    if (sw.restarts() > 0) why += " after it restarted at the change at " + std::to_string(sw.restarted_at()) + " s";
+    report_prior(log, options, why, &r);
     return run;
   }
   copy_estimate(e, &r);

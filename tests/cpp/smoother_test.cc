@@ -1,4 +1,5 @@
 #include "ironcal/smoother/smoother.h"
+#include "ironcal/pipeline.h"
 
 #include <cmath>
 
@@ -493,6 +494,60 @@ TEST(SmootherBatchAndWindow, NoFieldStrengthOnDistortedBroad02WithARestFirst) {
   EXPECT_NEAR(w.result.field_strength, 44.3, 1.0);
 }
 
+TEST(SlidingWindow, AMagnetPutOnInMotionStartsTheWindowAfresh) {
+  // A magnet put on at 60 s and left, in motion throughout. The frontend's
+  // change detector re-opens; the window starts afresh there, so its output
+  // from then on is fitted to the readings with the magnet alone. With the
+  // detector off, one window spans both and its output lags the change by
+  // the window's memory (the marginal prior keeps the old W, V).
+  SimConfig c;
+  c.duration = 120.0;
+  c.seed = 4;
+  SimLog s = simulate(c);
+  const Vec3d dV(12.0, -6.0, 9.0);
+  for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
+    if (s.t_mag[j] >= 60.0) s.mag[j] += dV;
+  }
+  const SensorLog log = to_sensor_log(s);
+  // RMS angle between each row's output and the true Bc over 70–120 s.
+  auto output_error = [&](const CalibrationResult& r) {
+    double sq = 0.0;
+    int n = 0;
+    std::size_t j = 0;
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (!log.has_mag[i]) continue;
+      while (s.t_mag[j] < log.t[i]) ++j;
+      if (log.t[i] < 70.0 || !r.has_cal[i]) continue;
+      const double a = std::atan2(r.cal[i].cross(s.Bc[j]).norm(), r.cal[i].dot(s.Bc[j]));
+      sq += a * a;
+      ++n;
+    }
+    EXPECT_GT(n, 1000);
+    return std::sqrt(sq / n) / kDeg;
+  };
+  const SmootherRun on = calibrate_log_window(log, CalibrationOptions(), SmootherConfig());
+  CalibrationOptions off_options;
+  off_options.config.change.enabled = false;
+  const SmootherRun off = calibrate_log_window(log, off_options, SmootherConfig());
+  ASSERT_FALSE(on.result.change_events.empty());
+  const ChangeEvent& first = on.result.change_events.front();
+  EXPECT_EQ(first.kind, ChangeEvent::Kind::kReopened);
+  EXPECT_GT(first.t, 60.0);
+  EXPECT_LT(first.t, 62.0);
+  EXPECT_TRUE(off.result.change_events.empty());
+  ASSERT_TRUE(on.result.usable) << on.result.message;
+  // Judged from the new window's first keyframe: the one completed at the
+  // re-opening.
+  EXPECT_GT(on.result.t_judged_from, 59.5);
+  EXPECT_LE(on.result.t_judged_from, first.t);
+  const double e_on = output_error(on.result), e_off = output_error(off.result);
+  std::printf("output error over 70-120 s: %.2f deg with the window started afresh, %.2f deg without; "
+              "|V - V_true| %.2f uT\n",
+              e_on, e_off, (on.result.V - (s.V + dV)).norm());
+  EXPECT_LT((on.result.V - (s.V + dV)).norm(), 0.5);
+  EXPECT_LT(e_on, 0.5 * e_off);  // measured 1.32° and 13.6°
+}
+
 TEST(SlidingWindow, NoFieldStrengthOnTheWholeDistortedTrial02) {
   const std::string path = test::shared_data("broad/02_undisturbed_slow_rotation_B.csv");
   if (!test::exists(path)) GTEST_SKIP() << path << " not present";
@@ -518,9 +573,14 @@ TEST(SlidingWindow, NoFieldStrengthOnTheWholeDistortedTrial07) {
   W_strong << 0.9255, -0.0401, -0.0212, -0.0401, 0.9693, -0.0635, -0.0212, -0.0635, 1.0152;
   const std::pair<Mat3d, Vec3d> distortions[] = {{paper_table2_W(), paper_table2_V()},
                                                  {W_strong, Vec3d(25.0, -20.0, 24.0)}};
+  // The command's defaults (RunOptions): no field strength, the time offset
+  // estimated.
+  RunOptions o;
+  o.method = Method::kSmoother;
   for (const auto& [W, V] : distortions) {
-    const SmootherRun w = calibrate_log_window(test::distort(clean, W, V), CalibrationOptions(), SmootherConfig());
+    const ironcal::Run w = calibrate(test::distort(clean, W, V), o);
     ASSERT_TRUE(w.result.usable) << w.result.message;
+    EXPECT_TRUE(w.result.change_events.empty());
     EXPECT_LT((w.result.V - (W * own.estimate.V + V)).norm(), 0.3);  // measured 0.14, 0.12 µT
   }
 }

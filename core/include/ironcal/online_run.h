@@ -30,6 +30,11 @@ class OnlineCompanion {
   virtual CalibrationResult::HandBacks counts() const = 0;
 };
 
+// Appends the calibrator's change event of its last magnetometer reading
+// (Calibrator::last_change) to *events unless it is already the last one;
+// true if it did. Every whole-log loop over a Calibrator keeps its events so.
+bool record_change(const Calibrator& cal, std::vector<ChangeEvent>* events);
+
 class OnlineRun {
  public:
   // options.method: kEkf, kGyroEkf (without the accelerometer) or kOnline

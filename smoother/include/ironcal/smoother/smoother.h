@@ -193,13 +193,15 @@ class KeyframeAssembler {
 };
 
 // A frontend Calibrator and the keyframes of its stream (the batch's and
-// the synchronous window's input). The frontend is config.frontend with
-// change detection off (the smoother solves for one constant W, V; a
-// frontend that re-opened would give initial values of only the last part)
-// and the χ² gate frontend_chi2_gate where it sets none.
+// the synchronous window's input). The frontend is config.frontend with the
+// χ² gate frontend_chi2_gate where it sets none, and its change detector
+// (config.frontend.change) only with detect_changes: the batch solves for
+// one constant W, V over the whole log, and a frontend that re-opened would
+// give it initial values of only the last part; the sliding window starts
+// afresh at each new epoch instead.
 class KeyframeBuilder {
  public:
-  explicit KeyframeBuilder(const SmootherConfig& config);
+  explicit KeyframeBuilder(const SmootherConfig& config, bool detect_changes = false);
   UpdateStatus add_imu(double t, const Vec3d& gyr, const Vec3d& acc);
   // The reading's status; a completed keyframe is then in completed().
   UpdateStatus add_mag(double t, const Vec3d& Bp, const Eigen::Quaterniond* q_ref = nullptr);
@@ -299,6 +301,11 @@ class WindowSolver {
 // WindowSolver solved in the caller's thread at every keyframe. Its output
 // is the window's calibration; its frontend is not changed by it (the
 // online pair, online.h, hands the window's calibration back to an EKF).
+// When the frontend's change detector re-opens or rolls back (a new
+// FrontendSnapshot::epoch), the window starts afresh: its keyframes and
+// marginal prior describe the old surroundings, and carrying them across
+// would fit one W, V to two. Until the new window's first solve the output
+// is the frontend EKF's, which re-opened at the change.
 class SlidingWindowSmoother {
  public:
   explicit SlidingWindowSmoother(const SmootherConfig& config = SmootherConfig());
@@ -311,25 +318,33 @@ class SlidingWindowSmoother {
   // End of stream: the last keyframe enters and the window is solved.
   void finish();
 
-  bool has_estimate() const { return window_.has_estimate(); }
-  SmootherEstimate estimate() const { return window_.estimate(); }
+  bool has_estimate() const { return window_->has_estimate(); }
+  SmootherEstimate estimate() const { return window_->estimate(); }
   // W⁻¹(Bp − V) with the window's estimate (the EKF's before the first solve).
   Vec3d calibrate(const Vec3d& Bp) const;
   const Calibrator& frontend() const { return builder_.frontend(); }
   const StatusCounts& mag_stats() const { return builder_.frontend().mag_stats(); }
-  double last_solve_seconds() const { return window_.last_solve().time_s; }
-  const SolverReport& last_solve() const { return window_.last_solve(); }
+  double last_solve_seconds() const { return window_->last_solve().time_s; }
+  const SolverReport& last_solve() const { return window_->last_solve(); }
   // Readings the frontend used but the window left out (attach_readings off).
   std::uint64_t decimated() const { return builder_.decimated(); }
-  std::size_t window_size() const { return window_.keyframes().size(); }
-  // Keyframes that came before the frontend EKF knew V to 2 µT
-  // (MagEkf::converged) and so never entered the window.
-  std::uint64_t keyframes_waiting() const { return window_.waiting(); }
+  std::size_t window_size() const { return window_->keyframes().size(); }
+  // Keyframes of the current window that came before the frontend EKF knew
+  // V to 2 µT (MagEkf::converged) and so never entered it.
+  std::uint64_t keyframes_waiting() const { return window_->waiting(); }
+  // Windows started afresh at a frontend change (0: one window throughout),
+  // and the time of the current window's first keyframe (−∞ without one).
+  std::uint64_t restarts() const { return restarts_; }
+  double restarted_at() const { return restarted_at_; }
 
  private:
   void take(const Keyframe& kf);
   KeyframeBuilder builder_;
-  WindowSolver window_;
+  SmootherConfig config_;
+  std::unique_ptr<WindowSolver> window_;
+  std::uint64_t epoch_ = 0;  // the frontend epoch of the current window's keyframes
+  std::uint64_t restarts_ = 0;
+  double restarted_at_ = -INFINITY;
   int solve_every_;
   int unsolved_ = 0;  // keyframes added since the last solve
 };
