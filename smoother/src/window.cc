@@ -263,7 +263,8 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
   check_log(log, options);
   SmootherConfig config = config_in;
   config.frontend = options.config;
-  if (options.estimate_time_offset && !options.time_offset_candidates.empty()) {
+  const bool searched = options.estimate_time_offset && !options.time_offset_candidates.empty();
+  if (searched) {
     // The frontend at the offset the EKF's search picks, as in the online
     // pair; the window estimates its own around it. A frontend lagging the
     // IMU uncorrected raises false change alarms on fast rotation (trial
@@ -278,6 +279,9 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
   SmootherRun run;
   CalibrationResult& r = run.result;
   r = new_result(log, Method::kSmoother, options.config.ekf.field_strength);
+  // The frontend's offset, reported as such if the window gives none of its own.
+  r.mag_time_offset = config.frontend.mag_time_offset;
+  r.mag_time_offset_estimated = searched;
   SlidingWindowSmoother sw(config);
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (log.has_imu[i]) r.imu_status[i] = sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
