@@ -122,6 +122,13 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
     }
   }
   if (d.alarm_time < c.hold) return;
+  // A change of the iron changes the readings' magnitude; a magnetometer lag
+  // or an attitude error under fast rotation only turns them, and the NIS
+  // cannot tell the two apart. While the calibration from before the alarm
+  // still explains the magnitudes — the rollback's test, RMS within
+  // quiet_sigma·σm — the alarm re-opens nothing.
+  const double quiet = c.quiet_sigma * c.quiet_sigma * sigma_m_ * sigma_m_;
+  if (d.have_ms && d.ms_before < quiet) return;
   // Re-open: a fresh EKF with the current estimate as its prior mean. The
   // calibration kept is the newest snapshot from before the alarm began
   // (the recent mean lags the change by about short_tau); a run of alarms
@@ -141,7 +148,7 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
     }
     if (best) {
       d.kept = *best;
-      d.kept_ms = 100.0 * c.quiet_sigma * c.quiet_sigma * sigma_m_ * sigma_m_;  // not quiet yet
+      d.kept_ms = 100.0 * quiet;  // not quiet yet
       d.kept_quiet = 0.0;
       for (Snapshot& r : d.ring) r.t = -INFINITY;  // snapshots of the old surroundings are spent
       d.pending = true;

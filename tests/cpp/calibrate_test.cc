@@ -3,6 +3,7 @@
 #include "ironcal/calibrate.h"
 #include "ironcal/residuals.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -144,6 +145,23 @@ TEST(CalibrateLog, NoFlagsOnDistortedBroad02TheRestKeepsThePriorAndTheMotionDete
     // Causal output 10 s into the motion: on the sphere to ~1.5 µT RMS.
     EXPECT_LT(std::sqrt(sq / static_cast<double>(moving)), 1.5) << method_name(m);
   }
+}
+
+TEST(CalibrateLog, AnUncorrectedLagOnFastRotationRaisesFewFalseAlarms) {
+  // Trial 07 (fast rotation, no change of surroundings), its 12.5 ms
+  // magnetometer lag not corrected: each reading is turned against the
+  // gyro's attitude by up to a few degrees, which the NIS reads as a change.
+  // While the calibration from before an alarm still explains the readings'
+  // magnitude it re-opens nothing (without that rule: 34 re-openings).
+  const std::string path = test::shared_data("broad/07_undisturbed_fast_rotation_B.csv");
+  if (!test::exists(path)) GTEST_SKIP() << path << " not present";
+  CalibrationOptions o;
+  o.config.mag_time_offset = 0.0;
+  const CalibrationResult r = calibrate_log(read_log_csv(path), o);
+  const auto reopened = std::count_if(r.change_events.begin(), r.change_events.end(),
+                                      [](const ChangeEvent& e) { return e.kind == ChangeEvent::Kind::kReopened; });
+  std::printf("trial 07, no time offset: %ld re-openings\n", static_cast<long>(reopened));
+  EXPECT_LE(reopened, 10);  // measured 7
 }
 
 TEST(CalibrateLog, WholeTrial34NoFlagsEveryOnlineMethodStaysFinite) {

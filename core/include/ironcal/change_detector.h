@@ -16,7 +16,12 @@ namespace ironcal {
 // innovation NIS (χ², 3 dof: mean 3; in the start-up window too) is averaged
 // over short_tau; a change is
 // declared when that mean stays above both min_nis and ratio × its long-run
-// baseline (long_tau) for hold seconds. The estimate then re-opens: a fresh
+// baseline (long_tau) for hold seconds — unless the newest snapshot (below)
+// of the calibration from before the alarm still explains the readings'
+// magnitude over it (|W⁻¹(Bp − V)| − F, RMS within quiet_sigma·σm): a
+// change of the iron changes magnitudes, while a magnetometer lag or an
+// attitude error under fast rotation only turns the readings, which the
+// NIS alone cannot tell apart. The estimate then re-opens: a fresh
 // EKF (start-up window and all) with the current W, V as its prior mean and
 // the prior's σ — or, if the estimate is not yet determined
 // (MagEkf::determined), with the prior it had; but with the config's prior
@@ -38,7 +43,7 @@ struct ChangeDetectionConfig {
   double ratio = 5.0;
   double hold = 0.5;        // s
   double settle = 5.0;      // s after the last re-opening: accept the new estimate
-  double quiet_sigma = 3.0; // rollback when the kept calibration's residual RMS < this × σm
+  double quiet_sigma = 3.0; // no re-opening, or a rollback, while the residual RMS < this × σm
   double nis_cap = 100.0;   // one reading's NIS counts at most this
   void validate() const;
 };
