@@ -98,7 +98,8 @@ PYBIND11_MODULE(_ironcal, m) {
 
   py::class_<smoother::SlidingWindowSmoother>(m, "SlidingWindowSmoother",
                                               "Streaming Ceres sliding window over keyframes (smoother.h). Units: t in s,\n"
-                                              "gyr in rad/s, acc in m/s², mag in µT; W, V (µT) and covariance as Calibrator's.")
+                                              "gyr in rad/s, acc in m/s², mag in µT; W, V (µT) and covariance as Calibrator's.\n"
+                                              "Started afresh at each change of surroundings its frontend detects (restarts).")
       .def(py::init<const smoother::SmootherConfig&>(), py::arg("config") = smoother::SmootherConfig())
       .def("update_imu", &smoother::SlidingWindowSmoother::update_imu, py::arg("t"), py::arg("gyr"), py::arg("acc"))
       .def("update_mag", &smoother::SlidingWindowSmoother::update_mag, py::arg("t"), py::arg("mag"))
@@ -111,7 +112,11 @@ PYBIND11_MODULE(_ironcal, m) {
         return e.cov_wV ? py::cast(*e.cov_wV) : py::none();
       })
       .def_property_readonly("gyro_bias", [](const smoother::SlidingWindowSmoother& s) { return s.estimate().gyro_bias; })
-      .def_property_readonly("has_estimate", &smoother::SlidingWindowSmoother::has_estimate);
+      .def_property_readonly("has_estimate", &smoother::SlidingWindowSmoother::has_estimate)
+      .def_property_readonly("restarts", &smoother::SlidingWindowSmoother::restarts,
+                             "Windows started afresh at a change the frontend detected (0: one window throughout).")
+      .def_property_readonly("restarted_at", &smoother::SlidingWindowSmoother::restarted_at,
+                             "s: the current window's first keyframe (-inf without a restart).");
 
   py::class_<smoother::OnlineCalibrator>(
       m, "OnlineCalibrator",

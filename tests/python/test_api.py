@@ -272,6 +272,24 @@ def test_streaming_smoother_and_filter():
     assert q.shape == (4,) and abs(np.linalg.norm(q) - 1) < 1e-12
 
 
+def test_streaming_smoother_starts_afresh_when_a_magnet_is_put_on():
+    # A magnet put on at 30 s, in motion: the frontend re-opens, the window restarts there, and its
+    # V is the new hard iron.
+    log = ironcal.simulate("figure8", duration=60.0, seed=4)
+    dV = np.array([12.0, -6.0, 9.0])
+    sw = ironcal.SlidingWindowSmoother()
+    for i in range(len(log.t)):
+        if not np.isnan(log.gyr[i]).all():
+            sw.update_imu(log.t[i], log.gyr[i], log.acc[i])
+        if not np.isnan(log.mag[i]).all():
+            sw.update_mag(log.t[i], log.mag[i] + (dV if log.t[i] >= 30.0 else 0.0))
+    sw.finish()
+    assert sw.restarts >= 1
+    assert 29.5 < sw.restarted_at < 32.0
+    assert sw.has_estimate
+    assert np.linalg.norm(sw.V - (log.truth["V"] + dV)) < 0.5
+
+
 def test_result_carries_the_quality_report_and_exports(broad02):
     r = ironcal.calibrate(broad02.t, broad02.gyr, broad02.acc, broad02.mag, field_strength=44.3,
                           mag_time_offset=0.0125)

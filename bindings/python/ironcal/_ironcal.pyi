@@ -799,6 +799,7 @@ class SlidingWindowSmoother:
     """
     Streaming Ceres sliding window over keyframes (smoother.h). Units: t in s,
     gyr in rad/s, acc in m/s², mag in µT; W, V (µT) and covariance as Calibrator's.
+    Started afresh at each change of surroundings its frontend detects (restarts).
     """
     def __init__(self, config: SmootherConfig = ...) -> None:
         ...
@@ -825,6 +826,16 @@ class SlidingWindowSmoother:
     @property
     def has_estimate(self) -> bool:
         ...
+    @property
+    def restarted_at(self) -> float:
+        """
+        s: the current window's first keyframe (-inf without a restart).
+        """
+    @property
+    def restarts(self) -> int:
+        """
+        Windows started afresh at a change the frontend detected (0: one window throughout).
+        """
 class OnlineCalibrator:
     """
     The online pair (online.h): the EKF updates per sample, the Ceres window runs beside it (a worker
