@@ -157,6 +157,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("window_length", &smoother::SmootherSettings::window_length)
       .def_readwrite("window_iterations", &smoother::SmootherSettings::window_iterations)
       .def_readwrite("window_solve_every", &smoother::SmootherSettings::window_solve_every)
+      .def_readwrite("warm_up", &smoother::SmootherSettings::warm_up)
       .def_readwrite("progress", &smoother::SmootherSettings::progress)
       .def("validate", &smoother::SmootherSettings::validate);
   py::class_<smoother::SmootherConfig, smoother::SmootherSettings> sc(
@@ -180,7 +181,6 @@ void bind_configs(py::module_& m) {
       .def_readwrite("smoother", &smoother::OnlineConfig::smoother)
       .def_readwrite("estimate_time_offset", &smoother::OnlineConfig::estimate_time_offset)
       .def_readwrite("hand_back", &smoother::OnlineConfig::hand_back)
-      .def_readwrite("warm_up", &smoother::OnlineConfig::warm_up)
       .def_readwrite("worker", &smoother::OnlineConfig::worker)
       .def_readwrite("queue_keyframes", &smoother::OnlineConfig::queue_keyframes)
       .def_readwrite("worker_nice", &smoother::OnlineConfig::worker_nice)

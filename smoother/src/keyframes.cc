@@ -32,6 +32,7 @@ void SmootherSettings::validate() const {
   req(pos(window_length), "window_length", window_length, "> 0");
   req(window_iterations >= 1, "window_iterations", window_iterations, ">= 1");
   req(window_solve_every >= 1, "window_solve_every", window_solve_every, ">= 1");
+  req(std::isfinite(warm_up) && warm_up >= 0.0, "warm_up", warm_up, ">= 0 s");
   req(num_threads >= 0, "num_threads", num_threads, ">= 0");
 }
 

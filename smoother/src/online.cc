@@ -23,10 +23,6 @@ void OnlineConfig::validate() const {
   if (worker_nice < -20 || worker_nice > 19) {
     throw std::invalid_argument("OnlineConfig.worker_nice must be in -20..19 (got " + std::to_string(worker_nice) + ")");
   }
-  if (!(std::isfinite(warm_up) && warm_up >= 0.0)) {
-    throw std::invalid_argument("OnlineConfig.warm_up must be a finite number of seconds >= 0 (got " +
-                                std::to_string(warm_up) + ")");
-  }
   if (queue_keyframes < 1) {
     throw std::invalid_argument("OnlineConfig.queue_keyframes must be >= 1 (got " + std::to_string(queue_keyframes) +
                                 ")");
@@ -39,32 +35,6 @@ SmootherConfig OnlineConfig::window_config() const {
   c.frontend = calibrator;
   c.estimate_time_offset = estimate_time_offset;
   return c;
-}
-
-double window_misfit(const std::deque<Keyframe>& kf, const Mat3d& W, const Vec3d& V,
-                     const std::vector<Eigen::Quaterniond>* q_kf) {
-  const InverseModel model(W, V);
-  auto each = [&](auto&& f) {
-    for (std::size_t i = 0; i < kf.size(); ++i) {
-      const Keyframe& k = kf[i];
-      const Eigen::Quaterniond& q = q_kf ? (*q_kf)[i] : k.q_init;
-      f(q, k.Bp);
-      for (const AttachedReading& a : k.readings) f(q * a.dq, a.Bp);
-    }
-  };
-  Vec3d m = Vec3d::Zero();
-  std::size_t n = 0;
-  each([&](const Eigen::Quaterniond& q, const Vec3d& Bp) {
-    m += q * model(Bp);
-    ++n;
-  });
-  if (n == 0) return NAN;
-  m /= static_cast<double>(n);
-  double sum = 0.0;
-  each([&](const Eigen::Quaterniond& q, const Vec3d& Bp) {
-    sum += (Bp - (W * (q.conjugate() * m) + V)).squaredNorm();
-  });
-  return std::sqrt(sum / static_cast<double>(n));
 }
 
 SmootherWorker::SmootherWorker(const OnlineConfig& config)
@@ -163,9 +133,7 @@ void SmootherWorker::solve_and_offer() {
   window_->solve();
   solves_.fetch_add(1, std::memory_order_relaxed);
   if (!config_.hand_back) return;
-  // On too little data the window knows less than the EKF it would replace.
-  if (window_->keyframes().back().t - window_->keyframes().front().t <
-      std::min(config_.warm_up, window_config_.window_length - 1.5 / window_config_.keyframe_rate)) {
+  if (!window_->warmed_up()) {
     warming_.fetch_add(1, std::memory_order_relaxed);
     return;
   }
@@ -174,12 +142,7 @@ void SmootherWorker::solve_and_offer() {
     failed_.fetch_add(1, std::memory_order_relaxed);
     return;
   }
-  const FrontendSnapshot& ekf = window_->keyframes().back().frontend;
-  // Each calibration with the attitudes it was estimated with: the
-  // window's own, and the filter's for the EKF (whose rotations it used).
-  const double mine = window_misfit(window_->keyframes(), e.W, e.V, &e.q_es);
-  const double theirs = window_misfit(window_->keyframes(), ekf.W_out, ekf.V_out);
-  if (!(mine <= theirs)) {
+  if (!window_->beats_frontend(e.W, e.V, e.q_es)) {
     refused_.fetch_add(1, std::memory_order_relaxed);
     return;
   }

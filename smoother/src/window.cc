@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -211,7 +212,52 @@ SmootherEstimate WindowSolver::estimate() const {
 }
 
 Mat3d WindowSolver::W() const { return soft_iron_matrix(impl_->g.w.data()); }
+double window_misfit(const std::deque<Keyframe>& kf, const Mat3d& W, const Vec3d& V,
+                     const std::vector<Eigen::Quaterniond>* q_kf) {
+  const InverseModel model(W, V);
+  auto each = [&](auto&& f) {
+    for (std::size_t i = 0; i < kf.size(); ++i) {
+      const Keyframe& k = kf[i];
+      const Eigen::Quaterniond& q = q_kf ? (*q_kf)[i] : k.q_init;
+      f(q, k.Bp);
+      for (const AttachedReading& a : k.readings) f(q * a.dq, a.Bp);
+    }
+  };
+  Vec3d m = Vec3d::Zero();
+  std::size_t n = 0;
+  each([&](const Eigen::Quaterniond& q, const Vec3d& Bp) {
+    m += q * model(Bp);
+    ++n;
+  });
+  if (n == 0) return NAN;
+  m /= static_cast<double>(n);
+  double sum = 0.0;
+  each([&](const Eigen::Quaterniond& q, const Vec3d& Bp) {
+    sum += (Bp - (W * (q.conjugate() * m) + V)).squaredNorm();
+  });
+  return std::sqrt(sum / static_cast<double>(n));
+}
+
 Vec3d WindowSolver::V() const { return Vec3d(impl_->g.V[0], impl_->g.V[1], impl_->g.V[2]); }
+
+std::vector<Eigen::Quaterniond> WindowSolver::attitudes() const {
+  std::vector<Eigen::Quaterniond> q;
+  q.reserve(impl_->blocks.size());
+  for (const KeyframeBlocks& b : impl_->blocks) q.push_back(to_quat(b.q));
+  return q;
+}
+
+bool WindowSolver::warmed_up() const {
+  // On too little data the window knows less than the EKF it would replace.
+  return !kf_.empty() && kf_.back().t - kf_.front().t >=
+                             std::min(config_.warm_up, config_.window_length - 1.5 / config_.keyframe_rate);
+}
+
+bool WindowSolver::beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const {
+  if (kf_.empty()) return false;
+  const FrontendSnapshot& ekf = kf_.back().frontend;
+  return window_misfit(kf_, W, V, &q) <= window_misfit(kf_, ekf.W_out, ekf.V_out);
+}
 
 SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config)
     : builder_(config, /*detect_changes=*/true),
@@ -229,14 +275,18 @@ void SlidingWindowSmoother::take(const Keyframe& kf) {
     epoch_ = kf.frontend.epoch;
     unsolved_ = 0;
     ++restarts_;
+    window_out_ = false;
     restarted_at_ = kf.t;
   }
   window_->add(kf);
   if (!window_->started()) return;
-  if (++unsolved_ >= solve_every_) {
-    window_->solve();
-    unsolved_ = 0;
-  }
+  if (++unsolved_ >= solve_every_) solve();
+}
+
+void SlidingWindowSmoother::solve() {
+  window_->solve();
+  unsolved_ = 0;
+  window_out_ = window_->warmed_up() && window_->beats_frontend(window_->W(), window_->V(), window_->attitudes());
 }
 
 UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
@@ -247,14 +297,11 @@ UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
 
 void SlidingWindowSmoother::finish() {
   if (const Keyframe* kf = builder_.flush()) take(*kf);
-  if (unsolved_ > 0) {
-    window_->solve();
-    unsolved_ = 0;
-  }
+  if (unsolved_ > 0) solve();
 }
 
 Vec3d SlidingWindowSmoother::calibrate(const Vec3d& Bp) const {
-  if (!window_->has_estimate()) return builder_.frontend().ekf().calibrate(Bp);
+  if (!window_out_) return builder_.frontend().ekf().calibrate(Bp);
   return InverseModel(window_->W(), window_->V())(Bp);
 }
 

@@ -548,6 +548,63 @@ TEST(SlidingWindow, AMagnetPutOnInMotionStartsTheWindowAfresh) {
   EXPECT_LT(e_on, 0.5 * e_off);  // measured 1.32° and 13.6°
 }
 
+TEST(SlidingWindow, OutputsTheFrontendsCalibrationUntilTheWindowHasWarmedUp) {
+  // A simulated phone call from rest. The window's first solves, on a
+  // second of data, are worse than the frontend EKF's calibration; the
+  // output takes the window's only once its keyframes span warm_up and it
+  // fits their readings at least as well (WindowSolver::warmed_up,
+  // beats_frontend), and is the frontend's until then.
+  SimConfig c;
+  c.motion = Motion::kPhoneCall;
+  c.duration = 120.0;
+  c.rest_before = 10.0;
+  c.seed = 1;
+  const SimLog s = simulate(c);
+  const SensorLog log = to_sensor_log(s);
+  // RMS angle (deg) of the output to the true Bc over the first 10 s of motion.
+  auto first_seconds = [&](double warm_up, double* t_first) {
+    SmootherConfig config;
+    config.warm_up = warm_up;
+    SlidingWindowSmoother sw(config);
+    double sq = 0.0;
+    int n = 0, frontend_rows = 0;
+    std::size_t j = 0;
+    *t_first = NAN;
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (log.has_imu[i]) sw.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+      if (!log.has_mag[i]) continue;
+      sw.update_mag(log.t[i], log.mag[i]);
+      while (s.t_mag[j] < log.t[i]) ++j;
+      if (!sw.frontend().ekf().initialized()) continue;
+      const Vec3d out = sw.calibrate(log.mag[i]);
+      if (sw.window_output()) {
+        if (std::isnan(*t_first)) {
+          *t_first = log.t[i];
+          // The keyframes span warm_up (keyframe_rate apart).
+          EXPECT_GE(static_cast<double>(sw.window_size() - 1) / config.keyframe_rate, warm_up - 1e-9);
+        }
+      } else {
+        EXPECT_EQ(out, sw.frontend().ekf().calibrate(log.mag[i]));
+        ++frontend_rows;
+      }
+      if (log.t[i] < 10.0 || log.t[i] >= 20.0) continue;
+      const double a = std::atan2(out.cross(s.Bc[j]).norm(), out.dot(s.Bc[j]));
+      sq += a * a;
+      ++n;
+    }
+    EXPECT_GT(frontend_rows, 0);
+    return std::sqrt(sq / n) / kDeg;
+  };
+  double t_warm = NAN, t_eager = NAN;
+  const double warm = first_seconds(SmootherConfig().warm_up, &t_warm);
+  const double eager = first_seconds(0.0, &t_eager);
+  std::printf("first 10 s of motion: %.2f deg with warm_up %.1f s (window output from %.2f s), %.2f deg with 0 "
+              "(from %.2f s)\n",
+              warm, SmootherConfig().warm_up, t_warm, eager, t_eager);
+  EXPECT_GT(t_warm, t_eager);
+  EXPECT_LT(warm, eager);
+}
+
 TEST(SlidingWindow, NoFieldStrengthOnTheWholeDistortedTrial02) {
   const std::string path = test::shared_data("broad/02_undisturbed_slow_rotation_B.csv");
   if (!test::exists(path)) GTEST_SKIP() << path << " not present";

@@ -16,14 +16,13 @@
 // covariance (MagEkf::set_calibration) at its next magnetometer reading —
 // replaces, not fuses: both used the same readings.
 //
-// Do no harm: a solve is handed back only if, over the window's readings,
-// it fits one constant earth field at least as well as the EKF's
-// calibration at the window's newest keyframe does (window_misfit), each
-// with the attitudes it was estimated with: the window's own, and the
-// filter's for the EKF (the rotations its innovations use). Judged with
-// the filter's attitudes for both, the EKF's calibration — fitted to those
-// very rotations, their errors included — wins almost every comparison
-// (docs/design.md, "The online pair"). After a change of the surroundings (the change
+// Do no harm: a solve is handed back only once the window has warmed up
+// and fits its readings at least as well as the EKF's calibration does
+// (WindowSolver::warmed_up, beats_frontend: the rule by which the
+// SlidingWindowSmoother's output takes the window's calibration). Judged
+// with the filter's attitudes for both, the EKF's calibration — fitted to
+// those very rotations, their errors included — would win almost every
+// comparison (docs/design.md, "The online pair"). After a change of the surroundings (the change
 // detector re-opened or rolled back the EKF) the window starts again, and a
 // hand-back solved before the change is not applied.
 //
@@ -110,12 +109,6 @@ struct OnlineConfig {
   // Off: the window runs and is reported, the EKF is never changed (its
   // output is then the EKF alone's, bit for bit).
   bool hand_back = true;
-  // Seconds of keyframes the window must span before its solves are handed
-  // back (at most the window length). Its first solves, on half a second of
-  // data, went 15° astray on a simulated phone call; from about 3 s on the
-  // window alone beats the EKF over the first seconds of motion on the
-  // shared trials (docs/measurements.md, "online pair").
-  double warm_up = 3.0;
   WorkerMode worker = WorkerMode::kThread;
   int queue_keyframes = 64;  // keyframes waiting for the worker at most (kThread)
   // kThread, Linux: the worker thread's nice value (0–19 without
@@ -125,15 +118,6 @@ struct OnlineConfig {
   void validate() const;     // throws std::invalid_argument
   SmootherConfig window_config() const;
 };
-
-// RMS (µT) of the misfit of a calibration W, V to the readings of the
-// window's keyframes (and their attached readings) when the field is held
-// to one constant world vector under attitudes R_j — q_kf per keyframe
-// (null: the filter's, q_init), attached readings carried from their
-// keyframe by the gyro: with c_j = R_j·W⁻¹(Bp_j − V) and m̂ their mean,
-// e_j = Bp_j − (W·R_jᵀ·m̂ + V). Gauge-free (W·Bc is); NaN without readings.
-double window_misfit(const std::deque<Keyframe>& kf, const Mat3d& W, const Vec3d& V,
-                     const std::vector<Eigen::Quaterniond>* q_kf = nullptr);
 
 // The window as a companion of a Calibrator (OnlineRun, OnlineCalibrator).
 class SmootherWorker : public OnlineCompanion {

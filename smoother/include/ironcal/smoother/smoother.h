@@ -93,6 +93,14 @@ struct SmootherSettings {
   // keyframe, a 3-minute log at ~6x real time; every 10th, ~45x, with the
   // final W, V within 0.01 uT of solving every keyframe on the BROAD trials.
   int window_solve_every = 10;
+  // Seconds of keyframes the window must span (at most the window length
+  // less 1.5 keyframe intervals) before its calibration replaces the
+  // frontend EKF's: the SlidingWindowSmoother's output and the online
+  // pair's hand-back (WindowSolver::warmed_up). The first solves, on half a
+  // second of data, went 15° astray on a simulated phone call; 2 s was the
+  // best of 1, 2, 3 and 5 s on the shared trials and simulated motions
+  // (docs/measurements.md, "online pair").
+  double warm_up = 2.0;
   void validate() const;            // throws std::invalid_argument
 };
 
@@ -258,6 +266,15 @@ struct SmootherEstimate {
 SmootherEstimate solve_batch(const SensorLog& log, const SmootherConfig& config,
                              bool fix_attitude_to_reference = false);
 
+// RMS (µT) of the misfit of a calibration W, V to the readings of the
+// window's keyframes (and their attached readings) when the field is held
+// to one constant world vector under attitudes R_j — q_kf per keyframe
+// (null: the filter's, q_init), attached readings carried from their
+// keyframe by the gyro: with c_j = R_j·W⁻¹(Bp_j − V) and m̂ their mean,
+// e_j = Bp_j − (W·R_jᵀ·m̂ + V). Gauge-free (W·Bc is); NaN without readings.
+double window_misfit(const std::deque<Keyframe>& kf, const Mat3d& W, const Vec3d& V,
+                     const std::vector<Eigen::Quaterniond>* q_kf = nullptr);
+
 // The sliding window over keyframes: each keyframe enters warm-started
 // from the previous, the oldest beyond window_length are marginalised into
 // a prior (Schur complement), solve() runs window_iterations. No frontend
@@ -282,6 +299,15 @@ class WindowSolver {
   SmootherEstimate estimate() const;  // W, V, b, δ, σ; trajectory of the window
   Mat3d W() const;                    // current values, no covariance
   Vec3d V() const;
+  std::vector<Eigen::Quaterniond> attitudes() const;  // the window's, one per keyframe
+  // Whether a solve of the window may replace its frontend EKF's
+  // calibration: the keyframes span config.warm_up, and over their readings
+  // W, V (under attitudes q) fit one constant earth field at least as well
+  // as the EKF's calibration at the newest keyframe (window_misfit), each
+  // with the attitudes it was estimated with: the window's own, and the
+  // filter's for the EKF (the rotations its innovations use).
+  bool warmed_up() const;
+  bool beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const;
   const std::deque<Keyframe>& keyframes() const { return kf_; }
   std::uint64_t waiting() const { return waiting_; }
   const SolverReport& last_solve() const { return last_report_; }
@@ -299,13 +325,15 @@ class WindowSolver {
 
 // The window on a stream, synchronous: a frontend (KeyframeBuilder) and a
 // WindowSolver solved in the caller's thread at every keyframe. Its output
-// is the window's calibration; its frontend is not changed by it (the
-// online pair, online.h, hands the window's calibration back to an EKF).
+// is the window's calibration once a solve has warmed up and beats the
+// frontend's (WindowSolver::warmed_up, beats_frontend), else the frontend
+// EKF's; the frontend is not changed by it (the online pair, online.h,
+// hands the window's calibration back to an EKF by the same rule).
 // When the frontend's change detector re-opens or rolls back (a new
 // FrontendSnapshot::epoch), the window starts afresh: its keyframes and
 // marginal prior describe the old surroundings, and carrying them across
-// would fit one W, V to two. Until the new window's first solve the output
-// is the frontend EKF's, which re-opened at the change.
+// would fit one W, V to two. Until the new window's solves pass that rule
+// the output is the frontend EKF's, which re-opened at the change.
 class SlidingWindowSmoother {
  public:
   explicit SlidingWindowSmoother(const SmootherConfig& config = SmootherConfig());
@@ -320,8 +348,10 @@ class SlidingWindowSmoother {
 
   bool has_estimate() const { return window_->has_estimate(); }
   SmootherEstimate estimate() const { return window_->estimate(); }
-  // W⁻¹(Bp − V) with the window's estimate (the EKF's before the first solve).
+  // W⁻¹(Bp − V) with the window's estimate, or the frontend EKF's while the
+  // window's last solve does not pass the rule above (window_output()).
   Vec3d calibrate(const Vec3d& Bp) const;
+  bool window_output() const { return window_out_; }
   const Calibrator& frontend() const { return builder_.frontend(); }
   const StatusCounts& mag_stats() const { return builder_.frontend().mag_stats(); }
   double last_solve_seconds() const { return window_->last_solve().time_s; }
@@ -339,6 +369,7 @@ class SlidingWindowSmoother {
 
  private:
   void take(const Keyframe& kf);
+  void solve();
   KeyframeBuilder builder_;
   SmootherConfig config_;
   std::unique_ptr<WindowSolver> window_;
@@ -347,6 +378,7 @@ class SlidingWindowSmoother {
   double restarted_at_ = -INFINITY;
   int solve_every_;
   int unsolved_ = 0;  // keyframes added since the last solve
+  bool window_out_ = false;  // the last solve passed warmed_up and beats_frontend
 };
 
 // The CLI's and Python's entry: a whole log through the batch
