@@ -104,7 +104,11 @@ PYBIND11_MODULE(_ironcal, m) {
       .def("update_imu", &smoother::SlidingWindowSmoother::update_imu, py::arg("t"), py::arg("gyr"), py::arg("acc"))
       .def("update_mag", &smoother::SlidingWindowSmoother::update_mag, py::arg("t"), py::arg("mag"))
       .def("finish", &smoother::SlidingWindowSmoother::finish)
-      .def("calibrate", &smoother::SlidingWindowSmoother::calibrate)
+      .def("calibrate", &smoother::SlidingWindowSmoother::calibrate, py::arg("mag"),
+           "W⁻¹(mag − V) in µT: the window's estimate once a solve has warmed up and fits the window's\n"
+           "readings better than the frontend EKF's calibration (window_output), else the frontend's.")
+      .def_property_readonly("window_output", &smoother::SlidingWindowSmoother::window_output,
+                             "Whether calibrate() uses the window's estimate (else the frontend EKF's).")
       .def_property_readonly("W", [](const smoother::SlidingWindowSmoother& s) { return s.estimate().W; })
       .def_property_readonly("V", [](const smoother::SlidingWindowSmoother& s) { return s.estimate().V; })
       .def_property_readonly("covariance", [](const smoother::SlidingWindowSmoother& s) -> py::object {

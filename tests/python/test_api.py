@@ -278,14 +278,23 @@ def test_streaming_smoother_starts_afresh_when_a_magnet_is_put_on():
     log = ironcal.simulate("figure8", duration=60.0, seed=4)
     dV = np.array([12.0, -6.0, 9.0])
     sw = ironcal.SlidingWindowSmoother()
+    used = {}
     for i in range(len(log.t)):
         if not np.isnan(log.gyr[i]).all():
             sw.update_imu(log.t[i], log.gyr[i], log.acc[i])
         if not np.isnan(log.mag[i]).all():
             sw.update_mag(log.t[i], log.mag[i] + (dV if log.t[i] >= 30.0 else 0.0))
+            used[log.t[i]] = sw.window_output
     sw.finish()
     assert sw.restarts >= 1
     assert 29.5 < sw.restarted_at < 32.0
+    # From the restart (once the change is detected) the output is the frontend's until the new window
+    # spans 2 s of keyframes (warm_up) and fits better, then the window's.
+    assert used[max(t for t in used if t < 30.0)]
+    t_back = min(t for t in used if t > 30.0 and not used[t])
+    assert t_back < 32.0
+    assert not any(used[t] for t in used if t_back <= t < sw.restarted_at + 2.0)
+    assert used[max(used)]
     assert sw.has_estimate
     assert np.linalg.norm(sw.V - (log.truth["V"] + dV)) < 0.5
 

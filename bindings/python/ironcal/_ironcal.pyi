@@ -803,8 +803,11 @@ class SlidingWindowSmoother:
     """
     def __init__(self, config: SmootherConfig = ...) -> None:
         ...
-    def calibrate(self, arg0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
-        ...
+    def calibrate(self, mag: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        """
+        W⁻¹(mag − V) in µT: the window's estimate once a solve has warmed up and fits the window's
+        readings better than the frontend EKF's calibration (window_output), else the frontend's.
+        """
     def finish(self) -> None:
         ...
     def update_imu(self, t: typing.SupportsFloat | typing.SupportsIndex, gyr: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], acc: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> UpdateStatus:
@@ -835,6 +838,11 @@ class SlidingWindowSmoother:
     def restarts(self) -> int:
         """
         Windows started afresh at a change the frontend detected (0: one window throughout).
+        """
+    @property
+    def window_output(self) -> bool:
+        """
+        Whether calibrate() uses the window's estimate (else the frontend EKF's).
         """
 class OnlineCalibrator:
     """
