@@ -74,7 +74,10 @@ PYBIND11_MODULE(_ironcal, m) {
       .def_property_readonly("sigma_V", &MagEkf::sigma_V)
       .def_property_readonly("x_internal", [](const MagEkf& e) { return e.state().x; })
       .def_property_readonly("P_internal", [](const MagEkf& e) { return e.state().P; })
-      .def_property_readonly("initialized", &MagEkf::initialized);
+      .def_property_readonly("initialized", &MagEkf::initialized)
+      .def_property_readonly("determined", &MagEkf::determined,
+                             "Whether the estimate stands on the data (calibrate() uses it), not on the prior.")
+      .def_property_readonly("converged", &MagEkf::converged, "Whether every 1-σ of V is below init_sigma_V.");
 
   py::class_<Calibrator>(m, "Calibrator",
                          "Streaming filter + EKF, one sample at a time (IMU and magnetometer asynchronous, each\n"

@@ -739,6 +739,16 @@ class MagEkf:
     def W(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
         ...
     @property
+    def converged(self) -> bool:
+        """
+        Whether every 1-σ of V is below init_sigma_V.
+        """
+    @property
+    def determined(self) -> bool:
+        """
+        Whether the estimate stands on the data (calibrate() uses it), not on the prior.
+        """
+    @property
     def initialized(self) -> bool:
         ...
     @property
