@@ -97,9 +97,9 @@ struct SmootherSettings {
   // less 1.5 keyframe intervals) before its calibration replaces the
   // frontend EKF's: the SlidingWindowSmoother's output and the online
   // pair's hand-back (WindowSolver::warmed_up). The first solves, on half a
-  // second of data, went 15° astray on a simulated phone call; 2 s was the
-  // best of 1, 2, 3 and 5 s on the shared trials and simulated motions
-  // (docs/measurements.md, "online pair").
+  // second of data, went 15° astray on a simulated phone call. Of the spans
+  // measured (1 to 5 s), 2 s gave the best first 10 s of motion on trial 02
+  // and about the same elsewhere (docs/measurements.md, "online pair").
   double warm_up = 2.0;
   void validate() const;            // throws std::invalid_argument
 };
