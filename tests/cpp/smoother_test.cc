@@ -697,6 +697,11 @@ TEST(SmootherConfig, ValidateAndTooLittleData) {
   SmootherConfig c;
   c.keyframe_rate = 0.0;
   EXPECT_THROW(c.validate(), std::invalid_argument);
+  for (double bad : {-1.0, static_cast<double>(NAN)}) {
+    SmootherConfig w;
+    w.warm_up = bad;
+    EXPECT_THROW(w.validate(), std::invalid_argument) << bad;
+  }
   SensorLog tiny;
   const Vec3d g(0, 0, 0), a(0, 0, 9.81), m(10, 20, 30);
   tiny.push_back(0.0, &g, &a, &m);

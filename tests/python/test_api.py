@@ -37,16 +37,9 @@ def test_streaming_and_batch_give_identical_results(broad02):
     np.testing.assert_array_equal(r.cal, out)
     assert r.usable
     assert cal.ekf.determined and cal.ekf.converged
-    # Just after the EKF starts, the estimate is the prior's: not determined.
-    first = ironcal.Calibrator(cfg)
-    for i in range(len(log.t)):
-        if not np.isnan(log.gyr[i]).all():
-            first.update_imu(log.t[i], log.gyr[i], log.acc[i])
-        if not np.isnan(log.mag[i]).all():
-            first.update_mag(log.t[i], log.mag[i])
-            if first.ekf.initialized:
-                break
-    assert not first.ekf.determined and not first.ekf.converged
+    # A tenth of a second in (at rest), the estimate is the prior's: not determined.
+    first, _ = stream(distort(rows(broad02, 35.0, 35.1), TABLE2_W, TABLE2_V), cfg)
+    assert first.ekf.initialized and not first.ekf.determined and not first.ekf.converged
 
 
 def test_history_ends_at_the_result(broad02):
