@@ -12,7 +12,6 @@
 #include <unistd.h>
 #endif
 
-#include "ironcal/residuals.h"
 #include "ironcal/rotation.h"
 
 namespace ironcal::smoother {

@@ -254,7 +254,7 @@ bool WindowSolver::warmed_up() const {
 }
 
 bool WindowSolver::beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const {
-  if (kf_.empty()) return false;
+  if (kf_.empty() || q.size() != kf_.size()) return false;  // one attitude per keyframe
   const FrontendSnapshot& ekf = kf_.back().frontend;
   return window_misfit(kf_, W, V, &q) <= window_misfit(kf_, ekf.W_out, ekf.V_out);
 }
