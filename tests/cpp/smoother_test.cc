@@ -605,6 +605,72 @@ TEST(SlidingWindow, OutputsTheFrontendsCalibrationUntilTheWindowHasWarmedUp) {
   EXPECT_LT(warm, eager);
 }
 
+TEST(Pipeline, TheFirstSecondsOfMotionAreAsGoodAsABatchOverTheDataSoFar) {
+  // Each online method's per-row (causal) output over the first 10 s of
+  // motion after a rest, no flags, against what a batch over the data seen
+  // so far gives: a no-flag batch to 10 + k s applied to the rows of the
+  // second after it (k = 0..9). Both scored by the RMS angle to the true Bc.
+  // Both EKFs meet it here (on real trial 34 after its magnet-on rest the
+  // EKF does not: 5 % worse, docs/measurements.md). The window's output
+  // does not meet it on walking (smoother 1.6 % worse, online 0.2 %): for
+  // those two methods the check guards the measured level, 3 % above.
+  const std::vector<Method> kOnline = {Method::kEkf, Method::kGyroEkf, Method::kSmoother, Method::kOnline};
+  for (Motion m : {Motion::kPhoneCall, Motion::kWalking, Motion::kFigure8}) {
+    SimConfig c;
+    c.motion = m;
+    c.duration = 30.0;
+    c.rest_before = 10.0;
+    c.seed = 1;
+    const SimLog s = simulate(c);
+    const SensorLog log = to_sensor_log(s);
+    std::vector<std::size_t> truth(log.size());  // the SimLog row of each magnetometer row
+    for (std::size_t i = 0, j = 0; i < log.size(); ++i) {
+      if (!log.has_mag[i]) continue;
+      while (s.t_mag[j] < log.t[i]) ++j;
+      truth[i] = j;
+    }
+    auto sq_angle = [&](std::size_t i, const Vec3d& out) {
+      const Vec3d& b = s.Bc[truth[i]];
+      const double a = std::atan2(out.cross(b).norm(), out.dot(b));
+      return a * a;
+    };
+    double bound_sq = 0.0;
+    std::vector<double> method_sq(kOnline.size(), 0.0);
+    std::vector<CalibrationResult> runs;
+    for (Method method : kOnline) {
+      RunOptions o;
+      o.method = method;
+      runs.push_back(calibrate(log, o).result);
+    }
+    int n = 0;
+    for (int k = 0; k < 10; ++k) {
+      RunOptions o;
+      o.method = Method::kBatch;
+      o.t_end = 10.0 + k;
+      const CalibrationResult b = calibrate(log, o).result;  // the prior where not usable
+      const InverseModel so_far(b.W, b.V);
+      for (std::size_t i = 0; i < log.size(); ++i) {
+        if (!log.has_mag[i] || log.t[i] < 10.0 + k || log.t[i] >= 11.0 + k) continue;
+        for (std::size_t r = 0; r < runs.size(); ++r) {
+          ASSERT_TRUE(runs[r].has_cal[i]) << method_name(kOnline[r]);
+          method_sq[r] += sq_angle(i, runs[r].cal[i]);
+        }
+        bound_sq += sq_angle(i, so_far(log.mag[i]));
+        ++n;
+      }
+    }
+    const double bound = std::sqrt(bound_sq / n) / kDeg;
+    std::printf("%s, first 10 s of motion: batch so far %.2f deg;", motion_name(m), bound);
+    for (std::size_t r = 0; r < runs.size(); ++r) {
+      const double e = std::sqrt(method_sq[r] / n) / kDeg;
+      std::printf(" %s %.2f", method_name(kOnline[r]), e);
+      const bool window = kOnline[r] == Method::kSmoother || kOnline[r] == Method::kOnline;
+      EXPECT_LE(e, (window ? 1.03 : 1.0) * bound) << motion_name(m) << " " << method_name(kOnline[r]);
+    }
+    std::printf("\n");
+  }
+}
+
 TEST(SlidingWindow, NoFieldStrengthOnTheWholeDistortedTrial02) {
   const std::string path = test::shared_data("broad/02_undisturbed_slow_rotation_B.csv");
   if (!test::exists(path)) GTEST_SKIP() << path << " not present";
