@@ -33,6 +33,8 @@ void SmootherSettings::validate() const {
   req(window_iterations >= 1, "window_iterations", window_iterations, ">= 1");
   req(window_solve_every >= 1, "window_solve_every", window_solve_every, ">= 1");
   req(std::isfinite(warm_up) && warm_up >= 0.0, "warm_up", warm_up, ">= 0 s");
+  req(std::isfinite(frontend_V_prior_scale) && frontend_V_prior_scale >= 0.0, "frontend_V_prior_scale",
+      frontend_V_prior_scale, ">= 0");
   req(num_threads >= 0, "num_threads", num_threads, ">= 0");
 }
 
@@ -61,6 +63,7 @@ FrontendSnapshot snapshot_of(const Calibrator& frontend) {
     f.V = f.converged ? ekf.V() : ekf.V0();
     f.W_out = determined ? W : ekf.W0();
     f.V_out = determined ? ekf.V() : ekf.V0();
+    f.cov_V = ekf.state().P.block<3, 3>(kIdxV, kIdxV);
   } else {
     f.W = f.W_out = ekf.W0();
     f.V = f.V_out = ekf.V0();

@@ -4,6 +4,7 @@
 
 #include <ceres/rotation.h>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 #include "ironcal/calibrate.h"
@@ -83,6 +84,19 @@ void WindowSolver::add(const Keyframe& kf) {
   if (!m.started) {
     m.yaw = init_globals(config_, kf.frontend, kf, kf.q_init, &m.g);
     add_global_residuals(m.problem, config_, m.g, /*heading_gauge=*/true, config_.estimate_time_offset);
+    // What the frontend knew of V from the readings before the window
+    // (SmootherSettings::frontend_V_prior_scale). The config's V prior
+    // stays beside it: it is in the EKF's too, but at σ_V0 (100 µT by
+    // default) counting it twice changes nothing measurable.
+    const double k = config_.frontend_V_prior_scale;
+    const Eigen::LLT<Mat3d> llt(k * k * kf.frontend.cov_V);
+    if (k > 0.0 && llt.info() == Eigen::Success) {
+      auto* prior = new GaussianPrior<3>;
+      prior->mean = kf.frontend.V;
+      prior->sqrt_info = llt.matrixL().solve(Mat3d::Identity());
+      m.problem.AddResidualBlock(new ceres::AutoDiffCostFunction<GaussianPrior<3>, 3, 3>(prior), nullptr,
+                                 m.g.V_block());
+    }
     m.started = true;
   }
   const Vec3d b(m.g.b[0], m.g.b[1], m.g.b[2]);

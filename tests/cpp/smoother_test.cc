@@ -398,6 +398,11 @@ TEST(SlidingWindow, AgreesWithTheBatchOnTheSameData) {
   SmootherConfig c;
   c.attach_readings = false;  // keeps the test fast; the same for both
   c.window_length = 10.0;
+  // The window's marginalisation against the batch, on the keyframes both
+  // solve: without the frontend EKF's V, which summarises the readings
+  // before the window by the EKF's model, not the batch's (with it, W is
+  // 0.26σ from the batch's).
+  c.frontend_V_prior_scale = 0.0;
   const SmootherRun b = calibrate_log_batch(log, options(52.6), c);
   const SmootherRun w = calibrate_log_window(log, options(52.6), c);
   ASSERT_TRUE(b.result.usable && w.result.usable) << b.result.message << w.result.message;
@@ -610,10 +615,11 @@ TEST(Pipeline, TheFirstSecondsOfMotionAreAsGoodAsABatchOverTheDataSoFar) {
   // motion after a rest, no flags, against what a batch over the data seen
   // so far gives: a no-flag batch to 10 + k s applied to the rows of the
   // second after it (k = 0..9). Both scored by the RMS angle to the true Bc.
-  // Both EKFs meet it here (on real trial 34 after its magnet-on rest the
-  // EKF does not: 5 % worse, docs/measurements.md). The window's output
-  // does not meet it on walking (smoother 1.6 % worse, online 0.2 %): for
-  // those two methods the check guards the measured level, 3 % above.
+  // Met here by every method; not by the EKF on real trial 34 after its
+  // magnet-on rest (5 % worse, docs/measurements.md). The window's output
+  // meets it on walking with the frontend's V as its starting prior
+  // (SmootherSettings::frontend_V_prior_scale), not without (smoother 7.09°
+  // against the bound's 6.98°).
   const std::vector<Method> kOnline = {Method::kEkf, Method::kGyroEkf, Method::kSmoother, Method::kOnline};
   for (Motion m : {Motion::kPhoneCall, Motion::kWalking, Motion::kFigure8}) {
     SimConfig c;
@@ -664,8 +670,7 @@ TEST(Pipeline, TheFirstSecondsOfMotionAreAsGoodAsABatchOverTheDataSoFar) {
     for (std::size_t r = 0; r < runs.size(); ++r) {
       const double e = std::sqrt(method_sq[r] / n) / kDeg;
       std::printf(" %s %.2f", method_name(kOnline[r]), e);
-      const bool window = kOnline[r] == Method::kSmoother || kOnline[r] == Method::kOnline;
-      EXPECT_LE(e, (window ? 1.03 : 1.0) * bound) << motion_name(m) << " " << method_name(kOnline[r]);
+      EXPECT_LE(e, bound) << motion_name(m) << " " << method_name(kOnline[r]);
     }
     std::printf("\n");
   }
@@ -767,6 +772,9 @@ TEST(SmootherConfig, ValidateAndTooLittleData) {
     SmootherConfig w;
     w.warm_up = bad;
     EXPECT_THROW(w.validate(), std::invalid_argument) << bad;
+    SmootherConfig p;
+    p.frontend_V_prior_scale = bad;
+    EXPECT_THROW(p.validate(), std::invalid_argument) << bad;
   }
   SensorLog tiny;
   const Vec3d g(0, 0, 0), a(0, 0, 9.81), m(10, 20, 30);

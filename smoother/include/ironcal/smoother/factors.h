@@ -214,4 +214,19 @@ struct DiagonalPrior {
   }
 };
 
+// A Gaussian prior with a full covariance: r = L⁻¹·(x − mean), Σ = L·Lᵀ.
+template <int N>
+struct GaussianPrior {
+  Eigen::Matrix<double, N, 1> mean;
+  Eigen::Matrix<double, N, N> sqrt_info;  // L⁻¹
+  template <typename T>
+  bool operator()(const T* x, T* r) const {
+    for (int i = 0; i < N; ++i) {
+      r[i] = T(0.0);
+      for (int j = 0; j < N; ++j) r[i] += T(sqrt_info(i, j)) * (x[j] - T(mean[j]));
+    }
+    return true;
+  }
+};
+
 }  // namespace ironcal::smoother

@@ -101,6 +101,16 @@ struct SmootherSettings {
   // measured (1 to 5 s), 2 s gave the best first 10 s of motion on trial 02
   // and about the same elsewhere (docs/measurements.md, "online pair").
   double warm_up = 2.0;
+  // The window starts once its frontend EKF knows V (FrontendSnapshot::
+  // converged), with the readings before that left out. What the EKF knew
+  // of V from them enters the window as a Gaussian prior on V: the EKF's V
+  // with its covariance scaled by frontend_V_prior_scale² (the EKF counts
+  // its readings as independent; on the BROAD logs the √(long-run variance
+  // ratio) its σ carries at the end of a log is 5.5–7.8). Without it the
+  // window's first solves after warm_up rested on its few seconds of
+  // keyframes alone: on simulated walking 2.6–4.2° per second against the
+  // EKF's 1.2–1.3° (docs/measurements.md, "online pair"). 0: no such prior.
+  double frontend_V_prior_scale = 5.0;
   void validate() const;            // throws std::invalid_argument
 };
 
@@ -135,6 +145,7 @@ struct FrontendSnapshot {
   Mat3d W_out = Mat3d::Identity();
   Vec3d V_out = Vec3d::Zero();
   Vec3d gyro_bias = Vec3d::Zero();  // rad/s, the filter's
+  Mat3d cov_V = Mat3d::Zero();      // µT², the EKF's covariance of V (zero before it starts)
   // Re-openings and rollbacks of the change detector so far: keyframes of
   // another epoch belong to other surroundings.
   std::uint64_t epoch = 0;
