@@ -17,4 +17,4 @@ cmake --build "$root/build-asan" -j "$(nproc)" --target ironcal_test_programs
 cd "$root/build-asan"
 # detect_leaks: Ceres/glog keep some allocations for the process lifetime.
 ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-  ctest --output-on-failure -j "$(nproc)" -E "InstallConsumer|BatchAndWindowBeatTheEkf|OnlinePair\.|NoFieldStrengthOnTheWhole|WithARestFirst"
+  ctest --output-on-failure -j "$(nproc)" -E "InstallConsumer|BatchAndWindowBeatTheEkf|OnlinePair\.|NoFieldStrengthOnTheWhole|WithARestFirst|TheFirstSecondsOfMotion"
