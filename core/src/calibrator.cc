@@ -61,10 +61,12 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
     // (saturated, stuck): Bc cannot be carried across.
     const std::uint64_t reinit = filter_.state().reinit_count + filter_.state().rotation_lost;
     double dt = 0.0;
+    bool rotation_known = true;
     if (s_.have_prev) {
       dt = t_meas - s_.t_prev;
       if (reinit != s_.filter_reinit_seen || dt > config_.max_mag_gap) {
         ekf_.reopen_Bc();
+        rotation_known = false;
       } else {
         ekf_.predict(MahonyFilter::delta_R(s_.q_prev, q), dt);
       }
@@ -76,11 +78,12 @@ UpdateStatus Calibrator::update_mag(double t, const Vec3d& Bp) {
     const EkfState& st = ekf_.state();
     const bool settled = st.initialized && !st.in_init_window && !st.reopen_Bc &&
                          st.P.diagonal().segment<3>(kIdxV).maxCoeff() < 4.0;
-    const double field = settled ? ekf_.calibrate(Bp).norm() : NAN;
+    const Vec3d u = ekf_.calibrate(Bp);  // the output before the update: range check, change detector
+    const double field = settled ? u.norm() : NAN;
     status = std::isfinite(field) && (field < config_.field_min || field > config_.field_max)
                  ? UpdateStatus::kSkippedImplausible
                  : ekf_.update(Bp);
-    if (config_.change.enabled) change_.watch(t_meas, Bp, status, dt, &ekf_);
+    if (config_.change.enabled) change_.watch(t_meas, Bp, u, status, dt, rotation_known ? &q : nullptr, &ekf_);
     s_.have_prev = true;
     s_.q_prev = q;
     s_.t_prev = t_meas;

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "ironcal/mahony.h"
 #include "ironcal/residuals.h"
 
 namespace ironcal {
@@ -30,29 +31,78 @@ void ChangeDetectionConfig::validate() const {
 ChangeDetector::ChangeDetector(const ChangeDetectionConfig& config, double sigma_m)
     : config_(config), sigma_m_(sigma_m) {}
 
+namespace {
+
+// The weight of a new sample in an exponentially weighted mean over tau;
+// 1 − e^(−u) by its series for the small u of one sample step (this runs
+// for every reading).
+double ew_weight(double dt, double tau) {
+  const double u = dt / tau;
+  return u < 0.05 ? u * (1.0 - u * (0.5 - u / 6.0)) : 1.0 - std::exp(-u);
+}
+
+}  // namespace
+
+void ChangeDetectorState::StepMoments::add(const Vec3d& Bp, const Vec3d& c_now, double a) {
+  b += a * (Bp - b);
+  c += a * (c_now - c);
+  bb += a * (Bp.squaredNorm() - bb);
+  bc += a * (Bp * c_now.transpose() - bc);
+  cc += a * (c_now * c_now.transpose() - cc);
+}
+
+double ChangeDetectorState::StepMoments::spread(const Mat3d& W0) const {
+  // E|Bp − W0·c|² − |E(Bp − W0·c)|², from the moments.
+  const double e2 = bb - 2.0 * W0.cwiseProduct(bc).sum() + (W0.transpose() * W0).cwiseProduct(cc).sum();
+  return e2 - mean(W0).squaredNorm();
+}
+
 void ChangeDetector::record(ChangeEvent::Kind k, double t) {
   state_.last = ChangeEvent{k, t};
   ++state_.counts[static_cast<int>(k)];
 }
 
-void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt, MagEkf* ekf_ptr) {
+void ChangeDetector::watch(double t, const Vec3d& Bp, const Vec3d& u, UpdateStatus s, double dt,
+                           const Eigen::Quaterniond* q, MagEkf* ekf_ptr) {
   const ChangeDetectionConfig& c = config_;
   MagEkf& ekf_ = *ekf_ptr;
   ChangeDetectorState& d = state_;
   using Snapshot = ChangeDetectorState::Snapshot;
-  // Exponentially weighted mean; 1 − e^(−u) by its series for the small u of
-  // one sample step (this runs for every reading).
-  auto ew = [&](double& mean, double x, double tau) {
-    const double u = dt / tau;
-    const double a = u < 0.05 ? u * (1.0 - u * (0.5 - u / 6.0)) : 1.0 - std::exp(-u);
-    mean += a * (x - mean);
-  };
+  // Exponentially weighted mean over tau.
+  auto ew = [&](double& mean, double x, double tau) { mean += ew_weight(dt, tau) * (x - mean); };
   const EkfState& st = ekf_.state();
   // Started: the NIS is watched from the EKF's second reading on, in the
   // start-up window too (a change there would be solved as a calibration).
   // Settled: a rollback replaces a recursion, not a window.
   const bool started = st.initialized && s != UpdateStatus::kInitialized;
   const bool settled = started && !st.in_init_window;
+  if (!q) {  // the rotation from the references to this reading is not known
+    for (auto& r : d.refs) r.t = -INFINITY;
+    d.have_field = d.have_step = d.refining = false;
+  } else if (d.have_field) {
+    d.field += ew_weight(dt, ChangeDetectorState::kRefTau) * (*q * u - d.field);
+  } else {
+    d.field = *q * u;
+    d.have_field = true;
+  }
+  // The step's running means: the reading, and the reference's field
+  // carried to it by the gyro's rotation.
+  const double quiet = c.quiet_sigma * c.quiet_sigma * sigma_m_ * sigma_m_;
+  auto step_add = [&](bool first) {
+    d.step.add(Bp, q->conjugate() * d.step_ref.field, first ? 1.0 : ew_weight(dt, c.short_tau));
+  };
+  // The new prior's V where d is steady; false once the new estimate no
+  // longer stands on its prior.
+  auto move_prior = [&]() {
+    const Mat3d& W0 = ekf_.W0();
+    if (d.step.spread(W0) < quiet) ekf_.move_prior_V(d.step.mean(W0));
+    return !ekf_.state().initialized || (ekf_.state().in_init_window && !ekf_.determined());
+  };
+  if (d.refining) {
+    // After a re-opening, until the new estimate is determined.
+    step_add(false);
+    d.refining = t - d.t_reopened < c.settle && move_prior();
+  }
   // While a rollback is possible: does the kept calibration explain the
   // readings again?
   if (d.pending) {
@@ -108,8 +158,28 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
       }
       d.have_ms = true;
     }
+    if (q && d.alarm_time == 0.0) {
+      // The alarm's first reading: the step is measured from the newest
+      // reference from before the change began (the recent NIS mean lags
+      // it by about short_tau).
+      const ChangeDetectorState::Reference* ref = nullptr;
+      for (const auto& r : d.refs) {
+        if (r.t <= t - c.short_tau && (!ref || r.t > ref->t)) ref = &r;
+      }
+      d.have_step = ref != nullptr;
+      if (ref) d.step_ref = *ref;
+      if (d.have_step) step_add(true);
+    } else if (q && d.have_step) {
+      step_add(false);
+    }
     d.alarm_time += dt;
   } else {
+    if (!d.refining) d.have_step = false;
+    ChangeDetectorState::Reference& newest_ref = d.refs[(d.refs_next + 3) % 4];
+    if (d.have_field && t - newest_ref.t >= 0.5) {
+      d.refs[d.refs_next] = ChangeDetectorState::Reference{t, d.field};
+      d.refs_next = (d.refs_next + 1) % 4;
+    }
     d.have_ms = false;
     d.alarm_time = 0.0;
     ew(d.nis_baseline, nis, c.long_tau);
@@ -127,7 +197,6 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
   // cannot tell the two apart. While the calibration from before the alarm
   // still explains the magnitudes — the rollback's test, RMS within
   // quiet_sigma·σm — the alarm re-opens nothing.
-  const double quiet = c.quiet_sigma * c.quiet_sigma * sigma_m_ * sigma_m_;
   if (d.have_ms && d.ms_before < quiet) return;
   // Re-open: a fresh EKF with the current estimate as its prior mean. The
   // calibration kept is the newest snapshot from before the alarm began
@@ -170,6 +239,10 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, UpdateStatus s, double dt,
     const Vec3d V0 = st.V0;
     ekf_.reopen(w0, V0);
   }
+  // The new prior's V: what makes it reproduce the field from before the
+  // change, refined after the re-opening (above).
+  d.refining = d.have_step && move_prior();
+  d.have_field = false;  // the output's field is averaged afresh under the new prior
   d.t_reopened = t;
   d.have_nis = false;
   d.have_ms = false;

@@ -140,6 +140,12 @@ void MagEkf::reopen(const Vec6d& w0, const Vec3d& V0) {
   set_prior(w0, V0);
 }
 
+bool MagEkf::move_prior_V(const Vec3d& V0) {
+  if (!V0.allFinite() || (state_.initialized && !(state_.in_init_window && !determined()))) return false;
+  set_prior(state_.w0, V0);
+  return true;
+}
+
 void MagEkf::initialize_from(const Vec3d& Bp, bool keep_wV) {
   StateVec& x = state_.x;
   StateCov& P = state_.P;

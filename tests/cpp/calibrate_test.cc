@@ -233,8 +233,14 @@ TEST(CalibrateLog, SimulatedMagnetAttachedDuringARestBeforeTheMotion) {
     for (std::size_t i = 0; i < log.size(); ++i) {
       if (!r.has_cal[i]) continue;
       ASSERT_TRUE(r.cal[i].allFinite());
-      if (log.t[i] < 29.0) {
+      if (log.t[i] < 20.0) {
         ASSERT_EQ(r.cal[i], log.mag[i]) << method_name(m) << " t = " << log.t[i];  // the prior's
+      } else if (log.t[i] >= 22.0 && log.t[i] < 29.0) {
+        // The re-opened prior is moved by the magnet's step (s.V: no hard
+        // iron before it), measured at rest: the output is as the prior's
+        // was before the magnet (W's error alike), not the raw reading.
+        ASSERT_LT((r.cal[i] - (log.mag[i] - s.V)).norm(), 0.5)
+            << method_name(m) << " t = " << log.t[i];
       }
     }
   }

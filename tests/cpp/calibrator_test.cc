@@ -93,6 +93,51 @@ TEST(ChangeDetection, NoAlarmOnCleanDataAndATransientIsRolledBack) {
   EXPECT_EQ(r.decision, ChangeEvent::Kind::kRolledBack);
 }
 
+// The prior V a re-opening starts from, 1.5 s after it: the hard iron from
+// before the change moved by the change's step, at rest (the estimate not
+// yet determined: the config's prior, W = I against the log's Table 2 W) and
+// in motion (the estimate determined), in the det W = 1 gauge.
+Vec3d prior_V_after_a_magnet(const Vec3d& dV, double t_change, double rest_before, double* t_reopened) {
+  SimConfig c;
+  c.duration = 60.0;
+  c.rest_before = rest_before;
+  c.seed = 5;
+  SimLog s = simulate(c);
+  for (std::size_t j = 0; j < s.t_mag.size(); ++j) {
+    if (s.t_mag[j] >= t_change) s.mag[j] += dV;
+  }
+  Calibrator cal{CalibratorConfig()};
+  *t_reopened = NAN;
+  std::size_t j = 0;
+  for (std::size_t k = 0; k < s.t_imu.size(); ++k) {
+    cal.update_imu(s.t_imu[k], s.gyr[k], s.acc[k]);
+    for (; j < s.t_mag.size() && s.t_mag[j] <= s.t_imu[k]; ++j) {
+      cal.update_mag(s.t_mag[j], s.mag[j]);
+      const auto& e = cal.last_change();
+      if (e && e->kind == ChangeEvent::Kind::kReopened && std::isnan(*t_reopened)) *t_reopened = e->t;
+      if (s.t_mag[j] >= *t_reopened + 1.5) return cal.ekf().V0();
+    }
+  }
+  return Vec3d::Constant(NAN);
+}
+
+TEST(ChangeDetection, AReopeningMovesThePriorByTheStepOfTheChange) {
+  const Vec3d dV(12.0, -6.0, 9.0);
+  double t_rest, t_motion;
+  // At rest, 10 s before the motion: no hard iron before (W = I, V = 0, the
+  // config's prior), so the step is the magnet's dV itself.
+  const Vec3d V0_rest = prior_V_after_a_magnet(dV, 20.0, 30.0, &t_rest);
+  // In figure-8 motion, the estimate determined: its V moved by dV.
+  const Vec3d V0_motion = prior_V_after_a_magnet(dV, 40.0, 0.0, &t_motion);
+  std::printf("magnet at rest (20 s): re-opened %.2f s, |V0 - dV| %.3f uT; in motion (40 s): re-opened %.2f s, "
+              "|V0 - (V + dV)| %.3f uT\n",
+              t_rest, (V0_rest - dV).norm(), t_motion, (V0_motion - (SimConfig().V + dV)).norm());
+  ASSERT_LT(t_rest - 20.0, 2.0);
+  ASSERT_LT(t_motion - 40.0, 2.0);
+  EXPECT_LT((V0_rest - dV).norm(), 0.5);  // the reading noise left in the two 0.5-s means
+  EXPECT_LT((V0_motion - (SimConfig().V + dV)).norm(), 0.5);
+}
+
 TEST(ChangeDetection, AChangeInTheStartUpWindowRestartsItFromThePrior) {
   // A magnet attached 2 s before the motion, while the start-up window is
   // still open at rest (V undetermined): the window's readings are watched
@@ -143,9 +188,10 @@ TEST(ChangeDetection, AMagnetTakenOffABareSensorReopensFromNoIron) {
       if (cal.changes(ChangeEvent::Kind::kReopened) > before) {
         reopened.push_back(s.t_mag[j]);
         if (s.t_mag[j] > 80.0) {
-          // The prior in use is the config's, not the magnet's.
+          // The prior in use is the config's W, not the magnet's, with V
+          // moved by the step measured over the alarm (the magnet's −dV).
           EXPECT_LT((cal.ekf().W0() - Mat3d::Identity()).norm(), 1e-12);
-          EXPECT_EQ(cal.ekf().V0(), Vec3d::Zero());
+          EXPECT_LT(cal.ekf().V0().norm(), 1.0);
         }
       }
       // The output over the 3 s after the re-opening: the truth's direction

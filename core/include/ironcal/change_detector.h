@@ -8,6 +8,8 @@
 #include <cstdint>
 #include <optional>
 
+#include <Eigen/Geometry>
+
 #include "ironcal/ekf.h"
 
 namespace ironcal {
@@ -35,6 +37,20 @@ namespace ironcal {
 // short_tau) for hold seconds means the change was transient, and that
 // calibration is restored (rolled back); settle seconds after the last
 // re-opening without that, the new estimate is accepted.
+//
+// The re-opened prior's V is moved by the step the change made. The
+// calibrated field from before the alarm (the output's, averaged over 0.5 s
+// in the gyro's frame, whether or not the estimate was determined), carried
+// to each reading by the gyro's rotation (c), is what the new prior must
+// reproduce: its V0 becomes the running mean (over short_tau) of
+// d = Bp − W0·c, over the alarm and then on every reading while the new
+// estimate is not determined (within settle seconds) — whenever d is
+// steady (spread E|d − E d|² within quiet_sigma²·σm²), as a change of hard
+// iron makes it; a magnetometer lag or an attitude error under rotation, or
+// the iron still moving, turns d about and leaves V0 where it is. A magnet
+// attached at rest then leaves the output as good as it was before the
+// magnet, not the raw reading, until the motion determines the new
+// calibration; the σ of the prior stays the config's.
 struct ChangeDetectionConfig {
   bool enabled = true;
   double short_tau = 0.5;   // s
@@ -82,6 +98,35 @@ struct ChangeDetectorState {
   // Snapshots every 0.5 s (a fixed ring: no allocation).
   Snapshot ring[4];
   int ring_next = 0;
+  // The output's calibrated reading u turned into the frame of the gyro's
+  // rotation q (q·u), averaged over ref_tau: the field as the calibration in
+  // use saw it, the reading's noise averaged out. References of it every
+  // 0.5 s outside alarms.
+  static constexpr double kRefTau = 0.5;  // s
+  bool have_field = false;
+  Vec3d field = Vec3d::Zero();
+  struct Reference {
+    double t = -INFINITY;
+    Vec3d field = Vec3d::Zero();
+  };
+  Reference refs[4];
+  int refs_next = 0;
+  // The step of the current alarm, and after a re-opening while it is
+  // refined: the reference it is measured from and the running moments of
+  // the reading Bp and of the reference's field carried to it, c = q⁻¹·field,
+  // from which the mean and spread of d = Bp − W0·c follow for any W0 (the
+  // prior is chosen at the re-opening, after the alarm).
+  struct StepMoments {
+    Vec3d b = Vec3d::Zero(), c = Vec3d::Zero();
+    double bb = 0.0;                             // E|Bp|²
+    Mat3d bc = Mat3d::Zero(), cc = Mat3d::Zero();  // E[Bp·cᵀ], E[c·cᵀ]
+    void add(const Vec3d& Bp, const Vec3d& c_now, double a);  // a: the new reading's weight (1: the first)
+    Vec3d mean(const Mat3d& W0) const { return b - W0 * c; }
+    double spread(const Mat3d& W0) const;        // E|d − E d|² (µT²)
+  };
+  bool have_step = false, refining = false;
+  Reference step_ref;
+  StepMoments step;
   std::optional<ChangeEvent> last;  // the latest event
   std::uint64_t counts[3] = {0, 0, 0};  // events of each kind
 };
@@ -91,10 +136,15 @@ class ChangeDetector {
   // sigma_m: the EKF's magnetometer noise (µT), the scale of "quiet".
   ChangeDetector(const ChangeDetectionConfig& config, double sigma_m);
   // After each magnetometer update: t (s, the reading's time), the raw
-  // reading Bp (µT), the update's status and the time since the previous
-  // epoch dt (s). May re-open ekf (MagEkf::reopen) or restore the kept
-  // calibration (set_calibration). Never allocates.
-  void watch(double t, const Vec3d& Bp, UpdateStatus s, double dt, MagEkf* ekf);
+  // reading Bp (µT), the EKF's output for it before the update u
+  // (MagEkf::calibrate), the update's status, the time since the previous
+  // epoch dt (s) and the gyro's rotation at the reading (the attitude the
+  // EKF's ΔR is taken from; nullptr where the rotation since the previous
+  // reading is unknown, e.g. after a gap: the references are dropped). May
+  // re-open ekf (MagEkf::reopen) or restore the kept calibration
+  // (set_calibration). Never allocates.
+  void watch(double t, const Vec3d& Bp, const Vec3d& u, UpdateStatus s, double dt, const Eigen::Quaterniond* q,
+             MagEkf* ekf);
   const ChangeDetectorState& state() const { return state_; }
   void set_state(const ChangeDetectorState& s) { state_ = s; }
 

@@ -238,6 +238,11 @@ class MagEkf {
                                                  const Eigen::Matrix<double, 9, 9>& cov_wV);
   bool set_calibration(const PreparedCalibration& c);
 
+  // Before the estimate stands on its data (not initialised, or in the
+  // start-up window and not determined()): replaces the prior mean of V —
+  // the window's and the output's — keeping its σ; e.g. moved by the step a
+  // change of the iron made (ChangeDetector). Returns false otherwise.
+  bool move_prior_V(const Vec3d& V0);
   // Forget Bc (after an attitude gap): the next update re-derives it from W, V.
   void reopen_Bc() { state_.reopen_Bc = true; }
   // Start afresh (start-up window and all) with the prior mean w0, V0 — the
