@@ -181,11 +181,27 @@ TEST(CalibrateLog, WholeTrial34NoFlagsEveryOnlineMethodStaysFinite) {
     EXPECT_NEAR(r.field_strength, 44.3, 2.0);
     // After the magnet is removed the log is clean: V back near 0.
     EXPECT_LT(r.V.norm(), 3.0) << r.V.transpose();
+    double sq = 0.0, sq_raw = 0.0;
+    int n = 0;
     for (std::size_t i = 0; i < log.size(); ++i) {
       if (r.has_cal[i]) {
         ASSERT_TRUE(r.cal[i].allFinite()) << "row " << i;
+        // The magnet on, at rest, before the motion (put on by hand over
+        // 44.7-46.3 s, the estimate re-opened at 45.6 s): the re-opened
+        // prior, moved by the magnet's step once the readings have settled
+        // (about 47 s), gives the field's magnitude back (44.3 uT), where
+        // the raw reading's is about 32 uT.
+        if (log.t[i] >= 47.2 && log.t[i] < 48.2) {
+          sq += std::pow(r.cal[i].norm() - 44.3, 2);
+          sq_raw += std::pow(log.mag[i].norm() - 44.3, 2);
+          ++n;
+        }
       }
     }
+    ASSERT_GT(n, 250);
+    std::printf("%s: magnet on at rest, | |cal| - F | RMS %.2f uT (raw %.2f uT)\n", method_name(m),
+                std::sqrt(sq / n), std::sqrt(sq_raw / n));
+    EXPECT_LT(std::sqrt(sq / n), 1.5) << method_name(m);
   }
 }
 
