@@ -1,6 +1,7 @@
 #include "ironcal/smoother/smoother.h"
 #include "ironcal/pipeline.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <gmock/gmock.h>
@@ -615,8 +616,7 @@ TEST(Pipeline, TheFirstSecondsOfMotionAreAsGoodAsABatchOverTheDataSoFar) {
   // motion after a rest, no flags, against what a batch over the data seen
   // so far gives: a no-flag batch to 10 + k s applied to the rows of the
   // second after it (k = 0..9). Both scored by the RMS angle to the true Bc.
-  // Met here by every method; not by the EKF on real trial 34 after its
-  // magnet-on rest (5 % worse, docs/measurements.md). The window's output
+  // Trial 34 below. The window's output
   // meets it on walking with the frontend's V as its starting prior
   // (SmootherSettings::frontend_V_prior_scale), not without (smoother 7.09°
   // against the bound's 6.98°).
@@ -674,6 +674,84 @@ TEST(Pipeline, TheFirstSecondsOfMotionAreAsGoodAsABatchOverTheDataSoFar) {
     }
     std::printf("\n");
   }
+}
+
+TEST(Pipeline, TheFirstSecondsOfMotionOnTrial34AreAsGoodAsABatchOverTheDataSoFar) {
+  // The same comparison on the whole real trial 34, no flags, scored as
+  // tools/online_study.py scores it: world direction with the optical
+  // reference attitude, each part (the magnet on, 46-99.5 s; off, from
+  // 100.5 s) against the mean world direction of a batch over that part,
+  // over the first 10 s of motion of each (48.27 s, the log's `moving`
+  // column; 100.5 s), pooled. The bound: a no-flag batch over the part's
+  // data to the start of each second, applied to that second's rows. The
+  // magnet is put on at rest, before the motion: the re-opened prior moved
+  // by its step keeps the output near the field's direction until the
+  // motion determines the new calibration.
+  const std::string path = test::shared_data("broad/34_disturbed_attached_magnet_3cm.csv");
+  if (!test::exists(path)) GTEST_SKIP() << path << " not present";
+  const SensorLog log = read_log_csv(path);
+  struct Part {
+    double t0, t1, t_first;
+  };
+  const Part parts[] = {{46.0, 99.5, 48.27}, {100.5, INFINITY, 100.5}};
+  const std::vector<Method> kOnline = {Method::kEkf, Method::kGyroEkf, Method::kSmoother, Method::kOnline};
+  std::vector<CalibrationResult> runs;
+  for (Method method : kOnline) {
+    RunOptions o;
+    o.method = method;
+    runs.push_back(calibrate(log, o).result);
+  }
+  auto world = [&](std::size_t i, const Vec3d& out) { return Vec3d((log.ref_q_es[i] * out).normalized()); };
+  double bound_sq = 0.0;
+  std::vector<double> method_sq(kOnline.size(), 0.0);
+  int n = 0;
+  for (const Part& p : parts) {
+    RunOptions whole;
+    whole.method = Method::kBatch;
+    whole.t_start = p.t0;
+    whole.t_end = p.t1;
+    const CalibrationResult ref = calibrate(log, whole).result;
+    ASSERT_TRUE(ref.usable) << ref.message;
+    const InverseModel best(ref.W, ref.V);
+    Vec3d m = Vec3d::Zero();
+    for (std::size_t i = 0; i < log.size(); ++i) {
+      if (log.has_mag[i] && log.has_ref[i] && log.t[i] >= p.t_first && log.t[i] <= p.t1) {
+        m += world(i, best(log.mag[i]));
+      }
+    }
+    m.normalize();
+    auto sq_angle = [&](std::size_t i, const Vec3d& out) {
+      const double a = std::acos(std::clamp(world(i, out).dot(m), -1.0, 1.0));
+      return a * a;
+    };
+    for (int k = 0; k < 10; ++k) {
+      RunOptions o;
+      o.method = Method::kBatch;
+      // At a part's start, with no data of its own yet: over everything before it.
+      o.t_start = p.t_first + k > p.t0 ? p.t0 : -INFINITY;
+      o.t_end = p.t_first + k;
+      const CalibrationResult b = calibrate(log, o).result;  // the prior where not usable
+      const InverseModel so_far(b.W, b.V);
+      for (std::size_t i = 0; i < log.size(); ++i) {
+        if (!log.has_mag[i] || !log.has_ref[i] || log.t[i] < p.t_first + k || log.t[i] >= p.t_first + k + 1) continue;
+        bool all = true;
+        for (const CalibrationResult& r : runs) all = all && r.has_cal[i];
+        if (!all) continue;
+        for (std::size_t r = 0; r < runs.size(); ++r) method_sq[r] += sq_angle(i, runs[r].cal[i]);
+        bound_sq += sq_angle(i, so_far(log.mag[i]));
+        ++n;
+      }
+    }
+  }
+  ASSERT_GT(n, 5000);
+  const double bound = std::sqrt(bound_sq / n) / kDeg;
+  std::printf("trial 34, first 10 s of motion of each part: batch so far %.2f deg;", bound);
+  for (std::size_t r = 0; r < runs.size(); ++r) {
+    const double e = std::sqrt(method_sq[r] / n) / kDeg;
+    std::printf(" %s %.2f", method_name(kOnline[r]), e);
+    EXPECT_LE(e, bound) << method_name(kOnline[r]);
+  }
+  std::printf("\n");
 }
 
 TEST(SlidingWindow, NoFieldStrengthOnTheWholeDistortedTrial02) {
