@@ -122,13 +122,20 @@ void SmootherWorker::take(const Keyframe& kf) {
     // Other surroundings (or the first keyframe): a window of its own.
     window_ = std::make_unique<WindowSolver>(window_config_);
     epoch_ = kf.frontend.epoch;
+    unsolved_ = 0;
   }
   window_->add(kf);
-  if (!window_->started()) waiting_.fetch_add(1, std::memory_order_relaxed);
+  if (window_->started()) {
+    ++unsolved_;
+  } else {
+    waiting_.fetch_add(1, std::memory_order_relaxed);
+  }
 }
 
-void SmootherWorker::solve_and_offer() {
-  if (!window_ || !window_->started()) return;
+void SmootherWorker::solve_and_offer(bool last) {
+  if (!window_ || !window_->started() || unsolved_ == 0) return;
+  if (!last && unsolved_ < window_config_.window_solve_every) return;
+  unsolved_ = 0;
   window_->solve();
   solves_.fetch_add(1, std::memory_order_relaxed);
   if (!config_.hand_back) return;
@@ -188,6 +195,7 @@ void SmootherWorker::finish(Calibrator& cal) {
     deliver(*kf);
   }
   stop_worker();
+  solve_and_offer(true);  // the worker has stopped: the last keyframes in this thread
   finished_ = true;
   before_mag(0.0, cal);  // the last solve, if it was handed back
 }

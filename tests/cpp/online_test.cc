@@ -182,7 +182,7 @@ TEST(OnlinePair, HandBackOffIsTheEkfAloneBitForBit) {
   const ironcal::Run e = calibrate(log, ekf);
   const ironcal::Run p = calibrate(log, online_options(/*hand_back=*/false));
   ASSERT_TRUE(p.result.hand_backs);
-  EXPECT_GT(p.result.hand_backs->solves, 100u);  // the window did run
+  EXPECT_GT(p.result.hand_backs->solves, 40u);  // the window did run: a solve every 10 keyframes
   EXPECT_EQ(p.result.hand_backs->applied, 0u);
   EXPECT_EQ(p.result.W, e.result.W);
   EXPECT_EQ(p.result.V, e.result.V);

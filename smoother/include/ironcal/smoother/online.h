@@ -26,6 +26,9 @@
 // detector re-opened or rolled back the EKF) the window starts again, and a
 // hand-back solved before the change is not applied.
 //
+// The worker solves every smoother.window_solve_every keyframes (10: every
+// 0.5 s at 20 Hz), as the SlidingWindowSmoother does: each keyframe enters
+// the window as it comes, the solve covers those since the last.
 // WorkerMode::kSynchronous runs the worker's step in the caller's thread at
 // each keyframe: the same keyframes, solves and hand-backs run to run, bit
 // for bit (whole logs, tests). kThread is the real-time arrangement; when
@@ -152,7 +155,10 @@ class SmootherWorker : public OnlineCompanion {
   };
   void deliver(Keyframe& kf);  // kf's storage may be exchanged with a queue slot's
   void take(const Keyframe& kf);  // worker side
-  void solve_and_offer();         // worker side
+  // Worker side: a solve once smoother.window_solve_every keyframes have
+  // entered the started window since the last (or whatever entered, if
+  // last: the log's end), and the hand-back if it passes.
+  void solve_and_offer(bool last = false);
   void run();                     // the worker thread
   void stop_worker();
 
@@ -164,6 +170,7 @@ class SmootherWorker : public OnlineCompanion {
   Link carry_;
   std::unique_ptr<WindowSolver> window_;  // worker's
   std::uint64_t epoch_ = 0;               // worker's: the window's
+  int unsolved_ = 0;                      // worker's: keyframes in the window since its last solve
   std::thread thread_;
   std::atomic<bool> stop_{false};
   bool finished_ = false;

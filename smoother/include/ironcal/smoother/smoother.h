@@ -86,12 +86,14 @@ struct SmootherSettings {
   // Sliding window.
   double window_length = 10.0;      // s
   int window_iterations = 5;
-  // Keyframes between window solves (SlidingWindowSmoother; 10: every
-  // 0.5 s at 20 Hz): each keyframe still enters, and the oldest leave, as it
-  // comes; the warm-started solve covers those added since the last, and the
-  // last keyframe is always solved. The solve is the whole cost: every
-  // keyframe, a 3-minute log at ~6x real time; every 10th, ~45x, with the
-  // final W, V within 0.01 uT of solving every keyframe on the BROAD trials.
+  // Keyframes between window solves (SlidingWindowSmoother and the online
+  // pair's worker; 10: every 0.5 s at 20 Hz): each keyframe still enters,
+  // and the oldest leave, as it comes; the warm-started solve covers those
+  // added since the last, and the last keyframe is always solved. The solve
+  // is the whole cost: every keyframe, a 3-minute log at ~6x real time;
+  // every 10th, ~45x, with the final W, V within 0.01 uT of solving every
+  // keyframe on the BROAD trials (the pair on trial 34: 47 s against 10 s,
+  // per-row output within 0.03° on the shared and simulated logs).
   int window_solve_every = 10;
   // Seconds of keyframes the window must span (at most the window length
   // less 1.5 keyframe intervals) before its calibration replaces the
