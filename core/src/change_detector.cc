@@ -158,7 +158,10 @@ void ChangeDetector::watch(double t, const Vec3d& Bp, const Vec3d& u, UpdateStat
       }
       d.have_ms = true;
     }
-    if (q && d.alarm_time == 0.0) {
+    if (d.refining) {
+      // An alarm while a re-opening's step is refined (the iron still
+      // moving): the step stays measured from the field before the first.
+    } else if (q && d.alarm_time == 0.0) {
       // The alarm's first reading: the step is measured from the newest
       // reference from before the change began (the recent NIS mean lags
       // it by about short_tau).
