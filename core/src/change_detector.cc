@@ -4,7 +4,6 @@
 #include <cmath>
 #include <stdexcept>
 
-#include "ironcal/mahony.h"
 #include "ironcal/residuals.h"
 
 namespace ironcal {
