@@ -99,7 +99,7 @@ struct ChangeDetectorState {
   Snapshot ring[4];
   int ring_next = 0;
   // The output's calibrated reading u turned into the frame of the gyro's
-  // rotation q (q·u), averaged over ref_tau: the field as the calibration in
+  // rotation q (q·u), averaged over kRefTau: the field as the calibration in
   // use saw it, the reading's noise averaged out. References of it every
   // 0.5 s outside alarms.
   static constexpr double kRefTau = 0.5;  // s
