@@ -69,12 +69,16 @@ struct Innovation {
     const Vec6d w = x.segment<6>(kIdxW);
     const Mat3d W = soft_iron_matrix(w.data());
     y = Bp - predict_raw(w.data(), x.data() + kIdxV, Bc);
-    PHt = P.middleCols<3>(kIdxBc).lazyProduct(W.transpose());
-    PHt += P.middleCols<3>(kIdxV);
-    const auto Pw = P.middleCols<6>(kIdxW);  // columns W11 W22 W33 W12 W13 W23
-    PHt.col(0) += Pw.col(0) * Bc.x() + Pw.col(3) * Bc.y() + Pw.col(4) * Bc.z();
-    PHt.col(1) += Pw.col(1) * Bc.y() + Pw.col(3) * Bc.x() + Pw.col(5) * Bc.z();
-    PHt.col(2) += Pw.col(2) * Bc.z() + Pw.col(4) * Bc.x() + Pw.col(5) * Bc.y();
+    // Column r of P·Hᵀ is Σ P_:,c·H(r, c) over the 7 non-zeros of H's row r,
+    // one vectorised pass each. P's columns: Bc 0–2, W11 W22 W33 W12 W13 W23
+    // 3–8, V 9–11.
+    const auto c = [&P](int k) { return P.col(k); };
+    PHt.col(0) = c(0) * W(0, 0) + c(1) * W(0, 1) + c(2) * W(0, 2) + c(3) * Bc.x() + c(6) * Bc.y() +
+                 c(7) * Bc.z() + c(9);
+    PHt.col(1) = c(0) * W(1, 0) + c(1) * W(1, 1) + c(2) * W(1, 2) + c(4) * Bc.y() + c(6) * Bc.x() +
+                 c(8) * Bc.z() + c(10);
+    PHt.col(2) = c(0) * W(2, 0) + c(1) * W(2, 1) + c(2) * W(2, 2) + c(5) * Bc.z() + c(7) * Bc.x() +
+                 c(8) * Bc.y() + c(11);
     const auto Qw = PHt.middleRows<6>(kIdxW);
     S = W.lazyProduct(PHt.middleRows<3>(kIdxBc));
     S += PHt.middleRows<3>(kIdxV);
@@ -83,6 +87,21 @@ struct Innovation {
     S.row(2) += Qw.row(2) * Bc.z() + Qw.row(4) * Bc.x() + Qw.row(5) * Bc.y();
   }
 };
+
+// P ← P − M·Mᵀ in 2-column panels of the lower triangle, each from its
+// diagonal down, mirrored to the upper triangle: 42 packets of two rows
+// instead of the full product's 72. The mirror keeps P exactly symmetric
+// (in a panel's 2×2 diagonal block both entries are the same products
+// summed in the same order).
+template <int J>
+void downdate_lower(StateCov& P, const Eigen::Matrix<double, kStateDim, 3>& M) {
+  constexpr int n = kStateDim - J;
+  P.block<n, 2>(J, J).noalias() -= M.middleRows<n>(J).lazyProduct(M.middleRows<2>(J).transpose());
+  if constexpr (n > 2) {
+    P.block<2, n - 2>(J, J + 2) = P.block<n - 2, 2>(J + 2, J).transpose();
+    downdate_lower<J + 2>(P, M);
+  }
+}
 
 }  // namespace
 
@@ -225,7 +244,8 @@ bool MagEkf::predict(const Mat3d& dR, double dt, double extra_var_theta) {
   // P ← F·P·Fᵀ with F = blkdiag(dR, I9): the Bc columns become P_:,Bc·dRᵀ
   // (12-long columns: vectorised) and the Bc block dR·P_BcBc·dRᵀ; the Bc
   // rows mirror the columns, so P stays exactly symmetric.
-  const Eigen::Matrix<double, kStateDim, 3> cols = P.leftCols<3>().lazyProduct(dR.transpose());
+  Eigen::Matrix<double, kStateDim, 3> cols;
+  for (int r = 0; r < 3; ++r) cols.col(r) = P.col(0) * dR(r, 0) + P.col(1) * dR(r, 1) + P.col(2) * dR(r, 2);
   Mat3d P_bb = dR.lazyProduct(cols.topRows<3>());
   P_bb += var_theta * (Bc.squaredNorm() * Mat3d::Identity() - Bc * Bc.transpose());
   P.bottomLeftCorner<kStateDim - 3, 3>() = cols.bottomRows<kStateDim - 3>();
@@ -284,10 +304,8 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
     const double r = config_.sigma_m * config_.sigma_m;
     const double r_used = r / reading_weight();
     // S = L·Lᵀ (Cholesky, spelt out at 3×3), M = P·Hᵀ·L⁻ᵀ and z = L⁻¹·y give
-    // the whole update: K·y = M·z, K·S·Kᵀ = M·Mᵀ, NIS = |z|². M·Mᵀ is exactly
-    // symmetric (each entry the same products summed in the same order), so
-    // P − M·Mᵀ is one dense, vectorised product with no mirroring, and no
-    // inverse of S is formed. S is positive definite iff each pivot is.
+    // the whole update: K·y = M·z, K·S·Kᵀ = M·Mᵀ, NIS = |z|², and no inverse
+    // of S is formed. S is positive definite iff each pivot is.
     const Chol3 L(S, r_used);
     if (!L.ok) {
       status = UpdateStatus::kNumericalFailure;
@@ -308,8 +326,9 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
         // P − M·Mᵀ is the Joseph form's value for the optimal gain
         // ((I − KH)P(I − KH)ᵀ + K·R·Kᵀ = P − K·S·Kᵀ), at 12·12·3 products
         // instead of two 12³ ones.
-        // M and x finite ⇒ the product is (P is finite already).
-        if (M.allFinite() && x_new.allFinite()) {
+        // M and x finite ⇒ the product is (P is finite already). A sum is
+        // finite iff every term is (or it overflows: 1e308, a failure too).
+        if (std::isfinite(M.sum() + x_new.sum())) {
           if (config_.field_strength) {  // only that gauge needs it
             // As a ratio to |Bc|: the internal scale drifts (held by the prior
             // alone), the ratio does not.
@@ -319,7 +338,7 @@ UpdateStatus MagEkf::update(const Vec3d& Bp) {
             state_.field_mean += (m - state_.field_mean) / static_cast<double>(state_.field_n);
           }
           x = x_new;
-          P.noalias() -= M.lazyProduct(M.transpose());
+          downdate_lower<0>(P, M);
           if (++state_.out_age >= kOutputModelEvery) choose_output_model();
         } else {
           status = UpdateStatus::kNumericalFailure;  // state kept as predicted

@@ -153,15 +153,21 @@ TEST(CalibrateLog, AnUncorrectedLagOnFastRotationRaisesFewFalseAlarms) {
   // gyro's attitude by up to a few degrees, which the NIS reads as a change.
   // While the calibration from before an alarm still explains the readings'
   // magnitude it re-opens nothing (without that rule: 34 re-openings).
+  // The count turns on single alarms near their threshold, so rounding alone
+  // moves it: offsets of a few nanoseconds (no change to the data) give 7 or
+  // 11. It is measured at five of them.
   const std::string path = test::shared_data("broad/07_undisturbed_fast_rotation_B.csv");
   if (!test::exists(path)) GTEST_SKIP() << path << " not present";
-  CalibrationOptions o;
-  o.config.mag_time_offset = 0.0;
-  const CalibrationResult r = calibrate_log(read_log_csv(path), o);
-  const auto reopened = std::count_if(r.change_events.begin(), r.change_events.end(),
-                                      [](const ChangeEvent& e) { return e.kind == ChangeEvent::Kind::kReopened; });
-  std::printf("trial 07, no time offset: %ld re-openings\n", static_cast<long>(reopened));
-  EXPECT_LE(reopened, 10);  // measured 7
+  const SensorLog log = read_log_csv(path);
+  for (const double offset : {0.0, 1e-9, -1e-9, 2e-9, -2e-9}) {
+    CalibrationOptions o;
+    o.config.mag_time_offset = offset;
+    const CalibrationResult r = calibrate_log(log, o);
+    const auto reopened = std::count_if(r.change_events.begin(), r.change_events.end(),
+                                        [](const ChangeEvent& e) { return e.kind == ChangeEvent::Kind::kReopened; });
+    std::printf("trial 07, time offset %g s: %ld re-openings\n", offset, static_cast<long>(reopened));
+    EXPECT_LE(reopened, 12) << offset;  // measured 7 or 11
+  }
 }
 
 TEST(CalibrateLog, WholeTrial34NoFlagsEveryOnlineMethodStaysFinite) {
