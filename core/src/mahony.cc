@@ -95,7 +95,10 @@ UpdateStatus MahonyFilter::update(double t, const Vec3d& gyr, const Vec3d& acc) 
         !acc_clipped) {
       // Estimated up in the sensor frame, v̂ = R_es^T·z_e. e = a × v̂ turns v̂
       // towards a: dv̂/dt = v̂ × ω gains the term v̂ × (a × v̂) = a − v̂(v̂·a).
-      const Vec3d up_est = state_.q_es.conjugate() * Vec3d::UnitZ();
+      // R_es^T·z_e is R_es's third row, spelt out from q_es.
+      const Eigen::Quaterniond& q = state_.q_es;
+      const Vec3d up_est(2.0 * (q.x() * q.z() - q.w() * q.y()), 2.0 * (q.y() * q.z() + q.w() * q.x()),
+                         1.0 - 2.0 * (q.x() * q.x() + q.y() * q.y()));
       const Vec3d e = (acc / n).cross(up_est);
       state_.e_integral += e * dt;
       const Vec3d correction = kp_for(n) * e + config_.ki * state_.e_integral;
