@@ -122,20 +122,13 @@ void SmootherWorker::take(const Keyframe& kf) {
     // Other surroundings (or the first keyframe): a window of its own.
     window_ = std::make_unique<WindowSolver>(window_config_);
     epoch_ = kf.frontend.epoch;
-    unsolved_ = 0;
   }
   window_->add(kf);
-  if (window_->started()) {
-    ++unsolved_;
-  } else {
-    waiting_.fetch_add(1, std::memory_order_relaxed);
-  }
+  if (!window_->started()) waiting_.fetch_add(1, std::memory_order_relaxed);
 }
 
 void SmootherWorker::solve_and_offer(bool last) {
-  if (!window_ || !window_->started() || unsolved_ == 0) return;
-  if (!last && unsolved_ < window_config_.window_solve_every) return;
-  unsolved_ = 0;
+  if (!window_ || !window_->solve_due(last)) return;
   window_->solve();
   solves_.fetch_add(1, std::memory_order_relaxed);
   if (!config_.hand_back) return;

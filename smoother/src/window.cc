@@ -111,6 +111,7 @@ void WindowSolver::add(const Keyframe& kf) {
   KeyframeBlocks* prev = m.blocks.size() > 1 ? &m.blocks[m.blocks.size() - 2] : nullptr;
   add_keyframe_residuals(m.problem, config_, kf, m.blocks.back(), prev, m.g, m.shared);
   kf_.push_back(kf);
+  ++unsolved_;
   while (kf_.size() > 2 && kf_.back().t - kf_.front().t > config_.window_length) marginalize_oldest();
 }
 
@@ -205,6 +206,7 @@ void WindowSolver::solve() {
   last_report_.converged = summary.termination_type == ceres::CONVERGENCE;
   last_report_.message = summary.message;
   ++solves_;
+  unsolved_ = 0;
 }
 
 SmootherEstimate WindowSolver::estimate() const {
@@ -276,8 +278,7 @@ bool WindowSolver::beats_frontend(const Mat3d& W, const Vec3d& V, const std::vec
 SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config)
     : builder_(config, /*detect_changes=*/true),
       config_(config),
-      window_(std::make_unique<WindowSolver>(config)),
-      solve_every_(config.window_solve_every) {}
+      window_(std::make_unique<WindowSolver>(config)) {}
 
 UpdateStatus SlidingWindowSmoother::update_imu(double t, const Vec3d& gyr, const Vec3d& acc) {
   return builder_.add_imu(t, gyr, acc);
@@ -287,19 +288,16 @@ void SlidingWindowSmoother::take(const Keyframe& kf) {
   if (kf.frontend.epoch != epoch_) {
     window_ = std::make_unique<WindowSolver>(config_);
     epoch_ = kf.frontend.epoch;
-    unsolved_ = 0;
     ++restarts_;
     window_out_ = false;
     restarted_at_ = kf.t;
   }
   window_->add(kf);
-  if (!window_->started()) return;
-  if (++unsolved_ >= solve_every_) solve();
+  if (window_->solve_due()) solve();
 }
 
 void SlidingWindowSmoother::solve() {
   window_->solve();
-  unsolved_ = 0;
   window_out_ = window_->warmed_up() && window_->beats_frontend(window_->W(), window_->V(), window_->attitudes());
 }
 
@@ -311,7 +309,7 @@ UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {
 
 void SlidingWindowSmoother::finish() {
   if (const Keyframe* kf = builder_.flush()) take(*kf);
-  if (unsolved_ > 0) solve();
+  if (window_->solve_due(/*last=*/true)) solve();
 }
 
 Vec3d SlidingWindowSmoother::calibrate(const Vec3d& Bp) const {

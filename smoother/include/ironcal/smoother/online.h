@@ -170,7 +170,6 @@ class SmootherWorker : public OnlineCompanion {
   Link carry_;
   std::unique_ptr<WindowSolver> window_;  // worker's
   std::uint64_t epoch_ = 0;               // worker's: the window's
-  int unsolved_ = 0;                      // worker's: keyframes in the window since its last solve
   std::thread thread_;
   std::atomic<bool> stop_{false};
   bool finished_ = false;

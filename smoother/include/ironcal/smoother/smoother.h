@@ -307,6 +307,13 @@ class WindowSolver {
   void add(const Keyframe& kf);
   void solve();  // no-op before the window started
   bool started() const;
+  // The solve cadence of both runners (SlidingWindowSmoother, the online
+  // pair's worker): a solve is due once config.window_solve_every keyframes
+  // have entered since the last, or, at the end of the stream (last), once
+  // any has.
+  bool solve_due(bool last = false) const {
+    return unsolved_ > 0 && (last || unsolved_ >= config_.window_solve_every);
+  }
   bool has_estimate() const { return solves_ > 0; }
   long solves() const { return solves_; }
   SmootherEstimate estimate() const;  // W, V, b, δ, σ; trajectory of the window
@@ -332,6 +339,7 @@ class WindowSolver {
   std::unique_ptr<Impl> impl_;
   std::deque<Keyframe> kf_;
   long solves_ = 0;
+  int unsolved_ = 0;  // keyframes entered since the last solve
   std::uint64_t waiting_ = 0;
   SolverReport last_report_;
 };
@@ -389,8 +397,6 @@ class SlidingWindowSmoother {
   std::uint64_t epoch_ = 0;  // the frontend epoch of the current window's keyframes
   std::uint64_t restarts_ = 0;
   double restarted_at_ = -INFINITY;
-  int solve_every_;
-  int unsolved_ = 0;  // keyframes added since the last solve
   bool window_out_ = false;  // the last solve passed warmed_up and beats_frontend
 };
 
