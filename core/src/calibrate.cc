@@ -230,8 +230,19 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
     std::optional<MagEkf> ekf;
     if (options.estimate_time_offset && !options.time_offset_candidates.empty()) {
       double best = INFINITY;
-      const double passes = static_cast<double>(options.time_offset_candidates.size());
-      for (double offset : options.time_offset_candidates) {
+      // The candidate nearest 0 first. If its pass never determined the
+      // calibration (or never started the EKF), the others are not run: the
+      // offset acts only through the rotation between a reading and the
+      // gyro, and a log with too little rotation to determine W, V (at rest,
+      // vibrating, translating) says nothing about it either. The offset is
+      // then that candidate, not estimated.
+      std::vector<double> order = options.time_offset_candidates;
+      const auto nearest_0 = std::min_element(order.begin(), order.end(),
+                                              [](double a, double b) { return std::abs(a) < std::abs(b); });
+      std::rotate(order.begin(), nearest_0, nearest_0 + 1);
+      const double passes = static_cast<double>(order.size());
+      bool determined_once = true;
+      for (double offset : order) {
         cfg.mag_time_offset = offset;
         CalibrationResult trial = r;
         double score;
@@ -242,6 +253,8 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
         if (options.progress) pass_progress = [&](double f) { options.progress(share * (done + f) / passes); };
         std::optional<MagEkf> e = online_pass(log, pass, options.record_history, &trial, &score, pass_progress, {});
         r.time_offset_scores.emplace_back(offset, score);
+        const bool first = r.time_offset_scores.size() == 1;
+        if (first) determined_once = e && std::isfinite(trial.t_judged_from);
         if (!e && !ekf) {
           // No candidate has started the EKF yet: keep this pass's per-row
           // statuses and counts, so that every row is accounted for if none does.
@@ -261,6 +274,13 @@ CalibrationResult calibrate_log(const SensorLog& log, const CalibrationOptions& 
           r.mag_time_offset = offset;
           ekf = std::move(e);
         }
+        if (!determined_once) break;
+      }
+      if (determined_once) {
+        std::sort(r.time_offset_scores.begin(), r.time_offset_scores.end());
+      } else {
+        r.mag_time_offset = order.front();
+        r.time_offset_scores.clear();  // no search: not estimated
       }
       cfg.mag_time_offset = r.mag_time_offset;
       if (companion && ekf) {

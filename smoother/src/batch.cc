@@ -7,6 +7,7 @@
 #include <string>
 
 #include "ironcal/metrics.h"
+#include "ironcal/quality.h"
 #include "ironcal/residuals.h"
 #include "ironcal/smoother/factors.h"
 #include "ironcal/rotation.h"
@@ -42,6 +43,31 @@ class ProgressPrinter : public ceres::IterationCallback {
 };
 
 // Keyframes of a whole log; per-row statuses into r when given.
+// The spread of the earth field's direction in the sensor frame over the
+// keyframes (the largest eigenvalue of its covariance), from their attitudes
+// (the reference for the oracle, else the filter's) and each log's mean field
+// through the frontend's calibration: the quality report's direction spread,
+// known before the solve.
+double field_direction_spread(const std::vector<std::vector<const Keyframe*>>& kfs, const InverseModel& model,
+                              bool oracle) {
+  std::vector<Vec3d> dirs;
+  for (const auto& log : kfs) {
+    Vec3d m = Vec3d::Zero();
+    for (const Keyframe* k : log) m += (oracle ? *k->q_ref : k->q_init) * model(k->Bp);
+    if (!(m.norm() > 0.0)) continue;
+    m.normalize();
+    for (const Keyframe* k : log) dirs.push_back((oracle ? *k->q_ref : k->q_init).conjugate() * m);
+  }
+  if (dirs.empty()) return 0.0;
+  Vec3d mean = Vec3d::Zero();
+  for (const Vec3d& d : dirs) mean += d;
+  mean /= static_cast<double>(dirs.size());
+  Mat3d C = Mat3d::Zero();
+  for (const Vec3d& d : dirs) C += (d - mean) * (d - mean).transpose();
+  C /= static_cast<double>(dirs.size());
+  return Eigen::SelfAdjointEigenSolver<Mat3d>(C).eigenvalues().maxCoeff();
+}
+
 std::vector<Keyframe> keyframes_of(const SensorLog& log, KeyframeBuilder& builder, CalibrationResult* r) {
   std::vector<Keyframe> kfs;
   for (std::size_t i = 0; i < log.size(); ++i) {
@@ -103,6 +129,17 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   }
   const FrontendSnapshot f_ref = snapshot_of(logs_in[ref].builder->frontend());
   const InverseModel model(f_ref.W_out, f_ref.V_out);
+  // Without rotation W, V, the attitudes and the time offset are not
+  // determined, and the solver wanders along the unknown directions for its
+  // whole iteration limit (a 3-minute log at rest: 13 s, to a field of
+  // 1000 µT), so it is not run.
+  if (const double spread = field_direction_spread(kfs, model, oracle); spread < QualityThresholds().min_spread) {
+    char deg[32];
+    std::snprintf(deg, sizeof deg, "%.1f", std::sqrt(spread) * 180.0 / M_PI);
+    est.message = std::string("hardly any rotation (the field's direction in the sensor frame within ") + deg +
+                  " deg): W and V cannot be told apart; turn the device through many orientations";
+    return est;
+  }
   std::size_t first = 0;
   for (std::size_t j = 0; j < kfs.size(); ++j) {
     if (j > 0) g[j].shared = &g[0];

@@ -322,7 +322,7 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
   check_log(log, options);
   SmootherConfig config = config_in;
   config.frontend = options.config;
-  const bool searched = options.estimate_time_offset && !options.time_offset_candidates.empty();
+  bool searched = options.estimate_time_offset && !options.time_offset_candidates.empty();
   if (searched) {
     // The frontend at the offset the EKF's search picks, as in the online
     // pair; the window estimates its own around it. A frontend lagging the
@@ -333,7 +333,9 @@ SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions&
     search.method = Method::kEkf;
     search.progress = {};
     search.record_history = false;
-    config.frontend.mag_time_offset = calibrate_log(log, search).mag_time_offset;
+    const CalibrationResult frontend = calibrate_log(log, search);
+    config.frontend.mag_time_offset = frontend.mag_time_offset;
+    searched = frontend.mag_time_offset_estimated;  // not with too little rotation for a calibration
   }
   SmootherRun run;
   CalibrationResult& r = run.result;

@@ -290,6 +290,42 @@ TEST(CalibrateLog, SimulatedVibrationWithLittleRotationReturnsThePrior) {
   }
 }
 
+TEST(CalibrateLog, TooLittleRotationForACalibrationRunsNoTimeOffsetSearch) {
+  // At rest and vibrating the offset has nothing to act on: one pass, at the
+  // candidate nearest 0, and the offset reported as not estimated. The same
+  // result as the whole search gave (the prior).
+  for (Motion motion : {Motion::kStatic, Motion::kVibration}) {
+    SimConfig c;
+    c.motion = motion;
+    c.duration = 60.0;
+    const SensorLog log = to_sensor_log(simulate(c));
+    for (Method m : {Method::kEkf, Method::kGyroEkf}) {
+      CalibrationOptions o;
+      o.method = m;
+      o.estimate_time_offset = true;
+      const CalibrationResult r = calibrate_log(log, o);
+      EXPECT_FALSE(r.usable) << method_name(m);
+      EXPECT_TRUE(r.time_offset_scores.empty()) << method_name(m);
+      EXPECT_EQ(r.mag_time_offset, 0.0);
+      EXPECT_FALSE(r.mag_time_offset_estimated);
+      EXPECT_FALSE(r.mag_time_offset_given);
+      EXPECT_EQ(r.V, Vec3d::Zero());
+    }
+  }
+  // A figure 8 of 5 s after 55 s at rest is searched: the calibration was
+  // determined in the pass, though late.
+  SimConfig c;
+  c.rest_before = 55.0;
+  c.duration = 5.0;
+  c.mag_delay = 0.01;
+  CalibrationOptions o;
+  o.estimate_time_offset = true;
+  const CalibrationResult r = calibrate_log(to_sensor_log(simulate(c)), o);
+  EXPECT_EQ(r.time_offset_scores.size(), o.time_offset_candidates.size());
+  EXPECT_TRUE(std::is_sorted(r.time_offset_scores.begin(), r.time_offset_scores.end()));
+  EXPECT_TRUE(r.mag_time_offset_estimated);
+}
+
 TEST(CalibrateLog, EstimatesTheMagnetometerTimeOffset) {
   SimConfig c;
   c.duration = 40.0;

@@ -870,6 +870,30 @@ TEST(SmootherConfig, ValidateAndTooLittleData) {
   EXPECT_TRUE(r.result.mag_time_offset_given);  // estimate_time_offset off: the config's offset
 }
 
+TEST(SmootherBatch, HardlyAnyRotationIsReportedWithoutASolve) {
+  // At rest and vibrating, W, V, the attitudes and the time offset are not
+  // determined: the batch says so without running the solver (which would
+  // wander for its whole iteration limit), returns the prior and makes no
+  // estimate of the offset; the sliding window alike.
+  for (Motion motion : {Motion::kStatic, Motion::kVibration}) {
+    SimConfig sc;
+    sc.motion = motion;
+    sc.duration = 60.0;
+    const SensorLog log = to_sensor_log(simulate(sc));
+    CalibrationOptions o;
+    o.estimate_time_offset = true;
+    const SmootherRun b = calibrate_log_batch(log, o, SmootherConfig());
+    EXPECT_FALSE(b.result.usable);
+    EXPECT_THAT(b.result.message, ::testing::HasSubstr("hardly any rotation"));
+    EXPECT_EQ(b.estimate.solver.iterations, 0);
+    EXPECT_EQ(b.result.V, Vec3d::Zero());
+    EXPECT_FALSE(b.result.mag_time_offset_estimated);
+    const SmootherRun w = calibrate_log_window(log, o, SmootherConfig());
+    EXPECT_FALSE(w.result.usable);
+    EXPECT_FALSE(w.result.mag_time_offset_estimated);
+  }
+}
+
 TEST(SmootherBatch, SaysWhetherTheTimeOffsetWasEstimated) {
   CalibrationOptions o = options(44.3);
   o.estimate_time_offset = true;

@@ -62,7 +62,7 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
     std::cout << "\n  magnetometer time offset " << r.mag_time_offset * 1000.0 << " ms"
               << (r.mag_time_offset_given       ? " (given)"
                   : r.mag_time_offset_estimated ? " (estimated)"
-                                                : " (not estimated: no solve; the default)");
+                                                : " (not estimated: the data determined no calibration; the default)");
   }
   if (r.soft_iron_model != "full") {
     std::cout << "\n  soft-iron model: " << r.soft_iron_model
