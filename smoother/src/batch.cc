@@ -47,24 +47,29 @@ class ProgressPrinter : public ceres::IterationCallback {
 // keyframes (the largest eigenvalue of its covariance), from their attitudes
 // (the reference for the oracle, else the filter's) and each log's mean field
 // through the frontend's calibration: the quality report's direction spread,
-// known before the solve.
+// known before the solve, with each keyframe weighed as in the solve
+// (rotation_weight), so that a long rest does not hide a short motion.
 double field_direction_spread(const std::vector<std::vector<const Keyframe*>>& kfs, const InverseModel& model,
-                              bool oracle) {
-  std::vector<Vec3d> dirs;
+                              const SmootherConfig& c, bool oracle) {
+  double sw = 0.0;
+  Vec3d s1 = Vec3d::Zero();
+  Mat3d s2 = Mat3d::Zero();
   for (const auto& log : kfs) {
     Vec3d m = Vec3d::Zero();
     for (const Keyframe* k : log) m += (oracle ? *k->q_ref : k->q_init) * model(k->Bp);
     if (!(m.norm() > 0.0)) continue;
     m.normalize();
-    for (const Keyframe* k : log) dirs.push_back((oracle ? *k->q_ref : k->q_init).conjugate() * m);
+    for (const Keyframe* k : log) {
+      const Vec3d d = (oracle ? *k->q_ref : k->q_init).conjugate() * m;
+      const double w = rotation_weight(c, *k);
+      sw += w;
+      s1 += w * d;
+      s2 += w * d * d.transpose();
+    }
   }
-  if (dirs.empty()) return 0.0;
-  Vec3d mean = Vec3d::Zero();
-  for (const Vec3d& d : dirs) mean += d;
-  mean /= static_cast<double>(dirs.size());
-  Mat3d C = Mat3d::Zero();
-  for (const Vec3d& d : dirs) C += (d - mean) * (d - mean).transpose();
-  C /= static_cast<double>(dirs.size());
+  if (!(sw > 0.0)) return 0.0;
+  const Vec3d mean = s1 / sw;
+  const Mat3d C = s2 / sw - mean * mean.transpose();
   return Eigen::SelfAdjointEigenSolver<Mat3d>(C).eigenvalues().maxCoeff();
 }
 
@@ -133,7 +138,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   // determined, and the solver wanders along the unknown directions for its
   // whole iteration limit (a 3-minute log at rest: 13 s, to a field of
   // 1000 µT), so it is not run.
-  if (const double spread = field_direction_spread(kfs, model, oracle); spread < QualityThresholds().min_spread) {
+  if (const double spread = field_direction_spread(kfs, model, c, oracle); spread < QualityThresholds().min_spread) {
     char deg[32];
     std::snprintf(deg, sizeof deg, "%.1f", std::sqrt(spread) * 180.0 / M_PI);
     est.message = std::string("hardly any rotation (the field's direction in the sensor frame within ") + deg +

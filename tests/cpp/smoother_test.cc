@@ -892,6 +892,17 @@ TEST(SmootherBatch, HardlyAnyRotationIsReportedWithoutASolve) {
     EXPECT_FALSE(w.result.usable);
     EXPECT_FALSE(w.result.mag_time_offset_estimated);
   }
+  // 50 minutes at rest, then 3 s of figure 8: counted per keyframe the
+  // rest would hide the motion (its spread diluted below the threshold);
+  // weighed by rotation, as in the solve, it does not, and the batch solves.
+  SimConfig sc;
+  sc.rest_before = 3000.0;
+  sc.duration = 3.0;
+  sc.imu_rate = sc.mag_rate = 20.0;
+  SmootherConfig slow;
+  slow.keyframe_rate = 2.0;
+  const SmootherRun b = calibrate_log_batch(to_sensor_log(simulate(sc)), options(52.6), slow);
+  EXPECT_GT(b.estimate.solver.iterations, 0) << b.result.message;
 }
 
 TEST(SmootherBatch, SaysWhetherTheTimeOffsetWasEstimated) {

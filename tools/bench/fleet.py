@@ -4,11 +4,16 @@ scaling efficiency, and the engine's per-task overhead against the task's
 own time.
 
     python3 tools/bench/fleet.py [--logs 200] [--duration 180] [--dir /tmp/ironcal-fleet-bench]
+                                 [--workers 1,2,2,1,1,2]
 
 The simulated fleet (10 devices, every kind of motion) is written once into
 --dir and reused. Each worker count runs on a fresh embedded LocalCluster
 (one single-threaded process per worker) into a fresh output folder, with
-the default `ironcal calibrate` options (no flags).
+the default `ironcal calibrate` options (no flags). The runs go in the
+order given; each consecutive pair (1st and 2nd, 3rd and 4th, ...) gives
+one scaling ratio, the larger worker count's logs per minute over the
+smaller's, and the scaling quoted is their median: the machine's speed
+drifts between minutes, and alternating the order cancels its trend.
 """
 import argparse
 import os
@@ -23,7 +28,7 @@ def main() -> int:
     ap.add_argument("--logs", type=int, default=200)
     ap.add_argument("--duration", type=float, default=180.0)
     ap.add_argument("--dir", default="/tmp/ironcal-fleet-bench")
-    ap.add_argument("--workers", default="1,2")
+    ap.add_argument("--workers", default="1,2,2,1,1,2")
     ap.add_argument("--options", default="", help="calibrate options, e.g. '--method batch'")
     a = ap.parse_args()
 
@@ -68,9 +73,16 @@ def main() -> int:
     for w, wall, rate, med, ov, empty, failed in rows:
         print(f"| {w} | {wall:.1f} | {rate:.1f} | {med:.3f} | {ov:.3f} ({100 * ov / med:.1f} % of a task) | "
               f"{empty * 1e3:.2f} ms | {failed} |")
-    if len(rows) >= 2:
-        eff = rows[1][2] / rows[0][2]
-        print(f"scaling {rows[0][0]} -> {rows[1][0]} workers: {eff:.2f}x (target >= 1.8x: "
+    pairs = [(rows[i], rows[i + 1]) for i in range(0, len(rows) - 1, 2) if rows[i][0] != rows[i + 1][0]]
+    if pairs:
+        ratios = []
+        for a_, b_ in pairs:
+            lo, hi = sorted((a_, b_), key=lambda r: r[0])
+            ratios.append(hi[2] / lo[2])
+        lo_w, hi_w = sorted((pairs[0][0][0], pairs[0][1][0]))
+        eff = statistics.median(ratios)
+        print(f"scaling {lo_w} -> {hi_w} workers, per pair of runs: " + ", ".join(f"{r:.2f}x" for r in ratios))
+        print(f"scaling {lo_w} -> {hi_w} workers: median {eff:.2f}x (target >= 1.8x: "
               f"{'met' if eff >= 1.8 else 'NOT MET'})")
     return 0
 
