@@ -42,7 +42,6 @@ class ProgressPrinter : public ceres::IterationCallback {
   }
 };
 
-// Keyframes of a whole log; per-row statuses into r when given.
 // The spread of the earth field's direction in the sensor frame over the
 // keyframes (the largest eigenvalue of its covariance), from their attitudes
 // (the reference for the oracle, else the filter's) and each log's mean field
@@ -73,6 +72,7 @@ double field_direction_spread(const std::vector<std::vector<const Keyframe*>>& k
   return Eigen::SelfAdjointEigenSolver<Mat3d>(C).eigenvalues().maxCoeff();
 }
 
+// Keyframes of a whole log; per-row statuses into r when given.
 std::vector<Keyframe> keyframes_of(const SensorLog& log, KeyframeBuilder& builder, CalibrationResult* r) {
   std::vector<Keyframe> kfs;
   for (std::size_t i = 0; i < log.size(); ++i) {
