@@ -12,7 +12,7 @@
 namespace ironcal {
 namespace {
 
-constexpr double kDeg = 57.29577951308232;
+constexpr double kDegPerRad = 57.29577951308232;
 constexpr int kCells = 100;
 
 std::string fmt(const char* f, double v) {
@@ -39,6 +39,20 @@ const std::vector<Vec3d>& cell_centres() {
 const char* axis_name(int k) { return k == 0 ? "x" : (k == 1 ? "y" : "z"); }
 
 }  // namespace
+
+Mat3d DirectionScatter::covariance() const {
+  if (!(sw_ > 0.0)) return Mat3d::Zero();
+  const Vec3d mean = s1_ / sw_;
+  return s2_ / sw_ - mean * mean.transpose();
+}
+
+Vec3d DirectionScatter::eigenvalues() const {
+  return Eigen::SelfAdjointEigenSolver<Mat3d>(covariance(), Eigen::EigenvaluesOnly).eigenvalues().cwiseMax(0.0);
+}
+
+Vec3d DirectionScatter::least_spread_axis() const {
+  return Eigen::SelfAdjointEigenSolver<Mat3d>(covariance()).eigenvectors().col(0);
+}
 
 QualityReport assess_quality(const std::vector<Vec3d>& Bc, const std::vector<Vec3d>& acc,
                              const std::vector<Vec3d>& gyr, double F,
@@ -84,7 +98,7 @@ QualityReport assess_quality(const std::vector<Vec3d>& Bc, const std::vector<Vec
 
   // Coverage and the spread of directions.
   std::vector<char> hit(kCells, 0);
-  Vec3d dmean = Vec3d::Zero();
+  DirectionScatter scatter;
   for (const Vec3d& d : dirs) {
     int best = 0;
     double best_dot = -2.0;
@@ -97,16 +111,11 @@ QualityReport assess_quality(const std::vector<Vec3d>& Bc, const std::vector<Vec
       }
     }
     hit[best] = 1;
-    dmean += d;
+    scatter.add(d);
   }
   q.coverage = static_cast<double>(std::count(hit.begin(), hit.end(), 1)) / kCells;
-  dmean /= nn;
-  Mat3d C = Mat3d::Zero();
-  for (const Vec3d& d : dirs) C += (d - dmean) * (d - dmean).transpose();
-  C /= nn;
-  const Eigen::SelfAdjointEigenSolver<Mat3d> es(C);
-  q.direction_spread = es.eigenvalues().cwiseMax(0.0);
-  q.least_spread_axis = es.eigenvectors().col(0);
+  q.direction_spread = scatter.eigenvalues();
+  q.least_spread_axis = scatter.least_spread_axis();
 
   // Dip over the quasi-static readings.
   q.n_static = static_idx.size();
@@ -149,24 +158,27 @@ QualityReport assess_quality(const std::vector<Vec3d>& Bc, const std::vector<Vec
   const Vec3d& ev = q.direction_spread;
   if (ev[2] < th.min_spread) {
     q.reasons.push_back("hardly any rotation (calibrated directions within " +
-                        fmt("%.1f", std::sqrt(ev[2]) * kDeg) +
+                        fmt("%.1f", std::sqrt(ev[2]) * kDegPerRad) +
                         " deg): W and V cannot be told apart; turn the device through many orientations");
   } else if (ev[0] < th.single_axis_ratio * ev[2]) {
     const Vec3d n = q.least_spread_axis;
     int k;
     n.cwiseAbs().maxCoeff(&k);
-    int turn;
-    n.cwiseAbs().minCoeff(&turn);
-    std::string what;
+    std::string what, turn;
     if (std::abs(n[k]) > 0.9) {
+      // Any axis across the one turned about helps: name both sensor axes.
       static const char* const kColumn[3] = {"W11, W12 and W13", "W12, W22 and W23", "W13, W23 and W33"};
       what = std::string("about the sensor's ") + axis_name(k) + " axis only: " + kColumn[k] +
              " (the column of W along it) cannot be told apart from V";
+      turn = std::string(axis_name(k == 0 ? 1 : 0)) + " or " + axis_name(k == 2 ? 1 : 2);
     } else {
       what = "about one axis only ([" + fmt("%.2f", n[0]) + ", " + fmt("%.2f", n[1]) + ", " + fmt("%.2f", n[2]) +
              "] in the sensor frame): the column of W along it cannot be told apart from V";
+      int least;
+      n.cwiseAbs().minCoeff(&least);
+      turn = axis_name(least);
     }
-    q.reasons.push_back("rotation " + what + "; turn the device about its " + axis_name(turn) + " axis");
+    q.reasons.push_back("rotation " + what + "; turn the device about its " + turn + " axis");
   } else if (q.coverage < th.coverage) {
     q.reasons.push_back("the readings cover " + fmt("%.0f", 100.0 * q.coverage) +
                         "% of the sphere of directions: W rests on few directions; turn the device further");
@@ -176,12 +188,12 @@ QualityReport assess_quality(const std::vector<Vec3d>& Bc, const std::vector<Vec
                         "% of the field: constant W, V in a uniform field does not explain the data "
                         "(disturbances, a changing environment or a non-uniform field)");
   }
-  if (q.heading_sigma_rms && *q.heading_sigma_rms * kDeg > th.heading_deg) {
-    q.reasons.push_back("predicted heading error " + fmt("%.1f", *q.heading_sigma_rms * kDeg) +
+  if (q.heading_sigma_rms && *q.heading_sigma_rms * kDegPerRad > th.heading_deg) {
+    q.reasons.push_back("predicted heading error " + fmt("%.1f", *q.heading_sigma_rms * kDegPerRad) +
                         " deg RMS (1-sigma) from the parameters' covariance");
   }
-  if (q.n_static >= 10 && q.dip_std * kDeg > th.dip_std_deg) {
-    q.reasons.push_back("the dip angle varies by " + fmt("%.1f", q.dip_std * kDeg) +
+  if (q.n_static >= 10 && q.dip_std * kDegPerRad > th.dip_std_deg) {
+    q.reasons.push_back("the dip angle varies by " + fmt("%.1f", q.dip_std * kDegPerRad) +
                         " deg (1-sigma) over the quasi-static readings");
   }
   return q;

@@ -50,26 +50,15 @@ class ProgressPrinter : public ceres::IterationCallback {
 // (rotation_weight), so that a long rest does not hide a short motion.
 double field_direction_spread(const std::vector<std::vector<const Keyframe*>>& kfs, const InverseModel& model,
                               const SmootherConfig& c, bool oracle) {
-  double sw = 0.0;
-  Vec3d s1 = Vec3d::Zero();
-  Mat3d s2 = Mat3d::Zero();
+  DirectionScatter scatter;
   for (const auto& log : kfs) {
     Vec3d m = Vec3d::Zero();
     for (const Keyframe* k : log) m += (oracle ? *k->q_ref : k->q_init) * model(k->Bp);
     if (!(m.norm() > 0.0)) continue;
     m.normalize();
-    for (const Keyframe* k : log) {
-      const Vec3d d = (oracle ? *k->q_ref : k->q_init).conjugate() * m;
-      const double w = rotation_weight(c, *k);
-      sw += w;
-      s1 += w * d;
-      s2 += w * d * d.transpose();
-    }
+    for (const Keyframe* k : log) scatter.add((oracle ? *k->q_ref : k->q_init).conjugate() * m, rotation_weight(c, *k));
   }
-  if (!(sw > 0.0)) return 0.0;
-  const Vec3d mean = s1 / sw;
-  const Mat3d C = s2 / sw - mean * mean.transpose();
-  return Eigen::SelfAdjointEigenSolver<Mat3d>(C).eigenvalues().maxCoeff();
+  return scatter.eigenvalues()[2];
 }
 
 // Keyframes of a whole log; per-row statuses into r when given.

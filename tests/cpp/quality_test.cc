@@ -18,7 +18,7 @@ namespace {
 using ::testing::HasSubstr;
 
 const Vec3d kMe(0.0, 20.0, -40.0);  // µT, ENU: dip ~63°
-constexpr double kDeg = 57.29577951308232;
+constexpr double kDegPerRad = 57.29577951308232;
 
 // Readings and accelerometer of a device held at attitudes q_es (at rest).
 void readings(const std::vector<Eigen::Quaterniond>& q, std::vector<Vec3d>* Bc, std::vector<Vec3d>* acc,
@@ -59,7 +59,7 @@ TEST(Quality, RotationAboutOneAxisNamesTheConfoundedColumnAndWhatToDo) {
   ASSERT_FALSE(r.reasons.empty());
   EXPECT_THAT(r.reasons[0], HasSubstr("about the sensor's z axis only"));
   EXPECT_THAT(r.reasons[0], HasSubstr("W13, W23 and W33"));
-  EXPECT_THAT(r.reasons[0], HasSubstr("turn the device about its x axis"));
+  EXPECT_THAT(r.reasons[0], HasSubstr("turn the device about its x or y axis"));
   EXPECT_NEAR(std::abs(r.least_spread_axis.z()), 1.0, 1e-6);
   EXPECT_LT(r.coverage, 0.2);
 }
@@ -77,7 +77,7 @@ TEST(Quality, PredictedHeadingErrorMatchesMonteCarlo) {
   // Sample (w, V) errors from a covariance, recompute each heading and
   // compare the spread with the first-order prediction.
   std::vector<Eigen::Quaterniond> q;
-  for (int i = 0; i < 36; ++i) q.push_back(quat_exp(Vec3d(0.1 * std::sin(i), 0.2, i * 10.0 / kDeg)));
+  for (int i = 0; i < 36; ++i) q.push_back(quat_exp(Vec3d(0.1 * std::sin(i), 0.2, i * 10.0 / kDegPerRad)));
   std::vector<Vec3d> Bc, acc, gyr;
   readings(q, &Bc, &acc, &gyr);
   const Mat3d W = soft_iron_matrix(Vec6d(1.02, 0.97, 1.01, 0.02, -0.01, 0.03).data());
@@ -117,8 +117,8 @@ TEST(Quality, PredictedHeadingErrorMatchesMonteCarlo) {
     var_sum += s2 / draws;
   }
   const double mc_rms = std::sqrt(var_sum / static_cast<double>(Bc.size()));
-  EXPECT_NEAR(*r.heading_sigma_rms, mc_rms, 0.05 * mc_rms) << "predicted " << *r.heading_sigma_rms * kDeg
-                                                            << " deg, Monte Carlo " << mc_rms * kDeg << " deg";
+  EXPECT_NEAR(*r.heading_sigma_rms, mc_rms, 0.05 * mc_rms) << "predicted " << *r.heading_sigma_rms * kDegPerRad
+                                                            << " deg, Monte Carlo " << mc_rms * kDegPerRad << " deg";
 }
 
 TEST(Quality, CalibrateLogFillsTheReportAndVerdict) {
@@ -132,7 +132,7 @@ TEST(Quality, CalibrateLogFillsTheReportAndVerdict) {
   EXPECT_NEAR(r.quality.rms_residual, r.rms_after, 1e-9);
   EXPECT_GT(r.quality.coverage, 0.6);
   ASSERT_TRUE(r.quality.heading_sigma_rms.has_value());
-  EXPECT_LT(*r.quality.heading_sigma_rms * kDeg, 1.0);
+  EXPECT_LT(*r.quality.heading_sigma_rms * kDegPerRad, 1.0);
   // The same log with almost no motion: the verdict says why.
   SimConfig still = c;
   still.motion = Motion::kStatic;

@@ -59,6 +59,30 @@ struct QualityThresholds {
   double dip_std_deg = 3.0;       // dip spread above this
 };
 
+// The spread of unit directions, each with a weight: the eigenvalues
+// (ascending) and eigenvectors of their weighted covariance. The quality
+// report measures rotation with it, and the batch checks its keyframes with
+// it before a solve.
+class DirectionScatter {
+ public:
+  void add(const Vec3d& d, double weight = 1.0) {
+    sw_ += weight;
+    s1_ += weight * d;
+    s2_ += weight * d * d.transpose();
+  }
+  // Eigenvalues ascending, clamped at 0; all zero without weight.
+  Vec3d eigenvalues() const;
+  // The eigenvector of the smallest eigenvalue: the axis the directions
+  // turned about least.
+  Vec3d least_spread_axis() const;
+
+ private:
+  Mat3d covariance() const;
+  double sw_ = 0.0;
+  Vec3d s1_ = Vec3d::Zero();
+  Mat3d s2_ = Mat3d::Zero();
+};
+
 // Bc: the readings calibrated with the final W, V; acc, gyr: the latest IMU
 // sample (m/s², rad/s) at each reading's row, NaN where none is known yet.
 // cov: optional.
