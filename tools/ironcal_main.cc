@@ -40,7 +40,7 @@ namespace {
 using namespace ironcal;
 using namespace ironcal::cli;
 
-constexpr double kDeg = 57.29577951308232;
+constexpr double kDegPerRad = 57.29577951308232;
 
 const CommandSpec kCalibrate{
     "calibrate", "LOG.csv",
@@ -495,7 +495,7 @@ int cmd_simulate(int argc, char** argv) {
   if (a.has("seed")) c.seed = static_cast<std::uint32_t>(a.number("seed"));
   if (a.has("imu-rate")) c.imu_rate = a.number("imu-rate");
   if (a.has("mag-rate")) c.mag_rate = a.number("mag-rate");
-  if (a.has("gyro-bias-dps")) c.gyro_bias = Vec3d::Constant(a.number("gyro-bias-dps") / kDeg);
+  if (a.has("gyro-bias-dps")) c.gyro_bias = Vec3d::Constant(a.number("gyro-bias-dps") / kDegPerRad);
   std::ofstream out(a.pos[0]);
   if (!out) throw std::invalid_argument(a.pos[0] + ": cannot write");
   write_log_csv(out, to_sensor_log(simulate(c)));

@@ -19,7 +19,7 @@
 namespace ironcal {
 namespace {
 
-constexpr double kDeg = 57.29577951308232;
+constexpr double kDegPerRad = 57.29577951308232;
 
 struct Cal {
   Mat3d W;
@@ -136,10 +136,10 @@ void experiment_convenience(const ReproduceOptions& o, std::ostream& out) {
       opt.estimate_time_offset = meth != Method::kEllipsoid;
       const CalibrationResult r = run(log, opt);
       if (!raw_done) {
-        out << fmt("%6.2f", r.rms_before) << " [" << fmt("%5.1f", r.world_rms_angle_raw.value_or(NAN) * kDeg) << "]";
+        out << fmt("%6.2f", r.rms_before) << " [" << fmt("%5.1f", r.world_rms_angle_raw.value_or(NAN) * kDegPerRad) << "]";
         raw_done = true;
       }
-      out << "  " << cell(r, r.rms_after) << " [" << fmt("%5.1f", r.world_rms_angle_after.value_or(NAN) * kDeg)
+      out << "  " << cell(r, r.rms_after) << " [" << fmt("%5.1f", r.world_rms_angle_after.value_or(NAN) * kDegPerRad)
           << "]";
     }
     out << "\n";
@@ -168,7 +168,7 @@ void experiment_accuracy(const ReproduceOptions& o, std::ostream& out) {
   c.motion = Motion::kFigure8;
   c.duration = 12.0;
   c.seed = o.seed;
-  c.gyro_bias = Vec3d::Constant(bias_dps / kDeg);
+  c.gyro_bias = Vec3d::Constant(bias_dps / kDegPerRad);
   const SimLog s = simulate(c);
   const SensorLog log = to_sensor_log(s);
   out << "\n== 2. Accuracy and speed: figure-8 handling, simulated (Table 2 W, V; gyro bias " << bias_dps
@@ -233,7 +233,7 @@ void experiment_stability(const ReproduceOptions& o, std::ostream& out) {
     c.duration = move;
     c.rest_after = rest;
     c.seed = o.seed;
-    c.gyro_bias = Vec3d::Constant(b / kDeg);
+    c.gyro_bias = Vec3d::Constant(b / kDegPerRad);
     const SimLog s = simulate(c);
     const SensorLog log = to_sensor_log(s);
     const Vec3d Bp_fixed = s.W * s.Bc.back() + s.V;

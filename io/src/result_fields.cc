@@ -8,7 +8,7 @@
 namespace ironcal {
 namespace {
 
-constexpr double kDeg = 57.29577951308232;
+constexpr double kDegPerRad = 57.29577951308232;
 
 Value opt_num(const std::optional<double>& v, double scale = 1.0) {
   return v ? Value::number(*v * scale) : Value::null();
@@ -193,8 +193,8 @@ std::vector<Field> describe_result(const CalibrationResult& r, const std::string
   add("judged_from_s", "s", std::isfinite(r.t_judged_from) ? Value::number(r.t_judged_from) : Value::null());
   add("rms_before", "uT", Value::number(r.rms_before));
   add("rms_after", "uT", Value::number(r.rms_after));
-  add("world_rms_angle_deg_raw", "deg", opt_num(r.world_rms_angle_raw, kDeg));
-  add("world_rms_angle_deg_after", "deg", opt_num(r.world_rms_angle_after, kDeg));
+  add("world_rms_angle_deg_raw", "deg", opt_num(r.world_rms_angle_raw, kDegPerRad));
+  add("world_rms_angle_deg_after", "deg", opt_num(r.world_rms_angle_after, kDegPerRad));
   {
     const QualityReport& q = r.quality;
     add("quality", "",
@@ -207,13 +207,13 @@ std::vector<Field> describe_result(const CalibrationResult& r, const std::string
                        {"norm_p05", "uT", Value::number(q.norm_p05)},
                        {"norm_p95", "uT", Value::number(q.norm_p95)},
                        {"quasi_static_readings", "readings", count(q.n_static)},
-                       {"dip_deg", "deg", Value::number(q.dip_mean * kDeg)},
-                       {"dip_std_deg", "deg", Value::number(q.dip_std * kDeg)},
+                       {"dip_deg", "deg", Value::number(q.dip_mean * kDegPerRad)},
+                       {"dip_std_deg", "deg", Value::number(q.dip_std * kDegPerRad)},
                        {"coverage", "", Value::number(q.coverage)},
                        {"direction_spread", "", Value::vector(q.direction_spread)},
                        {"least_spread_axis", "", Value::vector(q.least_spread_axis)},
-                       {"heading_sigma_deg_rms", "deg", opt_num(q.heading_sigma_rms, kDeg)},
-                       {"heading_sigma_deg_max", "deg", opt_num(q.heading_sigma_max, kDeg)}}));
+                       {"heading_sigma_deg_rms", "deg", opt_num(q.heading_sigma_rms, kDegPerRad)},
+                       {"heading_sigma_deg_max", "deg", opt_num(q.heading_sigma_max, kDegPerRad)}}));
   }
   {
     std::vector<Field> formats;

@@ -18,7 +18,7 @@ namespace ironcal {
 namespace {
 
 using test::RelativelyNear;
-constexpr double kDeg = M_PI / 180.0;
+constexpr double kRadPerDeg = M_PI / 180.0;
 
 const SensorLog& broad02() {
   static const SensorLog log = read_log_csv(test::test_data("broad02_slow_rotation_35-85s.csv"));
@@ -88,7 +88,7 @@ TEST(CalibrateLog, EkfRecoversPaperDistortionOnRealBroad02) {
   }();
   EXPECT_LT(r.rms_after, 1.3 * raw.rms_before);
   ASSERT_TRUE(r.world_rms_angle_after.has_value());
-  EXPECT_LT(*r.world_rms_angle_after, 2.5 * kDeg);
+  EXPECT_LT(*r.world_rms_angle_after, 2.5 * kRadPerDeg);
   // Every magnetometer row is accounted for.
   std::size_t mag_rows = 0;
   for (auto h : log.has_mag) mag_rows += h;
@@ -281,7 +281,7 @@ TEST(CalibrateLog, SimulatedVibrationWithLittleRotationReturnsThePrior) {
     EXPECT_EQ(r.V, Vec3d::Zero());
     EXPECT_TRUE(r.rejected_W.has_value());
     ASSERT_TRUE(r.world_rms_angle_after && r.world_rms_angle_raw);
-    EXPECT_LE(*r.world_rms_angle_after, *r.world_rms_angle_raw + 0.3 * kDeg);
+    EXPECT_LE(*r.world_rms_angle_after, *r.world_rms_angle_raw + 0.3 * kRadPerDeg);
     for (std::size_t i = 0; i < log.size(); ++i) {
       if (r.has_cal[i]) {
         ASSERT_EQ(r.cal[i], log.mag[i]) << method_name(m);

@@ -14,7 +14,7 @@ namespace ironcal {
 namespace {
 
 using test::RelativelyNear;
-constexpr double kDeg = M_PI / 180.0;
+constexpr double kRadPerDeg = M_PI / 180.0;
 
 // Tilt error: angle between estimated and true "up" in the sensor frame
 // (heading is not observable from gravity).
@@ -48,15 +48,15 @@ TEST(MahonyFilter, InitialTiltFromAccelerometerAndConvergenceAfterAnError) {
   std::size_t k = 0;
   for (; !f.initialized(); ++k) f.update(s.t_imu[k], s.gyr[k], s.acc[k]);
   // 20 averaged samples of 0.03 m/s² noise: tilt error ~0.03/9.81/√20 rad ≈ 0.04°.
-  EXPECT_LT(tilt_error(f.state().q_es, s.q_es_imu[k - 1]), 0.2 * kDeg);
+  EXPECT_LT(tilt_error(f.state().q_es, s.q_es_imu[k - 1]), 0.2 * kRadPerDeg);
   // Knock the attitude 20° off; Kp = kp_scale = 0.1 rad/s per unit error
   // gives a 10 s time constant, so after 100 s the error is e^-10 of 20°,
   // at the noise floor.
   MahonyState st = f.state();
-  st.q_es = st.q_es * quat_exp(Vec3d(20.0 * kDeg, 0.0, 0.0));
+  st.q_es = st.q_es * quat_exp(Vec3d(20.0 * kRadPerDeg, 0.0, 0.0));
   f.set_state(st);
   for (; k < s.t_imu.size(); ++k) f.update(s.t_imu[k], s.gyr[k], s.acc[k]);
-  EXPECT_LT(tilt_error(f.state().q_es, s.q_es_imu[k - 1]), 0.2 * kDeg);
+  EXPECT_LT(tilt_error(f.state().q_es, s.q_es_imu[k - 1]), 0.2 * kRadPerDeg);
 }
 
 // Walking only: on "shaking" (|a| swinging ±1 g at 3 Hz) the adaptive gain
@@ -75,8 +75,8 @@ TEST(MahonyFilter, AdaptiveGainRejectsLinearAccelerationBetterThanFixedGain) {
     fixed.adaptive_kp = false;
     const double e_adaptive = rms_tilt_error(s, adaptive, 5.0);
     const double e_fixed = rms_tilt_error(s, fixed, 5.0);
-    EXPECT_LT(e_adaptive, 0.8 * e_fixed) << motion_name(m) << ": adaptive " << e_adaptive / kDeg
-                                         << "°, fixed " << e_fixed / kDeg << "°";
+    EXPECT_LT(e_adaptive, 0.8 * e_fixed) << motion_name(m) << ": adaptive " << e_adaptive / kRadPerDeg
+                                         << "°, fixed " << e_fixed / kRadPerDeg << "°";
   }
 }
 

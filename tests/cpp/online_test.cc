@@ -16,7 +16,7 @@
 namespace ironcal::smoother {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
+constexpr double kRadPerDeg = M_PI / 180.0;
 
 SimLog sim(Motion m, double duration, std::uint32_t seed, double rest_before = 0.0, double bias_dps = 0.0) {
   SimConfig c;
@@ -24,7 +24,7 @@ SimLog sim(Motion m, double duration, std::uint32_t seed, double rest_before = 0
   c.duration = duration;
   c.rest_before = rest_before;
   c.seed = seed;
-  c.gyro_bias = Vec3d::Constant(bias_dps * kDeg);
+  c.gyro_bias = Vec3d::Constant(bias_dps * kRadPerDeg);
   return simulate(c);
 }
 

@@ -24,7 +24,7 @@
 namespace ironcal::smoother {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
+constexpr double kRadPerDeg = M_PI / 180.0;
 
 SensorLog sim_log(Motion m, double duration, std::uint32_t seed, double bias_dps, SimLog* truth = nullptr,
                   double mag_delay = 0.0) {
@@ -32,7 +32,7 @@ SensorLog sim_log(Motion m, double duration, std::uint32_t seed, double bias_dps
   c.motion = m;
   c.duration = duration;
   c.seed = seed;
-  c.gyro_bias = Vec3d::Constant(bias_dps * kDeg);
+  c.gyro_bias = Vec3d::Constant(bias_dps * kRadPerDeg);
   c.mag_delay = mag_delay;
   const SimLog s = simulate(c);
   if (truth) *truth = s;
@@ -303,7 +303,7 @@ TEST(SmootherBatch, RecoversWVAndGyroBiasOnSimulatedMotions) {
     // motion, three motions) and absolute sanity bounds.
     for (int i = 0; i < 3; ++i) {
       EXPECT_LT(std::abs(e.V[i] - s.V[i]), 4.0 * (*e.sigma_V)[i] + 0.02) << motion_name(m) << " V" << i;
-      EXPECT_LT(std::abs(e.gyro_bias[i] - 0.5 * kDeg), 4.0 * (*e.sigma_bias)[i]) << motion_name(m) << " b" << i;
+      EXPECT_LT(std::abs(e.gyro_bias[i] - 0.5 * kRadPerDeg), 4.0 * (*e.sigma_bias)[i]) << motion_name(m) << " b" << i;
     }
     EXPECT_LT((e.V - s.V).norm(), 1.5) << motion_name(m);
     EXPECT_LT((e.W - s.W).cwiseAbs().maxCoeff(), 0.03) << motion_name(m);
@@ -529,7 +529,7 @@ TEST(SlidingWindow, AMagnetPutOnInMotionStartsTheWindowAfresh) {
       ++n;
     }
     EXPECT_GT(n, 1000);
-    return std::sqrt(sq / n) / kDeg;
+    return std::sqrt(sq / n) / kRadPerDeg;
   };
   const SmootherRun on = calibrate_log_window(log, CalibrationOptions(), SmootherConfig());
   CalibrationOptions off_options;
@@ -599,7 +599,7 @@ TEST(SlidingWindow, OutputsTheFrontendsCalibrationUntilTheWindowHasWarmedUp) {
       ++n;
     }
     EXPECT_GT(frontend_rows, 0);
-    return std::sqrt(sq / n) / kDeg;
+    return std::sqrt(sq / n) / kRadPerDeg;
   };
   double t_warm = NAN, t_eager = NAN;
   const double warm = first_seconds(SmootherConfig().warm_up, &t_warm);
@@ -665,10 +665,10 @@ TEST(Pipeline, TheFirstSecondsOfMotionAreAsGoodAsABatchOverTheDataSoFar) {
         ++n;
       }
     }
-    const double bound = std::sqrt(bound_sq / n) / kDeg;
+    const double bound = std::sqrt(bound_sq / n) / kRadPerDeg;
     std::printf("%s, first 10 s of motion: batch so far %.2f deg;", motion_name(m), bound);
     for (std::size_t r = 0; r < runs.size(); ++r) {
-      const double e = std::sqrt(method_sq[r] / n) / kDeg;
+      const double e = std::sqrt(method_sq[r] / n) / kRadPerDeg;
       std::printf(" %s %.2f", method_name(kOnline[r]), e);
       EXPECT_LE(e, bound) << motion_name(m) << " " << method_name(kOnline[r]);
     }
@@ -744,10 +744,10 @@ TEST(Pipeline, TheFirstSecondsOfMotionOnTrial34AreAsGoodAsABatchOverTheDataSoFar
     }
   }
   ASSERT_GT(n, 5000);
-  const double bound = std::sqrt(bound_sq / n) / kDeg;
+  const double bound = std::sqrt(bound_sq / n) / kRadPerDeg;
   std::printf("trial 34, first 10 s of motion of each part: batch so far %.2f deg;", bound);
   for (std::size_t r = 0; r < runs.size(); ++r) {
-    const double e = std::sqrt(method_sq[r] / n) / kDeg;
+    const double e = std::sqrt(method_sq[r] / n) / kRadPerDeg;
     std::printf(" %s %.2f", method_name(kOnline[r]), e);
     EXPECT_LE(e, bound) << method_name(kOnline[r]);
   }

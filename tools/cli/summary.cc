@@ -6,7 +6,7 @@
 namespace ironcal::cli {
 namespace {
 
-constexpr double kDeg = 57.29577951308232;
+constexpr double kDegPerRad = 57.29577951308232;
 
 void print_quality(const CalibrationResult& r) {
   const QualityReport& q = r.quality;
@@ -20,7 +20,7 @@ void print_quality(const CalibrationResult& r) {
   std::cout << "    RMS residual " << q.rms_residual << " uT (" << q.rms_residual_pct << " % of the field); |Bc| std "
             << q.norm_std << " uT, 5-95 % " << q.norm_p05 << " .. " << q.norm_p95 << " uT\n";
   if (q.n_static > 0) {
-    std::cout << "    dip " << q.dip_mean * kDeg << " deg, spread " << q.dip_std * kDeg << " deg (" << q.n_static
+    std::cout << "    dip " << q.dip_mean * kDegPerRad << " deg, spread " << q.dip_std * kDegPerRad << " deg (" << q.n_static
               << " quasi-static readings)\n";
   } else {
     std::cout << "    dip: no quasi-static readings (|a| within 2 % of g)\n";
@@ -30,8 +30,8 @@ void print_quality(const CalibrationResult& r) {
             << q.direction_spread[2] << "]\n"
             << std::setprecision(2);
   if (q.heading_sigma_rms) {
-    std::cout << "    predicted heading error (1-sigma, from the covariance) " << *q.heading_sigma_rms * kDeg
-              << " deg RMS, " << *q.heading_sigma_max * kDeg << " deg worst\n";
+    std::cout << "    predicted heading error (1-sigma, from the covariance) " << *q.heading_sigma_rms * kDegPerRad
+              << " deg RMS, " << *q.heading_sigma_max * kDegPerRad << " deg worst\n";
   } else {
     const std::string why = r.fell_back_to_prior ? "the prior was kept"
                             : !r.cov_wV          ? "no covariance (method " + std::string(method_name(r.method)) + ")"
@@ -131,7 +131,7 @@ void print_summary(const CalibrationResult& r, const std::string& name) {
             << " uT\n";
   if (r.world_rms_angle_after) {
     std::cout << "  world-frame field direction RMS (reference attitude): raw "
-              << *r.world_rms_angle_raw * kDeg << " deg -> calibrated " << *r.world_rms_angle_after * kDeg
+              << *r.world_rms_angle_raw * kDegPerRad << " deg -> calibrated " << *r.world_rms_angle_after * kDegPerRad
               << " deg\n";
   }
   print_quality(r);
