@@ -12,20 +12,33 @@ Mat3d skew(const Vec3d& a) {
   return S;
 }
 
-Mat3d so3_exp(const Vec3d& phi) {
-  const double theta2 = phi.squaredNorm();
-  const Mat3d K = skew(phi);
-  double a, b;
-  if (theta2 < 1e-16) {
-    // sin(t)/t and (1-cos t)/t^2 to second order; exact in double below 1e-8 rad.
-    a = 1.0 - theta2 / 6.0;
-    b = 0.5 - theta2 / 24.0;
+So3Coefficients::So3Coefficients(double t) {
+  if (t < 1e-2) {
+    a = 1.0 - t * (1.0 / 6.0 - t * (1.0 / 120.0 - t * (1.0 / 5040.0 - t / 362880.0)));
+    b = 0.5 - t * (1.0 / 24.0 - t * (1.0 / 720.0 - t * (1.0 / 40320.0 - t / 3628800.0)));
+    c = 1.0 / 6.0 - t * (1.0 / 120.0 - t * (1.0 / 5040.0 - t * (1.0 / 362880.0 - t / 39916800.0)));
   } else {
-    const double theta = std::sqrt(theta2);
-    a = std::sin(theta) / theta;
-    b = (1.0 - std::cos(theta)) / theta2;
+    const double theta = std::sqrt(t);
+    const double s = std::sin(theta);
+    a = s / theta;
+    b = (1.0 - std::cos(theta)) / t;
+    c = (theta - s) / (t * theta);
   }
-  return Mat3d::Identity() + a * K + b * K * K;
+}
+
+// [φ]×² = φ·φᵀ − θ²·I: the matrices below without a 3×3 product.
+Mat3d so3_exp(const Vec3d& phi, const So3Coefficients& k) {
+  Mat3d R = k.b * phi * phi.transpose() + k.a * skew(phi);
+  R.diagonal().array() += 1.0 - k.b * phi.squaredNorm();
+  return R;
+}
+
+Mat3d so3_exp(const Vec3d& phi) { return so3_exp(phi, So3Coefficients(phi.squaredNorm())); }
+
+Mat3d so3_right_jacobian(const Vec3d& phi, const So3Coefficients& k) {
+  Mat3d J = k.c * phi * phi.transpose() - k.b * skew(phi);
+  J.diagonal().array() += 1.0 - k.c * phi.squaredNorm();
+  return J;
 }
 
 Vec3d so3_log(const Mat3d& R) {

@@ -9,14 +9,6 @@
 namespace ironcal::smoother {
 namespace {
 
-// Right Jacobian of SO(3): Exp(φ + dφ) ≈ Exp(φ)·Exp(Jr(φ)·dφ).
-Mat3d right_jacobian(const Vec3d& phi) {
-  const double th = phi.norm();
-  const Mat3d K = skew(phi);
-  if (th < 1e-5) return Mat3d::Identity() - 0.5 * K + K * K / 6.0;
-  return Mat3d::Identity() - (1.0 - std::cos(th)) / (th * th) * K + (th - std::sin(th)) / (th * th * th) * K * K;
-}
-
 // What the readings of one keyframe share at a point: R_kᵀ, and the
 // attitude Jacobian's keyframe factor K_q = 2·R_kᵀ·[m_e]×·PJᵀ.
 struct KeyframeTerms {
@@ -36,10 +28,17 @@ struct KeyframeTerms {
   }
 };
 
-// One reading's residual and Jacobians (MagReadingCost's, and each of
-// KeyframeMagCost's readings); A_t = ΔR̄_kjᵀ.
-bool evaluate_reading(const MagReadingResidual& f, const Mat3d& A_t, const KeyframeTerms& kt, double const* const* p,
-                      double* residuals, double** jac) {
+// One reading's Jacobian blocks [J_q J_m J_w J_V J_b J_δ] side by side.
+constexpr int kBlockSizes[6] = {4, 3, 6, 3, 3, 1};
+constexpr int kBlockAt[6] = {0, 4, 7, 13, 16, 19};
+constexpr int kCols = 20;
+using ReadingJacobian = Eigen::Matrix<double, 3, kCols, Eigen::RowMajor>;
+
+// One reading's residual r and, when J is given, the Jacobian blocks b with
+// want[b] into J (MagReadingCost's, and each of KeyframeMagCost's
+// readings); A_t = ΔR̄_kjᵀ.
+void evaluate_reading(const MagReadingResidual& f, const Mat3d& A_t, const KeyframeTerms& kt, double const* const* p,
+                      Vec3d* r, ReadingJacobian* J, const bool* want) {
   const Eigen::Map<const Vec3d> m_e(p[1]);
   const double* w = p[2];
   const Eigen::Map<const Vec3d> b(p[4]);
@@ -48,47 +47,48 @@ bool evaluate_reading(const MagReadingResidual& f, const Mat3d& A_t, const Keyfr
   const Vec3d phi_B = f.J_b * b;
   const Vec3d omega = f.gyr - b;
   const Vec3d phi_C = -omega * dt;
-  const Mat3d B = so3_exp(phi_B), C = so3_exp(phi_C);
+  const So3Coefficients k_B(phi_B.squaredNorm()), k_C(phi_C.squaredNorm());
+  const Mat3d B = so3_exp(phi_B, k_B), C = so3_exp(phi_C, k_C);
   const Vec3d u = A_t * (kt.Rk_t * m_e);
   const Vec3d v = B.transpose() * u;
   const Vec3d Bc = C.transpose() * v;
   // The model and its Jacobians from residuals.h (J_Bp_Bc = W).
-  const MagJacobians J = mag_jacobians(Bc, Eigen::Map<const Vec6d>(w));
+  const MagJacobians mj = mag_jacobians(Bc, Eigen::Map<const Vec6d>(w));
   const double s = f.mag.inv_sigma_m;
-  Eigen::Map<Vec3d> r(residuals);
-  r = (predict_raw(w, p[3], Bc) - f.mag.Bp) * s;
-  if (!jac) return true;
-  const Mat3d Ws = J.J_Bp_Bc * s;
+  *r = (predict_raw(w, p[3], Bc) - f.mag.Bp) * s;
+  if (!J) return;
+  const Mat3d Ws = mj.J_Bp_Bc * s;
   const Mat3d WM = Ws * (C.transpose() * B.transpose() * A_t);  // Ws·R_measᵀ·R_k
-  if (jac[0]) {
-    Eigen::Map<Eigen::Matrix<double, 3, 4, Eigen::RowMajor>> J_q(jac[0]);
-    J_q = WM * kt.K_q;
-  }
-  if (jac[1]) {
-    Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> J_m(jac[1]);
-    J_m = WM * kt.Rk_t;
-  }
-  if (jac[2]) {
-    Eigen::Map<Eigen::Matrix<double, 3, 6, Eigen::RowMajor>> J_w(jac[2]);
-    J_w = s * J.J_Bp_w;
-  }
-  if (jac[3]) {
-    Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> J_V(jac[3]);
-    J_V = s * Mat3d::Identity();
-  }
-  if (jac[4] || jac[5]) {
-    const Mat3d Jr_C = right_jacobian(phi_C);
-    if (jac[4]) {
-      const Mat3d dBc_db = C.transpose() * skew(v) * right_jacobian(phi_B) * f.J_b + dt * skew(Bc) * Jr_C;
-      Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> J_b(jac[4]);
-      J_b = Ws * dBc_db;
+  if (want[0]) J->middleCols<4>(kBlockAt[0]) = WM * kt.K_q;
+  if (want[1]) J->middleCols<3>(kBlockAt[1]) = WM * kt.Rk_t;
+  if (want[2]) J->middleCols<6>(kBlockAt[2]) = s * mj.J_Bp_w;
+  if (want[3]) J->middleCols<3>(kBlockAt[3]) = s * Mat3d::Identity();
+  if (want[4] || want[5]) {
+    const Mat3d Jr_C = so3_right_jacobian(phi_C, k_C);
+    if (want[4]) {
+      const Mat3d dBc_db =
+          C.transpose() * skew(v) * so3_right_jacobian(phi_B, k_B) * f.J_b + dt * skew(Bc) * Jr_C;
+      J->middleCols<3>(kBlockAt[4]) = Ws * dBc_db;
     }
-    if (jac[5]) {
-      Eigen::Map<Vec3d> J_dt(jac[5]);
-      J_dt = -Ws * (skew(Bc) * (Jr_C * omega));
-    }
+    if (want[5]) J->col(kBlockAt[5]) = -Ws * (skew(Bc) * (Jr_C * omega));
   }
-  return true;
+}
+
+// Row-block i of a parameter block's Jacobian (3 rows per reading) from J.
+template <int B>
+void put_block(double** jac, std::size_t i, const ReadingJacobian& J) {
+  if (!jac[B]) return;
+  constexpr int n = kBlockSizes[B];
+  Eigen::Map<Eigen::Matrix<double, 3, n, n == 1 ? Eigen::ColMajor : Eigen::RowMajor>>(jac[B] + 3 * n * i) =
+      J.middleCols<n>(kBlockAt[B]);
+}
+void put_blocks(double** jac, std::size_t i, const ReadingJacobian& J) {
+  put_block<0>(jac, i, J);
+  put_block<1>(jac, i, J);
+  put_block<2>(jac, i, J);
+  put_block<3>(jac, i, J);
+  put_block<4>(jac, i, J);
+  put_block<5>(jac, i, J);
 }
 
 Mat3d dq_transposed(const MagReadingResidual& f) {
@@ -98,7 +98,15 @@ Mat3d dq_transposed(const MagReadingResidual& f) {
 }  // namespace
 
 bool MagReadingCost::Evaluate(double const* const* p, double* residuals, double** jac) const {
-  return evaluate_reading(f_, dq_transposed(f_), KeyframeTerms(p[0], p[1], jac && jac[0]), p, residuals, jac);
+  bool want[6] = {};
+  for (int b = 0; b < 6; ++b) want[b] = jac && jac[b];
+  ReadingJacobian J = ReadingJacobian::Zero();
+  Vec3d r;
+  evaluate_reading(f_, dq_transposed(f_), KeyframeTerms(p[0], p[1], want[0]), p, &r, jac ? &J : nullptr, want);
+  Eigen::Map<Vec3d> out(residuals);
+  out = r;
+  if (jac) put_blocks(jac, 0, J);
+  return true;
 }
 
 KeyframeMagCost::KeyframeMagCost(std::vector<MagReadingResidual> readings, const ceres::LossFunction* loss,
@@ -111,25 +119,15 @@ KeyframeMagCost::KeyframeMagCost(std::vector<MagReadingResidual> readings, const
 }
 
 bool KeyframeMagCost::Evaluate(double const* const* p, double* residuals, double** jac) const {
-  constexpr int kSizes[6] = {4, 3, 6, 3, 3, 1};
-  constexpr int kCols = 20;  // the blocks side by side, for one reading
-  double r[3], J[3 * kCols] = {};
-  double Jblock[6][3 * 6];
-  double* Jptr[6];
-  for (int b = 0; b < 6; ++b) Jptr[b] = jac && jac[b] ? Jblock[b] : nullptr;
-  const KeyframeTerms kt(p[0], p[1], jac && jac[0]);
+  bool want[6] = {};
+  for (int b = 0; b < 6; ++b) want[b] = jac && jac[b];
+  // Blocks not wanted stay zero: the loss's corrections below act column by
+  // column, so they never enter the wanted ones.
+  ReadingJacobian Jr = ReadingJacobian::Zero();
+  const KeyframeTerms kt(p[0], p[1], want[0]);
   for (std::size_t i = 0; i < readings_.size(); ++i) {
-    if (!evaluate_reading(readings_[i], A_t_[i], kt, p, r, jac ? Jptr : nullptr)) return false;
-    // The reading's rows [J_q J_m J_w J_V J_b J_δ] as one 3 × 20 row-major matrix.
-    Eigen::Map<Eigen::Matrix<double, 3, kCols, Eigen::RowMajor>> Jr(J);
-    if (jac) {
-      for (int b = 0, at = 0; b < 6; at += kSizes[b++]) {
-        if (!Jptr[b]) continue;
-        Jr.middleCols(at, kSizes[b]) =
-            Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>>(Jptr[b], 3, kSizes[b]);
-      }
-    }
-    Eigen::Map<Vec3d> rv(r);
+    Vec3d rv;
+    evaluate_reading(readings_[i], A_t_[i], kt, p, &rv, jac ? &Jr : nullptr, want);
     if (loss_) {
       const double s = rv.squaredNorm();
       double rho[3];
@@ -159,14 +157,9 @@ bool KeyframeMagCost::Evaluate(double const* const* p, double* residuals, double
         rv *= scale;
       }
     }
-    for (int k = 0; k < 3; ++k) residuals[3 * i + static_cast<std::size_t>(k)] = r[k];
-    if (!jac) continue;
-    for (int b = 0, at = 0; b < 6; at += kSizes[b++]) {
-      if (!jac[b]) continue;
-      Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> out(
-          jac[b] + 3 * i * static_cast<std::size_t>(kSizes[b]), 3, kSizes[b]);
-      out = Jr.middleCols(at, kSizes[b]);
-    }
+    Eigen::Map<Vec3d> out(residuals + 3 * i);
+    out = rv;
+    if (jac) put_blocks(jac, i, Jr);
   }
   return true;
 }

@@ -260,9 +260,10 @@ bool joint_covariance(ceres::Problem& P, Shared& sh, const std::deque<KeyframeBl
     S.H_ag = Eigen::MatrixXd::Zero(n_att, n_g);
     S.H_gg = Eigen::MatrixXd::Zero(n_g, n_g);
     std::vector<double*> pbs;
-    std::vector<int> cols, sizes;
+    std::vector<int> cols, sizes, at;
     std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> J;
     std::vector<double*> jp;
+    Eigen::MatrixXd J_all, G;  // the block's Jacobians side by side, and J_allᵀ·J_all
     const std::size_t begin = ids.size() * static_cast<std::size_t>(part) / static_cast<std::size_t>(n_threads);
     const std::size_t end = ids.size() * static_cast<std::size_t>(part + 1) / static_cast<std::size_t>(n_threads);
     for (std::size_t r = begin; r < end; ++r) {
@@ -270,28 +271,37 @@ bool joint_covariance(ceres::Problem& P, Shared& sh, const std::deque<KeyframeBl
       const int rows = P.GetCostFunctionForResidualBlock(ids[r])->num_residuals();
       cols.assign(pbs.size(), -1);
       sizes.assign(pbs.size(), 0);
+      at.assign(pbs.size(), 0);
       J.resize(pbs.size());
       jp.assign(pbs.size(), nullptr);
-      bool any = false;
+      int width = 0;
       for (std::size_t i = 0; i < pbs.size(); ++i) {
         const auto it = column.find(pbs[i]);
         if (it == column.end()) continue;  // held, or not asked for
         cols[i] = it->second;
         sizes[i] = P.ParameterBlockTangentSize(pbs[i]);
+        at[i] = width;
+        width += sizes[i];
         J[i].resize(rows, sizes[i]);
         jp[i] = J[i].data();
-        any = true;
       }
-      if (!any) continue;
+      if (width == 0) continue;
       if (!P.EvaluateResidualBlock(ids[r], /*apply_loss_function=*/true, nullptr, nullptr, jp.data())) {
         S.ok = false;
         return;
       }
+      // One product for all the block's pairs (a keyframe's readings: 20
+      // columns), then each pair's part of it where H needs it.
+      J_all.resize(rows, width);
+      for (std::size_t i = 0; i < pbs.size(); ++i) {
+        if (cols[i] >= 0) J_all.middleCols(at[i], sizes[i]) = J[i];
+      }
+      G.noalias() = J_all.transpose() * J_all;
       for (std::size_t i = 0; i < pbs.size(); ++i) {
         if (cols[i] < 0) continue;
         for (std::size_t j = 0; j < pbs.size(); ++j) {
           if (cols[j] < 0) continue;
-          const Eigen::MatrixXd Hij = J[i].transpose() * J[j];
+          const auto Hij = G.block(at[i], at[j], sizes[i], sizes[j]);
           const int ci = cols[i], cj = cols[j];
           if (ci >= n_att && cj >= n_att) {
             S.H_gg.block(ci - n_att, cj - n_att, sizes[i], sizes[j]) += Hij;

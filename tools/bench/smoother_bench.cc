@@ -183,18 +183,21 @@ int main(int argc, char** argv) {
     if (log.has_mag[i]) log.mag[i] = paper_table2_W() * log.mag[i] + paper_table2_V();
   }
   std::printf("log %s: %zu rows, %.1f s\n", path.c_str(), log.size(), log.t.back() - log.t.front());
-  CalibrationOptions o;
-  o.config.ekf.field_strength = 44.3;
+  // Defaults throughout, as a user's first run: no field strength, the time
+  // offset estimated.
+  const CalibrationOptions o;
 
   std::vector<double> total, solve;
+  int iterations = 0;
   for (int r = 0; r < repeats; ++r) {
     const double t0 = now();
     const smoother::SmootherRun run = smoother::calibrate_log_batch(log, o, smoother::SmootherConfig());
     total.push_back(now() - t0);
     solve.push_back(run.estimate.solver.time_s);
+    iterations = run.estimate.solver.iterations;
   }
-  std::printf("batch (all readings, 20 Hz keyframes): median %.3f s total (frontend + solve + covariance), "
-              "%.3f s Ceres solve, %d repeats\n", median(total), median(solve), repeats);
+  std::printf("batch (defaults, all readings, 20 Hz keyframes): median %.3f s total (frontend + solve + covariance), "
+              "%.3f s Ceres solve (%d iterations), %d repeats\n", median(total), median(solve), iterations, repeats);
 
   const double duration = log.t.back() - log.t.front();
   Vec3d V_each = Vec3d::Zero();

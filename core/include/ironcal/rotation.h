@@ -10,9 +10,23 @@ namespace ironcal {
 // Skew-symmetric matrix: skew(a) * b = a x b.
 Mat3d skew(const Vec3d& a);
 
+// The coefficients shared by Exp(φ) and its right Jacobian, θ = |φ|:
+//   Exp(φ) = I + a·[φ]× + b·[φ]×²,  Jr(φ) = I − b·[φ]× + c·[φ]×²,
+//   a = sin θ/θ, b = (1 − cos θ)/θ², c = (θ − sin θ)/θ³,
+// below 0.1 rad by their Taylor series (truncation below 1e-17 relative; no
+// sqrt, sin or cos, and no cancellation in c); theta2 = θ².
+struct So3Coefficients {
+  double a, b, c;
+  explicit So3Coefficients(double theta2);
+};
+
 // Exponential map so(3) -> SO(3): rotation by |phi| rad about phi/|phi|
-// (Rodrigues; Taylor series below 1e-8 rad so that phi = 0 is exact).
+// (Rodrigues, exact at phi = 0). The second form reuses coefficients
+// computed for phi.
 Mat3d so3_exp(const Vec3d& phi);
+Mat3d so3_exp(const Vec3d& phi, const So3Coefficients& k);
+// Right Jacobian of SO(3): Exp(φ + dφ) ≈ Exp(φ)·Exp(Jr(φ)·dφ).
+Mat3d so3_right_jacobian(const Vec3d& phi, const So3Coefficients& k);
 // Logarithm SO(3) -> so(3), |result| in [0, pi]. Stable near 0 and near pi.
 // R must be a rotation matrix (orthonormal, det +1).
 Vec3d so3_log(const Mat3d& R);
