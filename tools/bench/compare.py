@@ -309,7 +309,7 @@ def main():
     for line in out.splitlines():
         print("  " + line)
         if line.startswith("batch"):
-            row("batch, 3-min 286 Hz real log (all readings)", line.split("median ")[1].split(" total")[0] + " total",
+            row("batch, 3-min 286 Hz real log (defaults, all readings)", line.split("median ")[1].split(" total")[0] + " total",
                 "", "", "< 0.5 s")
         if line.startswith("window update") and "keyframe readings only" in line:
             row("sliding-window update, 10 s at 20 Hz keyframes, keyframe readings", line.split("median ")[1].split(",")[0],

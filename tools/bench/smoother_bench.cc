@@ -1,7 +1,8 @@
 // Prints the smoother's speed on a real log (default: the shared BROAD trial
 // 02, 3 min at 286 Hz, distorted with the paper's Table 2): the batch solve,
 // and the sliding-window update (10 s window, 20 Hz keyframes) with and
-// without readings attached between keyframes. Medians over repetitions;
+// without readings attached between keyframes, all with the default options
+// (no field strength, the time offset estimated). Medians over repetitions;
 // run on an otherwise idle machine and compare ratios, not absolute times.
 //   ironcal_bench_smoother [LOG.csv] [REPEATS]
 //   ironcal_bench_smoother --sim-minutes M [REPEATS]   batch on a simulated
