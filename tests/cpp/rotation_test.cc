@@ -51,6 +51,35 @@ TEST(Rotation, QuatExpSeriesBranchMatchesClosedFormAndIsUnit) {
   }
 }
 
+TEST(Rotation, So3SeriesBranchMatchesClosedFormAndRightJacobianIsFirstOrder) {
+  // So3Coefficients takes a series below 0.1 rad and sin/cos above: Exp agrees
+  // with the closed form on both sides of the switch, c with (θ − sin θ)/θ³
+  // computed in long double, and Jr(φ) is the derivative it is defined to be:
+  // Exp(φ + δ) = Exp(φ)·Exp(Jr(φ)·δ) + O(|δ|²).
+  std::mt19937 rng(6);
+  for (double a : {0.0, 1e-9, 1e-4, 0.01, 0.05, 0.0999999, 0.1, 0.1000001, 0.3, 2.0}) {
+    for (int k = 0; k < 20; ++k) {
+      const Vec3d phi = a * random_axis(rng);
+      const So3Coefficients c(phi.squaredNorm());
+      EXPECT_THAT(so3_exp(phi), RelativelyNear(Mat3d(Eigen::AngleAxisd(a, phi.normalized())), 1e-15))
+          << "angle " << a;
+      if (a >= 1e-2) {
+        // Above the switch the closed form loses θ/(θ − sin θ)·ε to
+        // cancellation, ~1e-14 at 0.1 rad; the series below it does not.
+        const long double t = a;
+        EXPECT_NEAR(c.c, static_cast<double>((t - std::sin(t)) / (t * t * t)), a < 0.0999 ? 1e-15 : 1e-13)
+            << "angle " << a;
+      } else {
+        EXPECT_NEAR(c.c, 1.0 / 6.0 - a * a / 120.0, 1e-15) << "angle " << a;
+      }
+      const Vec3d d = 1e-6 * random_axis(rng);
+      const Mat3d lhs = so3_exp(Vec3d(phi + d));
+      const Mat3d rhs = so3_exp(phi) * so3_exp(Vec3d(so3_right_jacobian(phi, c) * d));
+      EXPECT_LT((lhs - rhs).cwiseAbs().maxCoeff(), 1e-11) << "angle " << a;
+    }
+  }
+}
+
 TEST(Rotation, LogInvertsExpIncludingSmallAndNearPi) {
   std::mt19937 rng(5);
   // Angles from 1e-12 rad (series branch) to within 1e-9 of pi, where acos-based logs fail.
