@@ -338,11 +338,13 @@ def main():
                           "30" if a.quick else "120"], check=True, capture_output=True, text=True).stdout
     for line in out.splitlines():
         print("  " + line)
-        if line.startswith("latency ratio pair/alone, recursive rows"):
+        # Exact labels: the pair's recursive rows are also broken down by
+        # what each row did ("recursive rows with ..."), not the row wanted.
+        if line.startswith("latency ratio pair/alone, recursive rows:"):
             ratios = line.split(": ", 1)[1]
-        if line.startswith("latency ekf alone, recursive rows"):
+        if line.startswith("latency ekf alone, recursive rows:"):
             alone = line.split(": ", 1)[1].split(" (")[0]
-        if line.startswith("latency pair with worker, recursive rows"):
+        if line.startswith("latency pair with worker, recursive rows:"):
             pair = line.split(": ", 1)[1].split(" (")[0]
     row("online pair: real-time thread per row, worker running (4x real time, recursive rows) vs the EKF alone",
         pair, alone, ratios, "p99.9 <= 1.5x")
