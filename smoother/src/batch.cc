@@ -18,6 +18,11 @@ namespace {
 
 using namespace detail;
 
+// s: the heading correction's averaging, long against a motion's swings (so
+// that the calibration's orientation-dependent error averages out), short
+// against the filter's drift (a 6D filter drifts by degrees in minutes).
+constexpr double kHeadingHalfWindow = 10.0;
+
 // The long-run variance ratio of the readings' |Bc| residuals at the
 // solution (metrics.h): how much less independent news they carry than the
 // solve counts.
@@ -141,10 +146,16 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
     const Vec3d b = snapshot_of(logs_in[j].builder->frontend()).gyro_bias;
     for (int i = 0; i < 3; ++i) g[j].b[i] = b[i];
     const Eigen::Quaterniond turn(Eigen::AngleAxisd(yaw, Vec3d::UnitZ()));
+    // The filter's heading drift taken out where the frontend's calibration
+    // can tell north (V known to 2 µT).
+    const std::vector<double> heading = !oracle && f_ref.converged
+                                            ? heading_corrections(kfs[j], model, turn, kHeadingHalfWindow)
+                                            : std::vector<double>(kfs[j].size(), 0.0);
     Vec3d m_sum = Vec3d::Zero();
     for (std::size_t k = 0; k < kfs[j].size(); ++k) {
       const Keyframe& kf = *kfs[j][k];
-      const Eigen::Quaterniond q = oracle ? *kf.q_ref : turn * kf.q_init;
+      const Eigen::Quaterniond q =
+          oracle ? *kf.q_ref : Eigen::Quaterniond(Eigen::AngleAxisd(heading[k], Vec3d::UnitZ())) * turn * kf.q_init;
       blocks[first + k].q = from_quat(q);
       m_sum += q * model(kf.Bp);
     }

@@ -139,6 +139,27 @@ Eigen::Quaterniond propagate(const Eigen::Quaterniond& q_prev, const Keyframe& k
   return (q_prev * kf.dq_bar * quat_exp(kf.J_b * b)).normalized();
 }
 
+std::vector<double> heading_corrections(const std::vector<const Keyframe*>& kfs, const InverseModel& model,
+                                        const Eigen::Quaterniond& turn, double half_window) {
+  // Prefix sums of the weighted unit headings: each window's mean in O(1).
+  const std::size_t n = kfs.size();
+  std::vector<double> sum_c(n + 1, 0.0), sum_s(n + 1, 0.0), out(n, 0.0);
+  for (std::size_t k = 0; k < n; ++k) {
+    const Vec3d m = turn * kfs[k]->q_init * model(kfs[k]->Bp);
+    // (m.y, m.x) is the horizontal part |h|·(cos ψ, sin ψ); weighted by |h|².
+    const double h = std::hypot(m.x(), m.y());
+    sum_c[k + 1] = sum_c[k] + (std::isfinite(h) ? h * m.y() : 0.0);
+    sum_s[k + 1] = sum_s[k] + (std::isfinite(h) ? h * m.x() : 0.0);
+  }
+  std::size_t lo = 0, hi = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    while (kfs[lo]->t < kfs[k]->t - half_window) ++lo;
+    while (hi < n && kfs[hi]->t <= kfs[k]->t + half_window) ++hi;
+    out[k] = std::atan2(sum_s[hi] - sum_s[lo], sum_c[hi] - sum_c[lo]);
+  }
+  return out;
+}
+
 int resolve_threads(int n) {
   return n > 0 ? n : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 }

@@ -314,6 +314,23 @@ TEST(SmootherBatch, RecoversWVAndGyroBiasOnSimulatedMotions) {
   }
 }
 
+// The filter has no magnetometer, so its heading drifts with the gyro's bias
+// (0.5 °/s about each axis here: tens of degrees in 3 minutes). The batch
+// starts from its attitudes turned towards the frontend's magnetic north,
+// and so starts near the minimum. Measured: 5 iterations, the initial cost
+// 1.5× the final; from the filter's attitudes as they are, 30 and 17×.
+TEST(SmootherBatch, StartsFromTheFilterAttitudesWithTheirHeadingDriftTakenOut) {
+  SimLog s;
+  const SensorLog log = sim_log(Motion::kWalking, 180.0, 4, 0.5, &s);
+  const SmootherRun run = calibrate_log_batch(log, CalibrationOptions(), SmootherConfig());
+  ASSERT_TRUE(run.result.usable) << run.result.message;
+  const SmootherEstimate& e = run.estimate;
+  EXPECT_TRUE(e.solver.converged) << e.solver.message;
+  EXPECT_LE(e.solver.iterations, 10);
+  EXPECT_LT(e.solver.initial_cost, 3.0 * e.solver.final_cost);
+  EXPECT_LT((e.V - s.V).norm(), 0.3);
+}
+
 // The batch's soft-iron model: the full W where the motion determines it,
 // fewer parameters where it does not, each model holding its structure.
 TEST(SmootherBatch, SoftIronModelIsTheSimplestTheDataSupport) {
