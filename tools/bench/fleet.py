@@ -4,7 +4,7 @@ scaling efficiency, and the engine's per-task overhead against the task's
 own time.
 
     python3 tools/bench/fleet.py [--logs 200] [--duration 180] [--dir /tmp/ironcal-fleet-bench]
-                                 [--workers 1,2,2,1,1,2]
+                                 [--workers 1,2,2,1,1,2,2,1,1,2]
 
 The simulated fleet (10 devices, every kind of motion) is written once into
 --dir and reused. Each worker count runs on a fresh embedded LocalCluster
@@ -28,7 +28,7 @@ def main() -> int:
     ap.add_argument("--logs", type=int, default=200)
     ap.add_argument("--duration", type=float, default=180.0)
     ap.add_argument("--dir", default="/tmp/ironcal-fleet-bench")
-    ap.add_argument("--workers", default="1,2,2,1,1,2")
+    ap.add_argument("--workers", default="1,2,2,1,1,2,2,1,1,2")
     ap.add_argument("--options", default="", help="calibrate options, e.g. '--method batch'")
     a = ap.parse_args()
 
