@@ -65,18 +65,20 @@ int sim_batch(double minutes, int repeats) {
   sc.estimate_time_offset = false;
   std::vector<double> total, solve;
   CalibrationResult r;
+  int iterations = 0;
   for (int k = 0; k < repeats; ++k) {
     const double t0 = now();
     const smoother::SmootherRun run = smoother::calibrate_log_batch(log, o, sc);
     total.push_back(now() - t0);
     solve.push_back(run.estimate.solver.time_s);
+    iterations = run.estimate.solver.iterations;
     r = run.result;
   }
   std::printf("sim batch: %.0f min at 100 Hz (%zu rows), median %.3f s total (frontend + solve + covariance), "
-              "%.3f s Ceres solve, %d repeats; |V - V_true| %.4f uT, ||W - W_true||_F %.5f; peak RSS %.1f MB "
-              "(%.1f MB before the batch, with the log)\n",
-              minutes, log.size(), median(total), median(solve), repeats, (r.V - s.V).norm(), (r.W - s.W).norm(),
-              peak_rss_mb(), rss_before);
+              "%.3f s Ceres solve (%d iterations), %d repeats; |V - V_true| %.4f uT, ||W - W_true||_F %.5f; "
+              "peak RSS %.1f MB (%.1f MB before the batch, with the log)\n",
+              minutes, log.size(), median(total), median(solve), iterations, repeats, (r.V - s.V).norm(),
+              (r.W - s.W).norm(), peak_rss_mb(), rss_before);
   return 0;
 }
 
