@@ -96,8 +96,8 @@ void add_keyframe_residuals(ceres::Problem& P, const SmootherConfig& c, const Ke
 // calibration's own error and every disturbance. Per keyframe, the angle
 // (rad, about up) that turns turn·q_init so that the calibrated field's
 // heading, averaged over ±half_window s (weighted by its horizontal part),
-// has no east component (the heading gauge). Started this way, a 10-minute
-// log's batch takes 6 iterations instead of 10, to the same minimum.
+// has no east component (the heading gauge). The minimum is the same; the
+// start is nearer it (docs/measurements.md, "The batch with the defaults").
 std::vector<double> heading_corrections(const std::vector<const Keyframe*>& kfs, const InverseModel& model,
                                         const Eigen::Quaterniond& turn, double half_window);
 
