@@ -160,7 +160,10 @@ def test_a_worker_killed_mid_run_loses_nothing(small_fleet, tmp_path):
         th.join()
         assert killed, "no worker was killed"
         assert len(res.rows) == 16 and not any(r["error"] for r in res.rows), [r["error"] for r in res.rows]
-        assert len(set(client.run(os.getpid).values()) - set(pids.values())) >= 1  # the nanny started another
+        # The nanny starts another worker; the run may end before it has
+        # registered (the surviving worker finishing the rest), so wait for it.
+        client.wait_for_workers(2, timeout=60)
+        assert len(set(client.run(os.getpid).values()) - set(pids.values())) >= 1
 
 
 def test_device_report_names_the_change_and_an_outlier():
