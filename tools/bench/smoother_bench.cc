@@ -8,14 +8,15 @@
 //   ironcal_bench_smoother --sim-minutes M [REPEATS]   batch on a simulated
 //       M-minute 100 Hz figure-8 log (Table 2 W, V): time, accuracy and the
 //       process's peak RSS (run it alone: the peak is the whole process's).
-//   ironcal_bench_smoother --latency LOG.csv [SPEED] [SECONDS]   the online
-//       pair's real-time side: rows replayed at SPEED × real time (default
-//       4: the worker is then busy most of the time), per-row latency of the
-//       real-time calls (median, p99, p99.9, max) for the EKF alone
-//       (Calibrator) and for the pair with its worker thread running, in
-//       the same run, alternating twice; over all rows (the EKF's
-//       start-up window solves included) and over the rows where the EKF
-//       runs recursively (after its start-up window).
+//   ironcal_bench_smoother --latency LOG.csv [SPEED] [SECONDS] [ROUNDS]
+//       the online pair's real-time side: rows replayed at SPEED × real time
+//       (default 4: the worker is then busy most of the time), per-row
+//       latency of the real-time calls (median, p99, p99.9, max) for the EKF
+//       alone (Calibrator) and for the pair with its worker thread running,
+//       in the same run, alternated ROUNDS times (default 5); over all rows
+//       (the EKF's start-up window solves included) and over the rows where
+//       the EKF runs recursively (after its start-up window), pooled, and
+//       the median of the rounds' ratios.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -102,24 +103,27 @@ std::vector<double> paced(const SensorLog& log, std::size_t n, double speed, Ste
   return lat;
 }
 
-int latency(const std::string& path, double speed, double seconds) {
+int latency(const std::string& path, double speed, double seconds, int rounds) {
   SensorLog log = read_log_csv(path);
   std::size_t n = 0;
   while (n < log.size() && log.t[n] - log.t[0] <= seconds) ++n;
-  std::printf("latency: %s, first %.0f s (%zu rows) at %.1fx real time\n", path.c_str(), seconds, n, speed);
+  std::printf("latency: %s, first %.0f s (%zu rows) at %.1fx real time, %d rounds\n", path.c_str(), seconds, n,
+              speed, rounds);
   std::vector<double> alone, pair, alone_rec, pair_rec;
   std::vector<std::size_t> pair_kind;  // per recursive row of the pair: 0 plain, 1 keyframe sent, 2 hand-back taken
+  std::vector<double> round_p50, round_p99, round_p999;  // per round, pair / alone, recursive rows
   CalibrationResult::HandBacks last;
-  for (int rep = 0; rep < 2; ++rep) {
-    {
+  for (int rep = 0; rep < rounds; ++rep) {
+    std::vector<double> a_rec, p_rec;
+    auto run_alone = [&] {
       Calibrator cal;
       const auto l = paced(log, n, speed, [&](std::size_t i) {
         if (log.has_imu[i]) cal.update_imu(log.t[i], log.gyr[i], log.acc[i]);
         if (log.has_mag[i]) cal.update_mag(log.t[i], log.mag[i]);
-      }, [&] { return cal.ekf().initialized() && !cal.ekf().state().in_init_window; }, &alone_rec);
+      }, [&] { return cal.ekf().initialized() && !cal.ekf().state().in_init_window; }, &a_rec);
       alone.insert(alone.end(), l.begin(), l.end());
-    }
-    {
+    };
+    auto run_pair = [&] {
       smoother::OnlineCalibrator oc;  // worker thread
       // Which recursive rows sent a keyframe or took a hand-back (read
       // outside the timed step).
@@ -136,11 +140,25 @@ int latency(const std::string& path, double speed, double seconds) {
         before = c;
         if (rec) pair_kind.push_back(kind);
         return rec;
-      }, &pair_rec);
+      }, &p_rec);
       oc.finish();
       pair.insert(pair.end(), l.begin(), l.end());
       last = oc.counts();
+    };
+    // Alternated, the order swapped each round: the machine's drift within a
+    // run then falls on both sides alike.
+    if (rep % 2 == 0) {
+      run_alone();
+      run_pair();
+    } else {
+      run_pair();
+      run_alone();
     }
+    round_p50.push_back(pct(p_rec, 0.5) / pct(a_rec, 0.5));
+    round_p99.push_back(pct(p_rec, 0.99) / pct(a_rec, 0.99));
+    round_p999.push_back(pct(p_rec, 0.999) / pct(a_rec, 0.999));
+    alone_rec.insert(alone_rec.end(), a_rec.begin(), a_rec.end());
+    pair_rec.insert(pair_rec.end(), p_rec.begin(), p_rec.end());
   }
   auto line = [](const char* what, const std::vector<double>& v) {
     std::printf("latency %s: median %.0f ns, p99 %.0f ns, p99.9 %.0f ns, max %.0f ns (%zu rows)\n", what,
@@ -164,6 +182,11 @@ int latency(const std::string& path, double speed, double seconds) {
   std::printf("latency ratio pair/alone, recursive rows: median %.2f, p99 %.2f, p99.9 %.2f\n",
               pct(pair_rec, 0.5) / pct(alone_rec, 0.5), pct(pair_rec, 0.99) / pct(alone_rec, 0.99),
               pct(pair_rec, 0.999) / pct(alone_rec, 0.999));
+  std::printf("latency ratio pair/alone, recursive rows, p99.9 per round:");
+  for (double r : round_p999) std::printf(" %.2f", r);
+  std::printf("\nlatency ratio pair/alone, recursive rows, median of the %d rounds' ratios: median %.2f, p99 %.2f, "
+              "p99.9 %.2f\n",
+              rounds, median(round_p50), median(round_p99), median(round_p999));
   std::printf("latency ratio pair/alone, all rows: median %.2f, p99 %.2f, p99.9 %.2f; last run: %llu keyframes, %llu dropped, "
               "%llu solves, %llu handed back\n",
               pct(pair, 0.5) / pct(alone, 0.5), pct(pair, 0.99) / pct(alone, 0.99), pct(pair, 0.999) / pct(alone, 0.999),
@@ -174,7 +197,8 @@ int latency(const std::string& path, double speed, double seconds) {
 
 int main(int argc, char** argv) {
   if (argc > 2 && std::string(argv[1]) == "--latency") {
-    return latency(argv[2], argc > 3 ? std::atof(argv[3]) : 4.0, argc > 4 ? std::atof(argv[4]) : 60.0);
+    return latency(argv[2], argc > 3 ? std::atof(argv[3]) : 4.0, argc > 4 ? std::atof(argv[4]) : 60.0,
+                   argc > 5 ? std::max(1, std::atoi(argv[5])) : 5);
   }
   if (argc > 2 && std::string(argv[1]) == "--sim-minutes") {
     return sim_batch(std::atof(argv[2]), argc > 3 ? std::atoi(argv[3]) : 3);
