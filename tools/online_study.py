@@ -233,7 +233,7 @@ def main():
         if r_10 > 0.8:
             first_short.append(name)
         cells = " | ".join(f"{s[m][0]:.2f} \\| {s[m][1]:.2f}" for m, _ in METHODS)
-        print(f"| {name} | {cells} | {bound:.2f} | {r_all:.2f} | {r_10:.2f} | {s['ekf'][1] / bound:.2f} |")
+        print(f"| {name} | {cells} | {bound:.2f} | {r_all:.4f} | {r_10:.4f} | {s['ekf'][1] / bound:.2f} |")
     print(f"\ntargets: online <= better of ekf and smoother (ratio <= 1): "
           f"{'met' if not worse else 'NOT MET on ' + ', '.join(worse)}; "
           f"first 10 s at least 20 % better than ekf (ratio <= 0.8): "

@@ -272,7 +272,13 @@ bool WindowSolver::warmed_up() const {
 bool WindowSolver::beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const {
   if (kf_.empty() || q.size() != kf_.size()) return false;  // one attitude per keyframe
   const FrontendSnapshot& ekf = kf_.back().frontend;
-  return window_misfit(kf_, W, V, &q) <= window_misfit(kf_, ekf.W_out, ekf.V_out);
+  // Under its own attitudes a solve may win by re-fitting them; under the
+  // filter's — those the EKF's innovations will use once it is handed back —
+  // it may lose by as much. It must win under its own and, over the two, not
+  // lose: a W, V that fits only the attitudes it came with is refused.
+  const double own = window_misfit(kf_, W, V, &q), filter = window_misfit(kf_, W, V);
+  const double frontend = window_misfit(kf_, ekf.W_out, ekf.V_out);
+  return own <= frontend && own + filter <= 2.0 * frontend;
 }
 
 SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config)

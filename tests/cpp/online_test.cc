@@ -155,6 +155,56 @@ TEST(WindowMisfit, TheTrueCalibrationFitsBetterThanAPerturbedOne) {
   EXPECT_NEAR(window_misfit(kf, 1.05 * c.W, c.V), truth, 1e-9);
 }
 
+TEST(WindowSolver, ASolveThatFitsOnlyUnderItsOwnAttitudesDoesNotBeatTheFrontend) {
+  // The EKF's calibration is the truth. A window given the filter's
+  // attitudes (a heading drift of 1 °/s, or none) and a solve (W, V and
+  // attitudes q) is asked whether the solve beats the EKF.
+  const SimLog s = sim(Motion::kFigure8, 9.0, 3);
+  const SimConfig c;
+  std::vector<std::size_t> rows;
+  for (std::size_t j = 0; j < s.t_mag.size(); j += 5) rows.push_back(j);
+  auto truth_q = [&](std::size_t j) { return s.q_es_mag[j]; };
+  auto window = [&](double drift_dps) {
+    auto w = std::make_unique<WindowSolver>(SmootherConfig());
+    for (std::size_t j : rows) {
+      Keyframe k;
+      k.t = s.t_mag[j];
+      k.Bp = s.mag[j];
+      k.q_init = Eigen::AngleAxisd(drift_dps * k.t * M_PI / 180.0, Vec3d::UnitZ()) * truth_q(j);
+      k.frontend.converged = true;
+      k.frontend.W = k.frontend.W_out = c.W;
+      k.frontend.V = k.frontend.V_out = c.V;
+      k.frontend.cov_V = 0.01 * Mat3d::Identity();
+      w->add(k);
+    }
+    return w;
+  };
+  // A solve that corrects the filter's drift, with the true W, V: it beats the EKF.
+  std::vector<Eigen::Quaterniond> truth;
+  for (std::size_t j : rows) truth.push_back(truth_q(j));
+  const auto drifting = window(1.0);
+  ASSERT_EQ(drifting->keyframes().size(), rows.size());
+  EXPECT_TRUE(drifting->beats_frontend(c.W, c.V, truth));
+  // A solve with V 2 µT off and each attitude turned so that its reading's
+  // direction fits (only the magnitude is left to misfit): under its own
+  // attitudes it fits as well as the EKF, under the filter's — the
+  // rotations of the EKF's innovations — far worse. It does not beat the EKF.
+  const Vec3d V_off = c.V + Vec3d(2.0, 0.0, 0.0);
+  std::vector<Eigen::Quaterniond> turned;
+  for (std::size_t j : rows) {
+    const Vec3d u = c.W.inverse() * (s.mag[j] - V_off);
+    const Vec3d b = truth_q(j).conjugate() * s.m_e;
+    turned.push_back(truth_q(j) * Eigen::Quaterniond::FromTwoVectors(u, b));
+  }
+  const auto exact = window(0.0);
+  const double own = window_misfit(exact->keyframes(), c.W, V_off, &turned);
+  const double ekf = window_misfit(exact->keyframes(), c.W, c.V);
+  std::printf("misfit (uT): the EKF's %.3f; the solve under its own attitudes %.3f, under the filter's %.3f\n", ekf,
+              own, window_misfit(exact->keyframes(), c.W, V_off));
+  ASSERT_LE(own, ekf);  // its own attitudes' misfit alone would let it through
+  EXPECT_FALSE(exact->beats_frontend(c.W, V_off, turned));
+}
+
 TEST(OnlinePair, ReplayIsBitIdenticalRunToRun) {
   const SimLog s = sim(Motion::kPhoneCall, 30.0, 2, 5.0);
   const SensorLog log = to_sensor_log(s);

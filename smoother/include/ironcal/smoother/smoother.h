@@ -325,7 +325,9 @@ class WindowSolver {
   // W, V (under attitudes q) fit one constant earth field at least as well
   // as the EKF's calibration at the newest keyframe (window_misfit), each
   // with the attitudes it was estimated with: the window's own, and the
-  // filter's for the EKF (the rotations its innovations use).
+  // filter's for the EKF (the rotations its innovations use); and W, V's
+  // misfits under q and under the filter's attitudes average no more than
+  // the EKF's.
   bool warmed_up() const;
   bool beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const;
   const std::deque<Keyframe>& keyframes() const { return kf_; }
