@@ -270,11 +270,9 @@ TEST(OnlinePair, SolvesThatFitWorseThanTheEkfAreNotHandedBack) {
   // exact): its attitudes drift by 1 °/s, and many of its solves fit the
   // readings worse than the EKF's calibration does — refused. The rule
   // judges each solve against the EKF as it is (which took the previous
-  // hand-backs), so a window biased consistently still leads the EKF a
-  // astray: measured 13 % worse per row than the EKF alone here, 239 of 766
-  // solves refused (the bound below holds that figure, it does not bless it;
-  // the window's solve linearises its robust loss per reading on the exact
-  // cost, KeyframeMagCost, and with Ceres' own linearisation it was 5 %).
+  // hand-backs), so a window biased consistently still leads the EKF
+  // astray: measured 7 % worse per row than the EKF alone here, 31 of 77
+  // solves refused (the bound below holds that figure, it does not bless it).
   const SimLog s = sim(Motion::kFigure8, 40.0, 6, 0.0, 1.0);
   const SensorLog log = to_sensor_log(s);
   RunOptions o = online_options();
