@@ -276,9 +276,9 @@ bool WindowSolver::beats_frontend(const Mat3d& W, const Vec3d& V, const std::vec
   // filter's — those the EKF's innovations will use once it is handed back —
   // it may lose by as much. It must win under its own and, over the two, not
   // lose: a W, V that fits only the attitudes it came with is refused.
-  const double own = window_misfit(kf_, W, V, &q), filter = window_misfit(kf_, W, V);
+  const double own = window_misfit(kf_, W, V, &q);
   const double frontend = window_misfit(kf_, ekf.W_out, ekf.V_out);
-  return own <= frontend && own + filter <= 2.0 * frontend;
+  return own <= frontend && own + window_misfit(kf_, W, V) <= 2.0 * frontend;
 }
 
 SlidingWindowSmoother::SlidingWindowSmoother(const SmootherConfig& config)

@@ -334,8 +334,9 @@ def main():
     # The online pair's real-time side: latency with the worker running (rows of
     # the real log replayed at 4x real time; recursive rows: after the EKF's
     # start-up window, whose solves dominate the tail of all rows).
+    rounds = 5
     out = subprocess.run([os.path.join(a.build, "ironcal_bench_smoother"), "--latency", a.log, "4",
-                          "30" if a.quick else "120", "5"], check=True, capture_output=True, text=True).stdout
+                          "30" if a.quick else "120", str(rounds)], check=True, capture_output=True, text=True).stdout
     for line in out.splitlines():
         print("  " + line)
         # Exact labels: the pair's recursive rows are also broken down by
@@ -349,7 +350,8 @@ def main():
         if line.startswith("latency pair with worker, recursive rows:"):
             pair = line.split(": ", 1)[1].split(" (")[0]
     row("online pair: real-time thread per row, worker running (4x real time, recursive rows) vs the EKF alone",
-        pair, alone, f"median of 5 rounds' ratios: {per_round}; all rounds' rows pooled: {ratios}", "p99.9 <= 1.5x")
+        pair, alone, f"median of {rounds} rounds' ratios: {per_round}; all rounds' rows pooled: {ratios}",
+        "p99.9 <= 1.5x")
 
     # The same batch problem in GTSAM: keyframe readings only, no bias, no time offset.
     g_minutes = 1.0 if a.quick else a.gtsam_minutes
