@@ -22,7 +22,7 @@ import tempfile
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from online_study import quat_rot, read_final, read_log, read_rows, reference_direction, run, sq_angles  # noqa: E402
+from online_study import in_part, quat_rot, read_final, read_log, read_rows, reference_direction, run, sq_angles  # noqa: E402,E501
 
 
 def main():
@@ -53,8 +53,8 @@ def main():
     ref = reference_direction(log, read_final(run(args.cli, path, "batch.ref", (), tmp)), whole)
     cals = {m: read_rows(run(args.cli, path, m, (), tmp)) for m in methods}
     common = set.intersection(*(set(c) for c in cals.values()))
-    t, q, moving = log
-    sel = [i for i in range(len(t)) if moving[i] and round(t[i], 6) in common]
+    t, q, _ = log
+    sel = in_part(log, common, whole)
     if not sel:
         sys.exit("no moving row that every method calibrated")
     ts = t[sel] - t[sel].min()
