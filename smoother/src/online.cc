@@ -7,6 +7,8 @@
 #include <string>
 
 #ifdef __linux__
+#include <pthread.h>
+#include <sched.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
@@ -154,6 +156,13 @@ void SmootherWorker::solve_and_offer(bool last) {
 
 void SmootherWorker::run() {
 #ifdef __linux__
+  // A thread inherits its creator's scheduling policy: created from a
+  // real-time thread (SCHED_FIFO or SCHED_RR, as a navigation stack runs
+  // its estimator), the worker would compete with it at the same real-time
+  // priority, and on a shared core the EKF would wait for whole solves.
+  // The worker always runs under the normal policy.
+  const sched_param normal{};
+  pthread_setschedparam(pthread_self(), SCHED_OTHER, &normal);
   // Lower priority than the real-time thread: when the cores are contended,
   // the scheduler gives way to it (a nice value is per thread on Linux).
   if (config_.worker_nice != 0) setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), config_.worker_nice);

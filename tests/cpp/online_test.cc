@@ -2,7 +2,17 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <string>
 #include <thread>
+
+#include <dirent.h>
+#include <pthread.h>
+#include <sched.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -347,6 +357,68 @@ TEST(OnlineCalibrator, AWorkerFarBehindDropsKeyframesAndSaysSo) {
   EXPECT_GT(h.keyframes, 0u);
   EXPECT_TRUE(oc.ekf().W().allFinite() && oc.ekf().V().allFinite());
   EXPECT_TRUE(oc.window_estimate().W.allFinite());
+}
+
+// The process's threads (Linux task ids) and, for one, its scheduling policy
+// and nice value from /proc (stat fields 41 and 19).
+std::set<int> tasks() {
+  std::set<int> ids;
+  if (DIR* d = opendir("/proc/self/task")) {
+    while (const dirent* e = readdir(d)) {
+      if (e->d_name[0] != '.') ids.insert(std::stoi(e->d_name));
+    }
+    closedir(d);
+  }
+  return ids;
+}
+struct Scheduling {
+  int policy = -1, nice = 0;
+};
+Scheduling scheduling_of(int tid) {
+  std::ifstream f("/proc/self/task/" + std::to_string(tid) + "/stat");
+  std::string stat((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  std::istringstream rest(stat.substr(stat.rfind(')') + 2));  // from field 3 on
+  std::vector<std::string> field(3);
+  for (std::string x; rest >> x;) field.push_back(x);
+  Scheduling s;
+  if (field.size() > 41) {
+    s.nice = std::stoi(field[19]);
+    s.policy = std::stoi(field[41]);
+  }
+  return s;
+}
+
+TEST(OnlineCalibrator, AWorkerCreatedFromARealTimeThreadRunsUnderTheNormalPolicy) {
+  // A navigation stack runs its estimator at SCHED_FIFO; a thread inherits
+  // its creator's policy, and a worker at the estimator's real-time
+  // priority would hold a shared core for whole solves.
+  Scheduling creator, worker;
+  bool fifo = false;
+  std::size_t created = 0;
+  std::thread rt([&] {
+    const sched_param p{sched_get_priority_min(SCHED_FIFO)};
+    fifo = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p) == 0;
+    if (!fifo) return;
+    creator = scheduling_of(static_cast<int>(syscall(SYS_gettid)));
+    const std::set<int> before = tasks();
+    OnlineCalibrator oc;  // threaded
+    std::set<int> now;
+    for (int k = 0; k < 200; ++k) {  // until the worker has set its own scheduling (at its start)
+      now = tasks();
+      for (int id : now) {
+        if (before.count(id) == 0) worker = scheduling_of(id);
+      }
+      if (worker.policy == SCHED_OTHER && worker.nice != 0) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    created = now.size() - before.size();
+  });
+  rt.join();
+  if (!fifo) GTEST_SKIP() << "no permission for SCHED_FIFO here";
+  EXPECT_EQ(creator.policy, SCHED_FIFO);
+  ASSERT_EQ(created, 1u);
+  EXPECT_EQ(worker.policy, SCHED_OTHER);
+  EXPECT_EQ(worker.nice, OnlineConfig().worker_nice);
 }
 
 TEST(OnlineCalibrator, TheRealTimeSideAllocatesNothingWithTheWorkerRunning) {

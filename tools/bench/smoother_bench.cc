@@ -17,14 +17,20 @@
 //       (the EKF's start-up window solves included) and over the rows where
 //       the EKF runs recursively (after its start-up window), pooled, and
 //       the median of the rounds' ratios.
+//   ironcal_bench_smoother --latency LOG.csv SPEED SECONDS ROUNDS PRIORITY
+//       the same with the real-time thread at SCHED_FIFO PRIORITY (1-99;
+//       needs root or CAP_SYS_NICE), as a navigation stack runs it.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include <pthread.h>
+#include <sched.h>
 #include <sys/resource.h>
 
 #include "ironcal/log_csv.h"
@@ -103,12 +109,26 @@ std::vector<double> paced(const SensorLog& log, std::size_t n, double speed, Ste
   return lat;
 }
 
-int latency(const std::string& path, double speed, double seconds, int rounds) {
+int latency(const std::string& path, double speed, double seconds, int rounds, int fifo_priority) {
   SensorLog log = read_log_csv(path);
   std::size_t n = 0;
   while (n < log.size() && log.t[n] - log.t[0] <= seconds) ++n;
   std::printf("latency: %s, first %.0f s (%zu rows) at %.1fx real time, %d rounds\n", path.c_str(), seconds, n,
               speed, rounds);
+  if (fifo_priority > 0) {
+    // The real-time thread (this one, for the EKF alone and the pair alike)
+    // at a real-time priority, as a navigation stack runs its estimator;
+    // the pair's worker leaves that policy at its start (online.cc).
+    const sched_param p{fifo_priority};
+    const int err = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p);
+    if (err != 0) {
+      std::fprintf(stderr, "latency: SCHED_FIFO priority %d refused: %s\n", fifo_priority, std::strerror(err));
+      return 1;
+    }
+    std::printf("real-time thread: SCHED_FIFO priority %d\n", fifo_priority);
+  } else {
+    std::printf("real-time thread: the normal policy\n");
+  }
   std::vector<double> alone, pair, alone_rec, pair_rec;
   std::vector<std::size_t> pair_kind;  // per recursive row of the pair: 0 plain, 1 keyframe sent, 2 hand-back taken
   std::vector<double> round_p50, round_p99, round_p999;  // per round, pair / alone, recursive rows
@@ -198,7 +218,7 @@ int latency(const std::string& path, double speed, double seconds, int rounds) {
 int main(int argc, char** argv) {
   if (argc > 2 && std::string(argv[1]) == "--latency") {
     return latency(argv[2], argc > 3 ? std::atof(argv[3]) : 4.0, argc > 4 ? std::atof(argv[4]) : 60.0,
-                   argc > 5 ? std::max(1, std::atoi(argv[5])) : 5);
+                   argc > 5 ? std::max(1, std::atoi(argv[5])) : 5, argc > 6 ? std::atoi(argv[6]) : 0);
   }
   if (argc > 2 && std::string(argv[1]) == "--sim-minutes") {
     return sim_batch(std::atof(argv[2]), argc > 3 ? std::atoi(argv[3]) : 3);
