@@ -158,6 +158,7 @@ void bind_configs(py::module_& m) {
       .def_readwrite("window_iterations", &smoother::SmootherSettings::window_iterations)
       .def_readwrite("window_solve_every", &smoother::SmootherSettings::window_solve_every)
       .def_readwrite("warm_up", &smoother::SmootherSettings::warm_up)
+      .def_readwrite("warm_up_V_sigma_ratio", &smoother::SmootherSettings::warm_up_V_sigma_ratio)
       .def_readwrite("frontend_V_prior_scale", &smoother::SmootherSettings::frontend_V_prior_scale)
       .def_readwrite("progress", &smoother::SmootherSettings::progress)
       .def("validate", &smoother::SmootherSettings::validate);

@@ -33,6 +33,8 @@ void SmootherSettings::validate() const {
   req(window_iterations >= 1, "window_iterations", window_iterations, ">= 1");
   req(window_solve_every >= 1, "window_solve_every", window_solve_every, ">= 1");
   req(std::isfinite(warm_up) && warm_up >= 0.0, "warm_up", warm_up, ">= 0 s");
+  req(std::isfinite(warm_up_V_sigma_ratio) && warm_up_V_sigma_ratio > 0.0 && warm_up_V_sigma_ratio <= 1.0,
+      "warm_up_V_sigma_ratio", warm_up_V_sigma_ratio, "in (0, 1]");
   req(std::isfinite(frontend_V_prior_scale) && frontend_V_prior_scale >= 0.0, "frontend_V_prior_scale",
       frontend_V_prior_scale, ">= 0");
   req(num_threads >= 0, "num_threads", num_threads, ">= 0");

@@ -143,6 +143,10 @@ void SmootherWorker::solve_and_offer(bool last) {
     failed_.fetch_add(1, std::memory_order_relaxed);
     return;
   }
+  if (!window_->learnt_V(*e.cov_wV)) {
+    warming_.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
   if (!window_->beats_frontend(e.W, e.V, e.q_es)) {
     refused_.fetch_add(1, std::memory_order_relaxed);
     return;

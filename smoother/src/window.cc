@@ -1,6 +1,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <optional>
 
 #include <ceres/rotation.h>
 
@@ -65,6 +66,7 @@ struct WindowSolver::Impl {
   ceres::ResidualBlockId prior = nullptr;
   bool started = false;
   double yaw = 0.0;  // frontend heading → magnetic-north heading
+  std::optional<Mat3d> V_prior_sqrt_info;  // of the prior on V from the frontend
 };
 
 WindowSolver::WindowSolver(const SmootherConfig& config) : config_(config), impl_(new Impl(config)) {
@@ -94,6 +96,7 @@ void WindowSolver::add(const Keyframe& kf) {
       auto* prior = new GaussianPrior<3>;
       prior->mean = kf.frontend.V;
       prior->sqrt_info = llt.matrixL().solve(Mat3d::Identity());
+      m.V_prior_sqrt_info = prior->sqrt_info;
       m.problem.AddResidualBlock(new ceres::AutoDiffCostFunction<GaussianPrior<3>, 3, 3>(prior), nullptr,
                                  m.g.V_block());
     }
@@ -269,6 +272,18 @@ bool WindowSolver::warmed_up() const {
                              std::min(config_.warm_up, config_.window_length - 1.5 / config_.keyframe_rate);
 }
 
+bool WindowSolver::learnt_V(const Eigen::Matrix<double, 9, 9>& cov_wV) const {
+  if (!impl_->V_prior_sqrt_info) return true;
+  // The covariance in the prior's whitened coordinates: its largest
+  // eigenvalue is the largest variance ratio over all directions.
+  const Mat3d& A = *impl_->V_prior_sqrt_info;
+  const Mat3d R = A * cov_wV.bottomRightCorner<3, 3>() * A.transpose();
+  const double worst = Eigen::SelfAdjointEigenSolver<Mat3d>(0.5 * (R + R.transpose()), Eigen::EigenvaluesOnly)
+                           .eigenvalues()[2];
+  const double f = config_.warm_up_V_sigma_ratio;
+  return worst <= f * f;
+}
+
 bool WindowSolver::beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const {
   if (kf_.empty() || q.size() != kf_.size()) return false;  // one attitude per keyframe
   const FrontendSnapshot& ekf = kf_.back().frontend;
@@ -304,7 +319,11 @@ void SlidingWindowSmoother::take(const Keyframe& kf) {
 
 void SlidingWindowSmoother::solve() {
   window_->solve();
-  window_out_ = window_->warmed_up() && window_->beats_frontend(window_->W(), window_->V(), window_->attitudes());
+  window_out_ = false;
+  if (!window_->warmed_up()) return;
+  const SmootherEstimate e = window_->estimate();
+  window_out_ = e.usable && e.cov_wV && window_->learnt_V(*e.cov_wV) &&
+                window_->beats_frontend(window_->W(), window_->V(), window_->attitudes());
 }
 
 UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {

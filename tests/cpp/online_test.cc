@@ -275,6 +275,37 @@ TEST(OnlinePair, HandBackBeatsTheEkfAloneUnderGyroBias) {
   EXPECT_LT(pair_V, ekf_V);
 }
 
+TEST(OnlinePair, SolvesThatStandOnTheirPriorOnVAreNotHandedBack) {
+  // The window starts with the EKF's V under a widened σ
+  // (frontend_V_prior_scale). Its first solves after warm_up can pass the
+  // fit test with V off in a direction their few seconds of readings do not
+  // show; handed back, they make the EKF worse for seconds. Held back until
+  // V's σ is at most warm_up_V_sigma_ratio of the prior's (learnt_V), the
+  // pair's per-row output over the motion is better than with every solve
+  // after warm_up offered (ratio 1).
+  double held = 0.0, offered = 0.0;
+  std::uint64_t warming_held = 0, warming_offered = 0;
+  for (Motion m : {Motion::kPhoneCall, Motion::kWalking}) {
+    const SimLog s = sim(m, 60.0, 1, 10.0);
+    const SensorLog log = to_sensor_log(s);
+    RunOptions o = online_options();
+    const ironcal::Run a = calibrate(log, o);
+    o.smoother.warm_up_V_sigma_ratio = 1.0;
+    const ironcal::Run b = calibrate(log, o);
+    ASSERT_TRUE(a.result.hand_backs && b.result.hand_backs);
+    held += per_row_direction(log, a.result, 10.0);
+    offered += per_row_direction(log, b.result, 10.0);
+    warming_held += a.result.hand_backs->warming;
+    warming_offered += b.result.hand_backs->warming;
+  }
+  std::printf("per-row direction over the motion (sum of two logs): %.4f deg held back, %.4f deg every solve offered; "
+              "solves warming %llu against %llu\n",
+              held / kRadPerDeg, offered / kRadPerDeg, static_cast<unsigned long long>(warming_held),
+              static_cast<unsigned long long>(warming_offered));
+  EXPECT_GT(warming_held, warming_offered);
+  EXPECT_LT(held, offered);
+}
+
 TEST(OnlinePair, SolvesThatFitWorseThanTheEkfAreNotHandedBack) {
   // A window made to trust a biased gyro (bias held at 0, rotations held
   // exact): its attitudes drift by 1 °/s, and many of its solves fit the

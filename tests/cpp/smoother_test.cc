@@ -574,9 +574,10 @@ TEST(SlidingWindow, AMagnetPutOnInMotionStartsTheWindowAfresh) {
 TEST(SlidingWindow, OutputsTheFrontendsCalibrationUntilTheWindowHasWarmedUp) {
   // A simulated phone call from rest. The window's first solves, on a
   // second of data, are worse than the frontend EKF's calibration; the
-  // output takes the window's only once its keyframes span warm_up and it
-  // fits their readings at least as well (WindowSolver::warmed_up,
-  // beats_frontend), and is the frontend's until then.
+  // output takes the window's only once its keyframes span warm_up, its
+  // readings have narrowed V's σ from its prior's (learnt_V) and it fits
+  // them at least as well (WindowSolver::warmed_up, beats_frontend), and is
+  // the frontend's until then; "eager": neither warm-up condition.
   SimConfig c;
   c.motion = Motion::kPhoneCall;
   c.duration = 120.0;
@@ -588,6 +589,7 @@ TEST(SlidingWindow, OutputsTheFrontendsCalibrationUntilTheWindowHasWarmedUp) {
   auto first_seconds = [&](double warm_up, double* t_first) {
     SmootherConfig config;
     config.warm_up = warm_up;
+    if (warm_up == 0.0) config.warm_up_V_sigma_ratio = 1.0;
     SlidingWindowSmoother sw(config);
     double sq = 0.0;
     int n = 0, frontend_rows = 0;

@@ -123,7 +123,7 @@ struct CalibrationResult {
     std::uint64_t dropped = 0;    // not sent: the worker's queue was full (their gyro link merged into the next)
     std::uint64_t waiting = 0;    // sent before the EKF knew V to 2 µT: the window had not started
     std::uint64_t solves = 0;     // window solves
-    std::uint64_t warming = 0;    // solves before the window spanned warm_up: not offered
+    std::uint64_t warming = 0;    // solves before the window spanned warm_up or had learnt V: not offered
     std::uint64_t offered = 0;    // solves handed back (covariance computable, no worse than the EKF)
     std::uint64_t refused = 0;    // solves that fit the window's readings worse than the EKF's calibration
     std::uint64_t failed = 0;     // solves whose covariance was not computable

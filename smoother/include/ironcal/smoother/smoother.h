@@ -113,6 +113,15 @@ struct SmootherSettings {
   // keyframes alone: on simulated walking 2.6–4.2° per second against the
   // EKF's 1.2–1.3° (docs/measurements.md, "online pair"). 0: no such prior.
   double frontend_V_prior_scale = 5.0;
+  // Beside warm_up: the window's σ of V, in every direction, at most this
+  // fraction of the prior's on V it started with (WindowSolver::learnt_V),
+  // so that its calibration stands on its own readings, not on the EKF's
+  // early V under a widened σ. On a simulated phone call the first solve
+  // after warm_up passed the fit test with its V 5 µT off in the one
+  // direction its 2 s of readings did not show (σ ratio 0.83 there; 0.47
+  // on trial 02's first). Measured for 0.1–0.7 (docs/measurements.md,
+  // "The online pair"). 1: no such condition.
+  double warm_up_V_sigma_ratio = 0.5;
   void validate() const;            // throws std::invalid_argument
 };
 
@@ -329,6 +338,12 @@ class WindowSolver {
   // misfits under q and under the filter's attitudes average no more than
   // the EKF's.
   bool warmed_up() const;
+  // Whether a solve's covariance of [w, V] (its estimate's cov_wV) knows V
+  // from the window's readings, not only from the prior on V the window
+  // started with (SmootherSettings::frontend_V_prior_scale): its σ in every
+  // direction at most config.warm_up_V_sigma_ratio of the prior's. True
+  // when the window has no such prior.
+  bool learnt_V(const Eigen::Matrix<double, 9, 9>& cov_wV) const;
   bool beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const;
   const std::deque<Keyframe>& keyframes() const { return kf_; }
   std::uint64_t waiting() const { return waiting_; }
