@@ -272,8 +272,8 @@ bool WindowSolver::warmed_up() const {
                              std::min(config_.warm_up, config_.window_length - 1.5 / config_.keyframe_rate);
 }
 
-bool WindowSolver::learnt_V(const Eigen::Matrix<double, 9, 9>& cov_wV) const {
-  if (!impl_->V_prior_sqrt_info) return true;
+bool WindowSolver::learnt_V(const Eigen::Matrix<double, 9, 9>& cov_wV) {
+  if (learnt_V_ || !impl_->V_prior_sqrt_info) return learnt_V_ = true;
   // The covariance in the prior's whitened coordinates: its largest
   // eigenvalue is the largest variance ratio over all directions.
   const Mat3d& A = *impl_->V_prior_sqrt_info;
@@ -281,7 +281,7 @@ bool WindowSolver::learnt_V(const Eigen::Matrix<double, 9, 9>& cov_wV) const {
   const double worst = Eigen::SelfAdjointEigenSolver<Mat3d>(0.5 * (R + R.transpose()), Eigen::EigenvaluesOnly)
                            .eigenvalues()[2];
   const double f = config_.warm_up_V_sigma_ratio;
-  return worst <= f * f;
+  return learnt_V_ = worst <= f * f;
 }
 
 bool WindowSolver::beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const {
@@ -321,9 +321,12 @@ void SlidingWindowSmoother::solve() {
   window_->solve();
   window_out_ = false;
   if (!window_->warmed_up()) return;
-  const SmootherEstimate e = window_->estimate();
-  window_out_ = e.usable && e.cov_wV && window_->learnt_V(*e.cov_wV) &&
-                window_->beats_frontend(window_->W(), window_->V(), window_->attitudes());
+  if (!window_->learnt_V()) {
+    // The covariance only until the window has learnt V.
+    const SmootherEstimate e = window_->estimate();
+    if (!e.usable || !e.cov_wV || !window_->learnt_V(*e.cov_wV)) return;
+  }
+  window_out_ = window_->beats_frontend(window_->W(), window_->V(), window_->attitudes());
 }
 
 UpdateStatus SlidingWindowSmoother::update_mag(double t, const Vec3d& Bp) {

@@ -342,8 +342,11 @@ class WindowSolver {
   // from the window's readings, not only from the prior on V the window
   // started with (SmootherSettings::frontend_V_prior_scale): its σ in every
   // direction at most config.warm_up_V_sigma_ratio of the prior's. True
-  // when the window has no such prior.
-  bool learnt_V(const Eigen::Matrix<double, 9, 9>& cov_wV) const;
+  // when the window has no such prior. Once true it stays true, and the
+  // overload without a covariance says whether it is: the window's
+  // information only grows (marginalised keyframes stay in its prior).
+  bool learnt_V(const Eigen::Matrix<double, 9, 9>& cov_wV);
+  bool learnt_V() const { return learnt_V_; }
   bool beats_frontend(const Mat3d& W, const Vec3d& V, const std::vector<Eigen::Quaterniond>& q) const;
   const std::deque<Keyframe>& keyframes() const { return kf_; }
   std::uint64_t waiting() const { return waiting_; }
@@ -358,6 +361,7 @@ class WindowSolver {
   long solves_ = 0;
   int unsolved_ = 0;  // keyframes entered since the last solve
   std::uint64_t waiting_ = 0;
+  bool learnt_V_ = false;
   SolverReport last_report_;
 };
 
