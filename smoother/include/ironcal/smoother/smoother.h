@@ -119,7 +119,7 @@ struct SmootherSettings {
   // early V under a widened σ. On a simulated phone call the first solve
   // after warm_up passed the fit test with its V 5 µT off in the one
   // direction its 2 s of readings did not show (σ ratio 0.83 there; 0.47
-  // on trial 02's first). Measured for 0.1–0.7 (docs/measurements.md,
+  // on trial 02's first). Measured for 0.4–1 (docs/measurements.md,
   // "The online pair"). 1: no such condition.
   double warm_up_V_sigma_ratio = 0.5;
   void validate() const;            // throws std::invalid_argument
@@ -367,9 +367,9 @@ class WindowSolver {
 
 // The window on a stream, synchronous: a frontend (KeyframeBuilder) and a
 // WindowSolver solved in the caller's thread at every keyframe. Its output
-// is the window's calibration once a solve has warmed up and beats the
-// frontend's (WindowSolver::warmed_up, beats_frontend), else the frontend
-// EKF's; the frontend is not changed by it (the online pair, online.h,
+// is the window's calibration once a solve has warmed up, learnt V and
+// beats the frontend's (WindowSolver::warmed_up, learnt_V, beats_frontend),
+// else the frontend EKF's; the frontend is not changed by it (the online pair, online.h,
 // hands the window's calibration back to an EKF by the same rule).
 // When the frontend's change detector re-opens or rolls back (a new
 // FrontendSnapshot::epoch), the window starts afresh: its keyframes and
