@@ -357,8 +357,9 @@ namespace {
 // *out_V (those two only for a reduced model). The constraint a = A·w of
 // soft_iron_model.h, its covariance S = A·P_ww·Aᵀ and P·Aᵀ, for the w and V
 // rows only (the output needs no more), spelt out: this runs every
-// kOutputModelEvery updates.
-void output_model(SoftIronModel config_model, const Vec6d& w, const Vec3d& V,
+// kOutputModelEvery updates. An auto choice is of at least `least`'s
+// parameters.
+void output_model(SoftIronModel config_model, SoftIronModel least, const Vec6d& w, const Vec3d& V,
                   const Eigen::Matrix<double, 9, 6>& Pw, SoftIronModel* model, Vec6d* out_w, Vec3d* out_V) {
   *model = SoftIronModel::kFull;
   if (config_model == SoftIronModel::kFull) return;
@@ -373,7 +374,10 @@ void output_model(SoftIronModel config_model, const Vec6d& w, const Vec3d& V,
   Vec5d a;
   a << w[0] - w[1], w[1] - w[2], w[3], w[4], w[5];
   SoftIronModel m = config_model;
-  if (m == SoftIronModel::kAuto) m = choose_soft_iron_model(a, S).model;
+  if (m == SoftIronModel::kAuto) {
+    m = choose_soft_iron_model(a, S).model;
+    if (soft_iron_parameters(m) < soft_iron_parameters(least)) m = least;
+  }
   Eigen::Matrix<double, 9, 1> d;
   if (m == SoftIronModel::kScale) {
     const Eigen::LDLT<Mat5d> l(S);
@@ -404,7 +408,12 @@ PreparedCalibration MagEkf::prepare_calibration(const EkfConfig& config, const M
   c.w = soft_iron_params(W);
   c.V = V;
   c.cov = 0.5 * (cov_wV + cov_wV.transpose());
-  output_model(config.soft_iron_model, c.w, c.V, c.cov.leftCols<6>(), &c.out_model, &c.out_w, &c.out_V);
+  output_model(config.soft_iron_model, SoftIronModel::kScale, c.w, c.V, c.cov.leftCols<6>(), &c.out_model, &c.out_w,
+               &c.out_V);
+  if (c.out_model == SoftIronModel::kScale) {
+    output_model(config.soft_iron_model, SoftIronModel::kDiagonal, c.w, c.V, c.cov.leftCols<6>(), &c.diag_model,
+                 &c.diag_w, &c.diag_V);
+  }
   c.ok = true;
   return c;
 }
@@ -428,11 +437,14 @@ bool MagEkf::set_calibration(const PreparedCalibration& c) {
   state_.reopen_Bc = false;
   state_.field_n = 0;  // another W, V: the mean of the readings' field starts again
   state_.out_age = 0;
-  state_.out_model = c.out_model;
-  if (c.out_model != SoftIronModel::kFull) {
-    state_.out_w = c.out_w;
-    state_.out_V = c.out_V;
+  const bool fewer = soft_iron_parameters(c.out_model) < soft_iron_parameters(state_.out_least);
+  const bool diag = fewer && state_.out_least == SoftIronModel::kDiagonal;
+  state_.out_model = !fewer ? c.out_model : diag ? c.diag_model : SoftIronModel::kFull;
+  if (state_.out_model != SoftIronModel::kFull) {
+    state_.out_w = diag ? c.diag_w : c.out_w;
+    state_.out_V = diag ? c.diag_V : c.out_V;
   }
+  if (soft_iron_parameters(state_.out_model) > soft_iron_parameters(state_.out_least)) state_.out_least = state_.out_model;
   return true;
 }
 
@@ -451,8 +463,9 @@ bool MagEkf::determined() const {
 
 void MagEkf::choose_output_model() {
   state_.out_age = 0;
-  output_model(config_.soft_iron_model, state_.x.segment<6>(kIdxW), state_.x.segment<3>(kIdxV),
+  output_model(config_.soft_iron_model, state_.out_least, state_.x.segment<6>(kIdxW), state_.x.segment<3>(kIdxV),
                state_.P.block<9, 6>(kIdxW, kIdxW), &state_.out_model, &state_.out_w, &state_.out_V);
+  if (soft_iron_parameters(state_.out_model) > soft_iron_parameters(state_.out_least)) state_.out_least = state_.out_model;
 }
 
 GaugedEstimate MagEkf::model_estimate(SoftIronModelChoice* choice, double covariance_scale) const {

@@ -57,6 +57,14 @@ SoftIronModel soft_iron_model_from_name(const std::string& name) {
   throw std::invalid_argument("unknown soft-iron model '" + name + "' (expected auto, full, diagonal or scale)");
 }
 
+int soft_iron_parameters(SoftIronModel m) {
+  switch (m) {
+    case SoftIronModel::kScale: return 1;
+    case SoftIronModel::kDiagonal: return 3;
+    default: return 6;
+  }
+}
+
 Eigen::Matrix<double, 5, 6> soft_iron_constraint_rows() {
   Eigen::Matrix<double, 5, 6> A = Eigen::Matrix<double, 5, 6>::Zero();
   A(0, 0) = 1.0;

@@ -275,26 +275,48 @@ TEST(MagEkf, SetCalibrationKeepsThePredictedReadingAndItsPreparedHalvesAreBitIde
     a.update(s.mag[j]);
   }
   const Vec3d Bp_pred = a.W() * a.Bc() + a.V();  // gauge-free
-  // The truth, known closely: the full model stays; W = I known loosely:
-  // the output's auto model is the scale one.
-  const std::pair<Mat3d, double> cases[] = {{unit_det(s.W), 1e-3}, {Mat3d::Identity(), 0.05}};
-  const SoftIronModel expected[] = {SoftIronModel::kFull, SoftIronModel::kScale};
-  for (int k = 0; k < 2; ++k) {
-    const Mat3d& W = cases[k].first;
-    Cov9 cov = Cov9::Identity() * cases[k].second * cases[k].second;
+  // The truth, known closely: the full model; W = I known loosely: the
+  // scale model, unless the EKF's output has already had more parameters
+  // (EkfState::out_least), which a hand-back does not take back.
+  struct Case {
+    Mat3d W;
+    double sigma_w;
+    SoftIronModel least, expected;
+  };
+  const Case cases[] = {{unit_det(s.W), 1e-3, SoftIronModel::kScale, SoftIronModel::kFull},
+                        {Mat3d::Identity(), 0.05, SoftIronModel::kScale, SoftIronModel::kScale},
+                        {Mat3d::Identity(), 0.05, SoftIronModel::kDiagonal, SoftIronModel::kDiagonal},
+                        {Mat3d::Identity(), 0.05, SoftIronModel::kFull, SoftIronModel::kFull}};
+  for (const Case& k : cases) {
+    const Mat3d& W = k.W;
+    Cov9 cov = Cov9::Identity() * k.sigma_w * k.sigma_w;
     cov.bottomRightCorner<3, 3>() = 0.04 * Mat3d::Identity();
+    EkfState st = a.state();
+    st.out_least = k.least;
     MagEkf whole = a, halves = a;
+    whole.set_state(st);
+    halves.set_state(st);
     ASSERT_TRUE(whole.set_calibration(W, s.V, cov));
     const PreparedCalibration p = MagEkf::prepare_calibration(halves.config(), W, s.V, cov);
     ASSERT_TRUE(p.ok);
     ASSERT_TRUE(halves.set_calibration(p));
     EXPECT_EQ(whole.state().x, halves.state().x);
     EXPECT_EQ(whole.state().P, halves.state().P);
-    EXPECT_EQ(whole.state().out_model, expected[k]);
-    EXPECT_EQ(halves.state().out_model, expected[k]);
-    if (expected[k] != SoftIronModel::kFull) {
+    EXPECT_EQ(whole.state().out_model, k.expected);
+    EXPECT_EQ(halves.state().out_model, k.expected);
+    EXPECT_EQ(whole.state().out_least, k.expected);
+    if (k.expected != SoftIronModel::kFull) {
       EXPECT_EQ(whole.state().out_w, halves.state().out_w);
       EXPECT_EQ(whole.state().out_V, halves.state().out_V);
+      // The handed-back Gaussian conditioned on that model.
+      StateVec x = StateVec::Zero();
+      StateCov P = StateCov::Identity();
+      x.segment<6>(kIdxW) = soft_iron_params(W);
+      x.segment<3>(kIdxV) = s.V;
+      P.bottomRightCorner<9, 9>() = cov;
+      ASSERT_TRUE(condition_on_soft_iron_model<kStateDim>(k.expected, kIdxW, &x, &P));
+      EXPECT_LT((whole.state().out_w - x.segment<6>(kIdxW)).norm(), 1e-12);
+      EXPECT_LT((whole.state().out_V - x.segment<3>(kIdxV)).norm(), 1e-12);
     }
     EXPECT_LT((whole.W() - W).norm(), 1e-12);
     EXPECT_EQ(whole.V(), s.V);

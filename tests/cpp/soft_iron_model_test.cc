@@ -119,5 +119,46 @@ TEST(SoftIronModel, EkfOutputOnShortGentleMotion) {
   EXPECT_GE(compared, 5);
 }
 
+// The EKF's auto output never goes back to fewer parameters of W than it
+// has chosen once (EkfConfig::soft_iron_model): on a simulated phone call
+// (seed 2) the Wald statistic of the off-diagonals sits near its threshold
+// and, chosen afresh each time, the output would flip between the diagonal
+// and the full model.
+TEST(SoftIronModel, TheEkfOutputKeepsTheParametersItHasChosen) {
+  SimConfig c;
+  c.motion = Motion::kPhoneCall;
+  c.duration = 30.0;
+  c.rest_before = 10.0;
+  c.seed = 2;
+  const SensorLog log = to_sensor_log(simulate(c));
+  CalibratorConfig cfg;
+  cfg.mag_time_offset = 0.0;
+  Calibrator run(cfg);
+  int choices = 0, held = 0, last = 0, age = 0;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i]) run.update_imu(log.t[i], log.gyr[i], log.acc[i]);
+    if (!log.has_mag[i]) continue;
+    run.update_mag(log.t[i], log.mag[i]);
+    const EkfState& st = run.ekf().state();
+    if (!st.initialized || st.in_init_window) continue;
+    ASSERT_EQ(run.changes(ChangeEvent::Kind::kReopened), 0u);  // one epoch
+    const bool chosen = st.out_age == 0 && age > 0;  // every kOutputModelEvery updates
+    age = st.out_age;
+    if (chosen) ++choices;
+    if (choices == 0) continue;  // full from the start-up window's closing to the first choice
+    const int k = soft_iron_parameters(st.out_model);
+    EXPECT_GE(k, last) << "t " << log.t[i];
+    last = k;
+    if (!chosen) continue;
+    const SoftIronModel afresh =
+        choose_soft_iron_model(Vec6d(st.x.segment<6>(kIdxW)), Eigen::Matrix<double, 6, 6>(st.P.block<6, 6>(kIdxW, kIdxW)))
+            .model;
+    if (soft_iron_parameters(afresh) < k) ++held;
+  }
+  EXPECT_GT(choices, 20);
+  EXPECT_GE(held, 1);  // the rule acted
+  EXPECT_EQ(last, 6);
+}
+
 }  // namespace
 }  // namespace ironcal

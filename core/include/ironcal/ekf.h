@@ -102,7 +102,14 @@ struct EkfConfig {
   // The soft-iron model of the output (calibrate(), model_estimate()): the
   // state always carries the full W; auto gives the estimate conditioned on
   // the simplest model its covariance supports (soft_iron_model.h), chosen
-  // again every kOutputModelEvery recursive updates; kFull: the state's own.
+  // again every kOutputModelEvery recursive updates and at a hand-back
+  // (set_calibration); kFull: the state's own. Within an epoch auto never
+  // goes back to fewer parameters than it has chosen once: the information
+  // in W only grows (without w_random_walk), and a Wald statistic near its
+  // threshold would flip the output between models, as would a hand-back's
+  // covariance, wider than the EKF's, taking back what the EKF's readings
+  // had shown (simulated phone call, seed 2: full → diagonal at the first
+  // hand-back, the output 0.3–0.6° worse per row for the next 8 s).
   SoftIronModel soft_iron_model = SoftIronModel::kAuto;
   Gauge gauge() const {
     return field_strength ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
@@ -166,6 +173,9 @@ struct EkfState {
   Vec6d out_w = Vec6d::Zero();
   Vec3d out_V = Vec3d::Zero();
   int out_age = 0;
+  // The fewest parameters an auto choice may give from here: the most it
+  // has given since the EKF (re)started (EkfConfig::soft_iron_model).
+  SoftIronModel out_least = SoftIronModel::kScale;
 };
 
 // The estimate expressed in a gauge.
@@ -192,10 +202,15 @@ struct PreparedCalibration {
   Vec3d V = Vec3d::Zero();
   Eigen::FullPivLU<Mat3d> lu;  // of W
   Eigen::Matrix<double, 9, 9> cov = Eigen::Matrix<double, 9, 9>::Identity();  // symmetric
-  // The output's soft-iron model on this calibration (EkfState::out_*).
+  // The output's soft-iron model on this calibration (EkfState::out_*),
+  // and, when that is the scale model, the diagonal one's for an EKF whose
+  // output may no longer drop below diagonal (EkfState::out_least).
   SoftIronModel out_model = SoftIronModel::kFull;
   Vec6d out_w = Vec6d::Zero();
   Vec3d out_V = Vec3d::Zero();
+  SoftIronModel diag_model = SoftIronModel::kFull;  // kDiagonal, or kFull if W's off-diagonals' covariance is singular
+  Vec6d diag_w = Vec6d::Zero();
+  Vec3d diag_V = Vec3d::Zero();
 };
 
 // µT; a raw reading with a component beyond this (0.1 T, twenty times a

@@ -15,6 +15,9 @@ enum class SoftIronModel { kAuto, kFull, kDiagonal, kScale };
 const char* soft_iron_model_name(SoftIronModel m);  // "auto", "full", "diagonal", "scale"
 // Parses soft_iron_model_name(); throws std::invalid_argument listing the names.
 SoftIronModel soft_iron_model_from_name(const std::string& name);
+// W's parameters in the model: scale 1, diagonal 3, full 6 (auto: 6, the
+// most it may choose).
+int soft_iron_parameters(SoftIronModel m);
 
 struct SoftIronModelChoice {
   SoftIronModel model = SoftIronModel::kFull;
