@@ -396,6 +396,11 @@ void output_model(SoftIronModel config_model, SoftIronModel least, const Vec6d& 
   *out_V = V - d.tail<3>();
 }
 
+// The output's model is a floor for the next choices (EkfState::out_least).
+void keep_output_model(EkfState* s) {
+  if (soft_iron_parameters(s->out_model) > soft_iron_parameters(s->out_least)) s->out_least = s->out_model;
+}
+
 }  // namespace
 
 PreparedCalibration MagEkf::prepare_calibration(const EkfConfig& config, const Mat3d& W, const Vec3d& V,
@@ -444,7 +449,7 @@ bool MagEkf::set_calibration(const PreparedCalibration& c) {
     state_.out_w = diag ? c.diag_w : c.out_w;
     state_.out_V = diag ? c.diag_V : c.out_V;
   }
-  if (soft_iron_parameters(state_.out_model) > soft_iron_parameters(state_.out_least)) state_.out_least = state_.out_model;
+  keep_output_model(&state_);
   return true;
 }
 
@@ -465,7 +470,7 @@ void MagEkf::choose_output_model() {
   state_.out_age = 0;
   output_model(config_.soft_iron_model, state_.out_least, state_.x.segment<6>(kIdxW), state_.x.segment<3>(kIdxV),
                state_.P.block<9, 6>(kIdxW, kIdxW), &state_.out_model, &state_.out_w, &state_.out_V);
-  if (soft_iron_parameters(state_.out_model) > soft_iron_parameters(state_.out_least)) state_.out_least = state_.out_model;
+  keep_output_model(&state_);
 }
 
 GaugedEstimate MagEkf::model_estimate(SoftIronModelChoice* choice, double covariance_scale) const {
