@@ -53,8 +53,8 @@ TEST(SoftIronModel, ConditioningIsTheGaussianOnTheConstraint) {
 
 // 6 s of phone calls with hard iron only (12 seeds): the EKF's output and
 // final estimate use the scale model. Its V is closer to the truth than the
-// full model's over the seeds together (seed by seed it is not always: in 5
-// of 12 the full model's V is closer), and its per-row output is as close.
+// full model's over the seeds together (seed by seed it is not always), and
+// its per-row output within 5 % of the full model's.
 TEST(SoftIronModel, EkfOutputOnShortGentleMotion) {
   double dV_a = 0.0, dV_f = 0.0, rows_a = 0.0, rows_f = 0.0;
   SensorLog log2;  // seed 2's, for the conditioning check below
@@ -94,8 +94,8 @@ TEST(SoftIronModel, EkfOutputOnShortGentleMotion) {
     }
     ASSERT_GT(n, 100);
   }
-  EXPECT_LT(dV_a, 0.8 * dV_f);     // measured: 7.8 against 12.6 uT
-  EXPECT_LT(rows_a, 1.05 * rows_f);  // measured: 0.99 of the full model's
+  EXPECT_LT(dV_a, 0.8 * dV_f);     // measured: 7.5 against 10.9 uT
+  EXPECT_LT(rows_a, 1.05 * rows_f);  // measured: 1.02 of the full model's
   // The per-row path's w, V (spelt out for speed) are the state's Gaussian
   // conditioned on the model.
   CalibratorConfig auto_cfg = o.config;
