@@ -358,11 +358,12 @@ namespace {
 // soft_iron_model.h, its covariance S = A·P_ww·Aᵀ and P·Aᵀ, for the w and V
 // rows only (the output needs no more), spelt out: this runs every
 // kOutputModelEvery updates. An auto choice is of at least `least`'s
-// parameters.
-void output_model(SoftIronModel config_model, SoftIronModel least, const Vec6d& w, const Vec3d& V,
-                  const Eigen::Matrix<double, 9, 6>& Pw, SoftIronModel* model, Vec6d* out_w, Vec3d* out_V) {
+// parameters. Returns the model chosen: *m unless its constraint's
+// covariance is singular (then *m is the full model).
+SoftIronModel output_model(SoftIronModel config_model, SoftIronModel least, const Vec6d& w, const Vec3d& V,
+                           const Eigen::Matrix<double, 9, 6>& Pw, SoftIronModel* model, Vec6d* out_w, Vec3d* out_V) {
   *model = SoftIronModel::kFull;
-  if (config_model == SoftIronModel::kFull) return;
+  if (config_model == SoftIronModel::kFull) return SoftIronModel::kFull;
   Eigen::Matrix<double, 9, 5> PAt;
   PAt.col(0) = Pw.col(0) - Pw.col(1);
   PAt.col(1) = Pw.col(1) - Pw.col(2);
@@ -381,24 +382,25 @@ void output_model(SoftIronModel config_model, SoftIronModel least, const Vec6d& 
   Eigen::Matrix<double, 9, 1> d;
   if (m == SoftIronModel::kScale) {
     const Eigen::LDLT<Mat5d> l(S);
-    if (l.info() != Eigen::Success || !l.isPositive()) return;
+    if (l.info() != Eigen::Success || !l.isPositive()) return m;
     d = PAt * l.solve(a);
   } else if (m == SoftIronModel::kDiagonal) {
     const Eigen::LDLT<Mat3d> l(S.bottomRightCorner<3, 3>());
-    if (l.info() != Eigen::Success || !l.isPositive()) return;
+    if (l.info() != Eigen::Success || !l.isPositive()) return m;
     d = PAt.rightCols<3>() * l.solve(a.tail<3>());
   } else {
-    return;
+    return m;
   }
-  if (!d.allFinite()) return;
+  if (!d.allFinite()) return m;
   *model = m;
   *out_w = w - d.head<6>();
   *out_V = V - d.tail<3>();
+  return m;
 }
 
-// The output's model is a floor for the next choices (EkfState::out_least).
-void keep_output_model(EkfState* s) {
-  if (soft_iron_parameters(s->out_model) > soft_iron_parameters(s->out_least)) s->out_least = s->out_model;
+// A chosen model is the floor of the next choices (EkfState::out_least).
+void keep_output_model(EkfState* s, SoftIronModel chosen) {
+  if (soft_iron_parameters(chosen) > soft_iron_parameters(s->out_least)) s->out_least = chosen;
 }
 
 }  // namespace
@@ -413,9 +415,9 @@ PreparedCalibration MagEkf::prepare_calibration(const EkfConfig& config, const M
   c.w = soft_iron_params(W);
   c.V = V;
   c.cov = 0.5 * (cov_wV + cov_wV.transpose());
-  output_model(config.soft_iron_model, SoftIronModel::kScale, c.w, c.V, c.cov.leftCols<6>(), &c.out_model, &c.out_w,
-               &c.out_V);
-  if (c.out_model == SoftIronModel::kScale) {
+  c.chosen = output_model(config.soft_iron_model, SoftIronModel::kScale, c.w, c.V, c.cov.leftCols<6>(), &c.out_model,
+                          &c.out_w, &c.out_V);
+  if (c.chosen == SoftIronModel::kScale) {
     output_model(config.soft_iron_model, SoftIronModel::kDiagonal, c.w, c.V, c.cov.leftCols<6>(), &c.diag_model,
                  &c.diag_w, &c.diag_V);
   }
@@ -442,14 +444,14 @@ bool MagEkf::set_calibration(const PreparedCalibration& c) {
   state_.reopen_Bc = false;
   state_.field_n = 0;  // another W, V: the mean of the readings' field starts again
   state_.out_age = 0;
-  const bool fewer = soft_iron_parameters(c.out_model) < soft_iron_parameters(state_.out_least);
+  const bool fewer = soft_iron_parameters(c.chosen) < soft_iron_parameters(state_.out_least);
   const bool diag = fewer && state_.out_least == SoftIronModel::kDiagonal;
   state_.out_model = !fewer ? c.out_model : diag ? c.diag_model : SoftIronModel::kFull;
   if (state_.out_model != SoftIronModel::kFull) {
     state_.out_w = diag ? c.diag_w : c.out_w;
     state_.out_V = diag ? c.diag_V : c.out_V;
   }
-  keep_output_model(&state_);
+  keep_output_model(&state_, fewer ? state_.out_least : c.chosen);
   return true;
 }
 
@@ -468,9 +470,9 @@ bool MagEkf::determined() const {
 
 void MagEkf::choose_output_model() {
   state_.out_age = 0;
-  output_model(config_.soft_iron_model, state_.out_least, state_.x.segment<6>(kIdxW), state_.x.segment<3>(kIdxV),
-               state_.P.block<9, 6>(kIdxW, kIdxW), &state_.out_model, &state_.out_w, &state_.out_V);
-  keep_output_model(&state_);
+  keep_output_model(&state_, output_model(config_.soft_iron_model, state_.out_least, state_.x.segment<6>(kIdxW),
+                                          state_.x.segment<3>(kIdxV), state_.P.block<9, 6>(kIdxW, kIdxW),
+                                          &state_.out_model, &state_.out_w, &state_.out_V));
 }
 
 GaugedEstimate MagEkf::model_estimate(SoftIronModelChoice* choice, double covariance_scale) const {

@@ -174,7 +174,7 @@ struct EkfState {
   Vec3d out_V = Vec3d::Zero();
   int out_age = 0;
   // The fewest parameters an auto choice may give from here: the most it
-  // has given since the EKF (re)started (EkfConfig::soft_iron_model).
+  // has chosen since the EKF (re)started (EkfConfig::soft_iron_model).
   SoftIronModel out_least = SoftIronModel::kScale;
 };
 
@@ -208,6 +208,7 @@ struct PreparedCalibration {
   SoftIronModel out_model = SoftIronModel::kFull;
   Vec6d out_w = Vec6d::Zero();
   Vec3d out_V = Vec3d::Zero();
+  SoftIronModel chosen = SoftIronModel::kFull;  // out_model, unless its constraint's covariance is singular
   SoftIronModel diag_model = SoftIronModel::kFull;  // kDiagonal, or kFull if W's off-diagonals' covariance is singular
   Vec6d diag_w = Vec6d::Zero();
   Vec3d diag_V = Vec3d::Zero();
