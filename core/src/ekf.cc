@@ -451,7 +451,7 @@ bool MagEkf::set_calibration(const PreparedCalibration& c) {
     state_.out_w = diag ? c.diag_w : c.out_w;
     state_.out_V = diag ? c.diag_V : c.out_V;
   }
-  keep_output_model(&state_, fewer ? state_.out_least : c.chosen);
+  if (!fewer) keep_output_model(&state_, c.chosen);
   return true;
 }
 
