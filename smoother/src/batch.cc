@@ -3,10 +3,12 @@
 #include <cmath>
 #include <cstdio>
 #include <deque>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
 #include "ironcal/metrics.h"
+#include "ironcal/online_run.h"
 #include "ironcal/quality.h"
 #include "ironcal/residuals.h"
 #include "ironcal/smoother/factors.h"
@@ -66,27 +68,38 @@ double field_direction_spread(const std::vector<std::vector<const Keyframe*>>& k
   return scatter.eigenvalues()[2];
 }
 
-// Keyframes of a whole log; per-row statuses into r when given.
-std::vector<Keyframe> keyframes_of(const SensorLog& log, KeyframeBuilder& builder, CalibrationResult* r) {
+// Keyframes of a whole log; per-row statuses into r when given, and with a
+// frontend that detects changes, its events into r and each row's epoch
+// (FrontendSnapshot::epoch) into *row_epoch.
+std::vector<Keyframe> keyframes_of(const SensorLog& log, KeyframeBuilder& builder, CalibrationResult* r,
+                                   std::vector<std::uint64_t>* row_epoch = nullptr) {
   std::vector<Keyframe> kfs;
+  if (row_epoch) row_epoch->assign(log.size(), 0);
+  std::uint64_t epoch = 0;
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (log.has_imu[i]) {
       const UpdateStatus s = builder.add_imu(log.t[i], log.gyr[i], log.acc[i]);
       if (r) r->imu_status[i] = s;
     }
-    if (!log.has_mag[i]) continue;
-    const UpdateStatus s = builder.add_mag(log.t[i], log.mag[i], log.has_ref[i] ? &log.ref_q_es[i] : nullptr);
-    if (r) r->mag_status[i] = s;
-    if (const Keyframe* kf = builder.completed()) kfs.push_back(*kf);
+    if (log.has_mag[i]) {
+      const UpdateStatus s = builder.add_mag(log.t[i], log.mag[i], log.has_ref[i] ? &log.ref_q_es[i] : nullptr);
+      if (r) r->mag_status[i] = s;
+      if (row_epoch && r && record_change(builder.frontend(), &r->change_events)) {
+        const Calibrator& f = builder.frontend();
+        epoch = f.changes(ChangeEvent::Kind::kReopened) + f.changes(ChangeEvent::Kind::kRolledBack);
+      }
+      if (const Keyframe* kf = builder.completed()) kfs.push_back(*kf);
+    }
+    if (row_epoch) (*row_epoch)[i] = epoch;
   }
   if (const Keyframe* last = builder.flush()) kfs.push_back(*last);
   return kfs;
 }
 
-// One log's keyframes and the frontend that screened them.
+// One log's keyframes and what its frontend knew at their end.
 struct LogKeyframes {
   const std::vector<Keyframe>* kfs = nullptr;
-  const KeyframeBuilder* builder = nullptr;
+  FrontendSnapshot frontend;
 };
 
 // The batch over one or several logs: one W, V shared by all, each log with
@@ -121,12 +134,12 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   // up so that its field's initial east component is zero (the heading gauge).
   std::size_t ref = 0;
   for (std::size_t j = 0; j < kfs.size(); ++j) {
-    if (snapshot_of(logs_in[j].builder->frontend()).converged) {
+    if (logs_in[j].frontend.converged) {
       ref = j;
       break;
     }
   }
-  const FrontendSnapshot f_ref = snapshot_of(logs_in[ref].builder->frontend());
+  const FrontendSnapshot& f_ref = logs_in[ref].frontend;
   const InverseModel model(f_ref.W_out, f_ref.V_out);
   // Without rotation W, V, the attitudes and the time offset are not
   // determined, and the solver wanders along the unknown directions for its
@@ -143,7 +156,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   for (std::size_t j = 0; j < kfs.size(); ++j) {
     if (j > 0) g[j].shared = &g[0];
     const double yaw = init_globals(c, f_ref, *kfs[j].front(), kfs[j].front()->q_init, &g[j]);
-    const Vec3d b = snapshot_of(logs_in[j].builder->frontend()).gyro_bias;
+    const Vec3d b = logs_in[j].frontend.gyro_bias;
     for (int i = 0; i < 3; ++i) g[j].b[i] = b[i];
     const Eigen::Quaterniond turn(Eigen::AngleAxisd(yaw, Vec3d::UnitZ()));
     // The filter's heading drift taken out where the frontend's calibration
@@ -270,7 +283,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
 
 SmootherEstimate solve(const std::vector<Keyframe>& all, const KeyframeBuilder& builder, const SmootherConfig& c,
                        bool oracle) {
-  return solve_logs({LogKeyframes{&all, &builder}}, c, oracle, nullptr);
+  return solve_logs({LogKeyframes{&all, snapshot_of(builder.frontend())}}, c, oracle, nullptr);
 }
 
 }  // namespace
@@ -281,6 +294,122 @@ SmootherEstimate solve_batch(const SensorLog& log, const SmootherConfig& config,
   const std::vector<Keyframe> kfs = keyframes_of(log, builder, nullptr);
   return solve(kfs, builder, config, fix_attitude_to_reference);
 }
+
+namespace {
+
+// Each epoch of a change-detecting frontend (FrontendSnapshot::epoch), the
+// surroundings it belongs to: a re-opening starts new ones, a rollback
+// returns to those before the latest re-opening. events in order.
+std::vector<std::size_t> surroundings_of_epochs(const std::vector<ChangeEvent>& events) {
+  std::vector<std::size_t> s{0};
+  std::size_t next = 1, before_reopen = 0;
+  for (const ChangeEvent& e : events) {
+    if (e.kind == ChangeEvent::Kind::kReopened) {
+      before_reopen = s.back();
+      s.push_back(next++);
+    } else if (e.kind == ChangeEvent::Kind::kRolledBack) {
+      s.push_back(before_reopen);
+    }
+  }
+  return s;
+}
+
+// The batch over whatever surroundings the change-detecting frontend saw, at
+// the whole log's time offset: each surroundings solved alone, over its runs
+// of keyframes (several, one W, V, where a rollback returned to it; a run of
+// fewer than 10 keyframes is left out); the result is the solve of the
+// surroundings at the log's end, each row calibrated by its own
+// surroundings' solve (the prior where that has none). Nothing when the
+// frontend saw no change.
+std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const CalibrationOptions& options,
+                                                 SmootherConfig config, bool oracle, const SmootherEstimate& whole) {
+  if (whole.time_offset_estimated) config.frontend.mag_time_offset = whole.time_offset;
+  SmootherRun run;
+  CalibrationResult& r = run.result;
+  r = new_result(log, Method::kBatch, options.config.ekf.field_strength);
+  KeyframeBuilder builder(config, /*detect_changes=*/true);
+  std::vector<std::uint64_t> row_epoch;
+  const std::vector<Keyframe> kfs = keyframes_of(log, builder, &r, &row_epoch);
+  // A keyframe's epoch is that of its first reading's row (its snapshot is
+  // taken when the next keyframe starts, which may be after a change).
+  std::vector<std::uint64_t> kf_epoch(kfs.size());
+  for (std::size_t k = 0; k < kfs.size(); ++k) {
+    const auto row = std::lower_bound(log.t.begin(), log.t.end(), kfs[k].t) - log.t.begin();
+    kf_epoch[k] = row_epoch[std::min<std::size_t>(static_cast<std::size_t>(row), log.size() - 1)];
+  }
+  if (kfs.empty() || kf_epoch.front() == kf_epoch.back()) return std::nullopt;
+  r.mag_counts = builder.frontend().mag_stats();
+  r.imu_counts = builder.frontend().filter().stats();
+  const std::vector<std::size_t> surr = surroundings_of_epochs(r.change_events);
+  auto surroundings = [&](std::uint64_t epoch) { return surr[std::min<std::size_t>(epoch, surr.size() - 1)]; };
+  const std::size_t n_surr = *std::max_element(surr.begin(), surr.end()) + 1;
+  const std::size_t final_surr = surroundings(kf_epoch.back());
+  // Runs of keyframes of one surroundings, each with the frontend's snapshot
+  // at its end (the frontend's state at the log's end for the last run).
+  struct Part {
+    std::vector<Keyframe> kfs;
+    FrontendSnapshot frontend;
+  };
+  std::vector<std::deque<Part>> runs(n_surr);
+  double t_final = NAN;  // the first keyframe of the final surroundings (−∞: the log's first)
+  for (std::size_t b = 0; b < kfs.size();) {
+    std::size_t e = b;
+    while (e < kfs.size() && kf_epoch[e] == kf_epoch[b]) ++e;
+    const std::size_t s = surroundings(kf_epoch[b]);
+    if (s == final_surr && std::isnan(t_final)) t_final = b == 0 ? -INFINITY : kfs[b].t;
+    if (e - b >= 10) {
+      // What the frontend knew at the run's end: its last keyframe snapshot
+      // taken in the run's epoch.
+      std::size_t last = e - 1;
+      while (last > b && kfs[last].frontend.epoch != kf_epoch[b]) --last;
+      runs[s].push_back(Part{std::vector<Keyframe>(kfs.begin() + static_cast<long>(b), kfs.begin() + static_cast<long>(e)),
+                            e == kfs.size() ? snapshot_of(builder.frontend()) : kfs[last].frontend});
+    }
+    b = e;
+  }
+  std::vector<SmootherEstimate> est(n_surr);
+  for (std::size_t s = 0; s < n_surr; ++s) {
+    std::vector<LogKeyframes> in;
+    for (const Part& part : runs[s]) in.push_back(LogKeyframes{&part.kfs, part.frontend});
+    if (in.empty()) {
+      est[s].message = "too few keyframes (fewer than 10 in each of its runs) for the smoother";
+      continue;
+    }
+    est[s] = solve_logs(in, config, oracle, nullptr);
+  }
+  run.estimate = est[final_surr];
+  const SmootherEstimate& e = run.estimate;
+  char at[32];
+  std::snprintf(at, sizeof at, "%.1f", t_final);
+  const std::string since = std::isfinite(t_final) ? std::string(" since the change of surroundings at ") + at + " s" : "";
+  r.t_judged_from = t_final;
+  if (!e.usable) {
+    report_prior(log, options, "the readings" + since + ": " + e.message, &r);
+  } else {
+    copy_estimate(e, &r);
+  }
+  const EkfConfig& ec = options.config.ekf;
+  const Mat3d W0 = soft_iron_matrix(ec.w0.data());
+  const InverseModel prior(ec.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant())), ec.V0);
+  std::vector<InverseModel> model;
+  for (const SmootherEstimate& es : est) model.push_back(es.usable ? InverseModel(es.W, es.V) : prior);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_mag[i] && log.mag[i].allFinite()) {
+      r.cal[i] = model[surroundings(row_epoch[i])](log.mag[i]);
+      r.has_cal[i] = 1;
+    }
+  }
+  if (e.usable) finish_smoother_result(log, options, e, builder.decimated(), &r);
+  std::size_t solved = 0;
+  for (const SmootherEstimate& es : est) solved += es.usable;
+  r.message += (r.message.empty() ? "" : "; ") + std::string("the frontend saw the surroundings change (") +
+               std::to_string(r.change_events.size()) + " events, " + std::to_string(n_surr) +
+               " surroundings, " + std::to_string(solved) + " solved): the calibration is that of the readings" +
+               (since.empty() ? " of the surroundings at the log's end" : since);
+  return run;
+}
+
+}  // namespace
 
 SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& options,
                                 const SmootherConfig& config_in, bool fix_attitude_to_reference) {
@@ -309,6 +438,18 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
     }
   }
   finish_smoother_result(log, options, e, builder.decimated(), &r);
+  // One W, V that the result's checks refuse (the residual, do no harm) may
+  // be two surroundings' mixed: where a change-detecting frontend at the
+  // solved time offset (at 0 ms, lagging the IMU uncorrected, it raises
+  // false alarms on fast rotation) saw the surroundings change, the batch
+  // of the surroundings at the log's end, if usable, is the result.
+  if (!r.usable && config.frontend.change.enabled) {
+    std::optional<SmootherRun> by = batch_by_surroundings(log, options, config, fix_attitude_to_reference, e);
+    if (by && by->result.usable) {
+      by->result.message += " (one W, V for the whole log was refused: " + r.message + ")";
+      return std::move(*by);
+    }
+  }
   return run;
 }
 
@@ -362,7 +503,7 @@ SmootherRun calibrate_logs_joint(const std::vector<SensorLog>& logs, const std::
       r.imu_counts.n[k] += builders.back().frontend().filter().stats().n[k];
     }
     decimated += builders.back().decimated();
-    in.push_back(LogKeyframes{&kfs[j], &builders.back()});
+    in.push_back(LogKeyframes{&kfs[j], snapshot_of(builders.back().frontend())});
   }
   run.estimate = solve_logs(in, config, false, &r.joint_logs);
   const SmootherEstimate& e = run.estimate;

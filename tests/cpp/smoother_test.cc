@@ -889,6 +889,58 @@ TEST(SmootherConfig, ValidateAndTooLittleData) {
   EXPECT_TRUE(r.result.mag_time_offset_given);  // estimate_time_offset off: the config's offset
 }
 
+TEST(SmootherBatch, AMagnetAttachedMidLogIsSolvedOverTheSurroundingsAtTheEnd) {
+  // A magnet attached at 30 s of a 60-s figure 8: the hard iron steps by
+  // dV. One W, V for the whole log cannot fit both halves (its residual is
+  // refused); the batch of the readings since the change the frontend saw
+  // is the result, and each half's rows are calibrated by their own half's
+  // solve. No flags.
+  SimLog s;
+  SensorLog log = sim_log(Motion::kFigure8, 60.0, 1, 0.0, &s);
+  const Vec3d dV(15.0, -10.0, 20.0);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_mag[i] && log.t[i] >= 30.0) log.mag[i] += dV;
+  }
+  CalibrationOptions off;
+  off.config.change.enabled = false;
+  const SmootherRun whole = calibrate_log_batch(log, off, SmootherConfig());
+  EXPECT_FALSE(whole.result.usable);  // without the frontend's changes: one W, V, refused
+  const SmootherRun run = calibrate_log_batch(log, CalibrationOptions(), SmootherConfig());
+  const CalibrationResult& r = run.result;
+  ASSERT_TRUE(r.usable) << r.message;
+  ASSERT_FALSE(r.change_events.empty());
+  EXPECT_EQ(r.change_events.front().kind, ChangeEvent::Kind::kReopened);
+  EXPECT_NEAR(r.change_events.front().t, 30.0, 2.0);
+  // Judged from the first keyframe of the new epoch: the change, within a
+  // keyframe or the detector's delay.
+  std::printf("change events: %s at %.2f s, judged from %.2f s\n", change_event_name(r.change_events.front().kind),
+              r.change_events.front().t, r.t_judged_from);
+  EXPECT_GT(r.t_judged_from, 29.9);
+  EXPECT_LT(r.t_judged_from, 33.0);
+  EXPECT_NE(r.message.find("since the change of surroundings"), std::string::npos) << r.message;
+  ASSERT_TRUE(r.sigma_V);
+  const Vec3d V_after = s.V + dV;
+  std::printf("since the change: |V - V_true| %.3f uT, sigma_V %.3f %.3f %.3f\n", (r.V - V_after).norm(),
+              (*r.sigma_V)[0], (*r.sigma_V)[1], (*r.sigma_V)[2]);
+  for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(r.V[i] - V_after[i]), 4.0 * (*r.sigma_V)[i] + 0.05) << i;
+  EXPECT_LT((r.V - V_after).norm(), 1.0);
+  // Per row: each half by its own calibration, |cal| constant within each
+  // (the whole log's one W, V would leave each half ~|dV|/2 off centre).
+  std::vector<double> norms[2];
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (r.has_cal[i] && std::abs(log.t[i] - 30.0) > 3.0) norms[log.t[i] >= 30.0].push_back(r.cal[i].norm());
+  }
+  for (int h = 0; h < 2; ++h) {
+    ASSERT_GT(norms[h].size(), 1000u);
+    double mean = 0.0, sq = 0.0;
+    for (double v : norms[h]) mean += v / static_cast<double>(norms[h].size());
+    for (double v : norms[h]) sq += (v - mean) * (v - mean) / static_cast<double>(norms[h].size());
+    std::printf("half %d per row: |cal| mean %.2f uT, RMS about it %.3f uT\n", h, mean, std::sqrt(sq));
+    EXPECT_LT(std::sqrt(sq), 1.0) << h;
+    EXPECT_NEAR(mean, s.m_e.norm(), 3.0) << h;
+  }
+}
+
 TEST(SmootherBatch, HardlyAnyRotationIsReportedWithoutASolve) {
   // At rest and vibrating, W, V, the attitudes and the time offset are not
   // determined: the batch says so without running the solver (which would
