@@ -941,6 +941,37 @@ TEST(SmootherBatch, AMagnetAttachedMidLogIsSolvedOverTheSurroundingsAtTheEnd) {
   }
 }
 
+TEST(SmootherBatch, WholeTrial34NoFlagsIsTheCalibrationAfterTheMagnet) {
+  // The shared trial 34 as a user's first run: a rest, the magnet put on
+  // (46 s), motion, the magnet taken off in motion (99.5 s). One W, V for the
+  // whole log is refused; the result is the batch after the removal, and the
+  // magnet-on rows are calibrated by their own part's solve.
+  const std::string path = test::shared_data("broad/34_disturbed_attached_magnet_3cm.csv");
+  if (!test::exists(path)) GTEST_SKIP() << path << " not present";
+  const SensorLog log = read_log_csv(path);
+  RunOptions o;
+  o.method = Method::kBatch;
+  const CalibrationResult r = calibrate(log, o).result;
+  ASSERT_TRUE(r.usable) << r.message;
+  EXPECT_GT(r.t_judged_from, 99.5);
+  EXPECT_LT(r.t_judged_from, 102.0);
+  EXPECT_LT(r.V.norm(), 1.0) << r.V.transpose();  // no magnet: the board's own small hard iron
+  EXPECT_NEAR(r.field_strength, 44.3, 1.0);
+  EXPECT_EQ(r.quality.verdict, "good");
+  double sq = 0.0, sq_raw = 0.0;
+  int n = 0;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (r.has_cal[i] && log.t[i] >= 50.0 && log.t[i] < 99.0) {
+      sq += std::pow(r.cal[i].norm() - r.field_strength, 2);
+      sq_raw += std::pow(log.mag[i].norm() - r.field_strength, 2);
+      ++n;
+    }
+  }
+  ASSERT_GT(n, 10000);
+  std::printf("magnet on, per row: | |cal| - F | RMS %.2f uT (raw %.2f uT)\n", std::sqrt(sq / n), std::sqrt(sq_raw / n));
+  EXPECT_LT(std::sqrt(sq / n), 1.5);
+}
+
 TEST(SmootherBatch, HardlyAnyRotationIsReportedWithoutASolve) {
   // At rest and vibrating, W, V, the attitudes and the time offset are not
   // determined: the batch says so without running the solver (which would
