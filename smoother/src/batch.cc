@@ -314,15 +314,59 @@ std::vector<std::size_t> surroundings_of_epochs(const std::vector<ChangeEvent>& 
   return s;
 }
 
-// The batch over whatever surroundings the change-detecting frontend saw, at
-// the whole log's time offset: each surroundings solved alone, over its runs
-// of keyframes (several, one W, V, where a rollback returned to it; a run of
-// fewer than 10 keyframes is left out); the result is the solve of the
-// surroundings at the log's end, each row calibrated by its own
-// surroundings' solve (the prior where that has none). Nothing when the
-// frontend saw no change.
+// A keyframe's epoch: that of its first reading's row (its snapshot is
+// taken when the next keyframe starts, which may be after a change).
+std::vector<std::uint64_t> keyframe_epochs(const SensorLog& log, const std::vector<Keyframe>& kfs,
+                                           const std::vector<std::uint64_t>& row_epoch) {
+  std::vector<std::uint64_t> e(kfs.size());
+  for (std::size_t k = 0; k < kfs.size(); ++k) {
+    const auto row = std::lower_bound(log.t.begin(), log.t.end(), kfs[k].t) - log.t.begin();
+    e[k] = row_epoch[std::min<std::size_t>(static_cast<std::size_t>(row), log.size() - 1)];
+  }
+  return e;
+}
+
+bool changes_within(const std::vector<std::uint64_t>& kf_epoch) {
+  return !kf_epoch.empty() && kf_epoch.front() != kf_epoch.back();
+}
+
+// RMS (µT) of | |W⁻¹(Bp − V)| − F | over the readings of keyframes (the
+// keyframe's and those attached to it): attitude-free, so a magnetometer
+// lag or an attitude error does not move it, a change of the iron does.
+template <class Parts>
+double magnitude_rms(const Parts& parts, const SmootherEstimate& e) {
+  const InverseModel model(e.W, e.V);
+  double ss = 0.0;
+  std::size_t n = 0;
+  for (const auto& part : parts) {
+    for (const Keyframe& k : part.kfs) {
+      ss += std::pow(model(k.Bp).norm() - e.field_strength, 2);
+      ++n;
+      for (const AttachedReading& a : k.readings) {
+        ss += std::pow(model(a.Bp).norm() - e.field_strength, 2);
+        ++n;
+      }
+    }
+  }
+  return n > 0 ? std::sqrt(ss / static_cast<double>(n)) : 0.0;
+}
+
+// The surroundings a change-detecting frontend saw, at the whole log's time
+// offset (docs/design.md, "Persistent change"), each over its runs of
+// keyframes (a run of fewer than 10 left out). Those at the log's end are
+// solved first; the readings of other surroundings whose magnitudes that
+// solve explains (magnitude_rms within the change detector's quiet_sigma·σm:
+// its own test for a change of iron) are theirs too — a false alarm, a
+// transient not rolled back, or a return to them — and they are solved
+// again over all their runs (one W, V; each run its own attitudes, gyro
+// bias, offset and field). The result is that solve, judged from its last
+// run, each row calibrated by its own surroundings' solve (the prior where
+// that has none). Nothing when the frontend saw no change, when every other
+// surroundings merged (or had too few keyframes), or when the last ones have
+// no solve (then *note says why).
 std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const CalibrationOptions& options,
-                                                 SmootherConfig config, bool oracle, const SmootherEstimate& whole) {
+                                                 SmootherConfig config, bool oracle, const SmootherEstimate& whole,
+                                                 std::string* note) {
   if (whole.time_offset_estimated) config.frontend.mag_time_offset = whole.time_offset;
   SmootherRun run;
   CalibrationResult& r = run.result;
@@ -330,82 +374,103 @@ std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const Cal
   KeyframeBuilder builder(config, /*detect_changes=*/true);
   std::vector<std::uint64_t> row_epoch;
   const std::vector<Keyframe> kfs = keyframes_of(log, builder, &r, &row_epoch);
-  // A keyframe's epoch is that of its first reading's row (its snapshot is
-  // taken when the next keyframe starts, which may be after a change).
-  std::vector<std::uint64_t> kf_epoch(kfs.size());
-  for (std::size_t k = 0; k < kfs.size(); ++k) {
-    const auto row = std::lower_bound(log.t.begin(), log.t.end(), kfs[k].t) - log.t.begin();
-    kf_epoch[k] = row_epoch[std::min<std::size_t>(static_cast<std::size_t>(row), log.size() - 1)];
-  }
-  if (kfs.empty() || kf_epoch.front() == kf_epoch.back()) return std::nullopt;
+  const std::vector<std::uint64_t> kf_epoch = keyframe_epochs(log, kfs, row_epoch);
+  if (!changes_within(kf_epoch)) return std::nullopt;
   r.mag_counts = builder.frontend().mag_stats();
   r.imu_counts = builder.frontend().filter().stats();
   const std::vector<std::size_t> surr = surroundings_of_epochs(r.change_events);
   auto surroundings = [&](std::uint64_t epoch) { return surr[std::min<std::size_t>(epoch, surr.size() - 1)]; };
   const std::size_t n_surr = *std::max_element(surr.begin(), surr.end()) + 1;
   const std::size_t final_surr = surroundings(kf_epoch.back());
-  // Runs of keyframes of one surroundings, each with the frontend's snapshot
-  // at its end (the frontend's state at the log's end for the last run).
+  // Runs of keyframes of one surroundings, each with what the frontend knew
+  // at its end (at the log's end for the last run).
   struct Part {
     std::vector<Keyframe> kfs;
     FrontendSnapshot frontend;
   };
   std::vector<std::deque<Part>> runs(n_surr);
-  double t_final = NAN;  // the first keyframe of the final surroundings (−∞: the log's first)
   for (std::size_t b = 0; b < kfs.size();) {
     std::size_t e = b;
     while (e < kfs.size() && kf_epoch[e] == kf_epoch[b]) ++e;
-    const std::size_t s = surroundings(kf_epoch[b]);
-    if (s == final_surr && std::isnan(t_final)) t_final = b == 0 ? -INFINITY : kfs[b].t;
     if (e - b >= 10) {
-      // What the frontend knew at the run's end: its last keyframe snapshot
-      // taken in the run's epoch.
-      std::size_t last = e - 1;
+      std::size_t last = e - 1;  // the last snapshot taken in the run's epoch
       while (last > b && kfs[last].frontend.epoch != kf_epoch[b]) --last;
-      runs[s].push_back(Part{std::vector<Keyframe>(kfs.begin() + static_cast<long>(b), kfs.begin() + static_cast<long>(e)),
-                            e == kfs.size() ? snapshot_of(builder.frontend()) : kfs[last].frontend});
+      runs[surroundings(kf_epoch[b])].push_back(
+          Part{std::vector<Keyframe>(kfs.begin() + static_cast<long>(b), kfs.begin() + static_cast<long>(e)),
+               e == kfs.size() ? snapshot_of(builder.frontend()) : kfs[last].frontend});
     }
     b = e;
   }
-  std::vector<SmootherEstimate> est(n_surr);
-  for (std::size_t s = 0; s < n_surr; ++s) {
+  auto solve_surroundings = [&](const std::deque<Part>& parts) {
     std::vector<LogKeyframes> in;
-    for (const Part& part : runs[s]) in.push_back(LogKeyframes{&part.kfs, part.frontend});
-    if (in.empty()) {
-      est[s].message = "too few keyframes (fewer than 10 in each of its runs) for the smoother";
-      continue;
+    for (const Part& part : parts) in.push_back(LogKeyframes{&part.kfs, part.frontend});
+    return solve_logs(in, config, oracle, nullptr);
+  };
+  std::vector<SmootherEstimate> est(n_surr);
+  char at[32];
+  std::snprintf(at, sizeof at, "%.1f", r.change_events.back().t);
+  if (runs[final_surr].empty() || !(est[final_surr] = solve_surroundings(runs[final_surr])).usable) {
+    *note = std::string("the frontend saw the surroundings change (last at ") + at +
+            " s); the readings since give no calibration of their own (" +
+            (runs[final_surr].empty() ? std::string("fewer than 10 keyframes") : est[final_surr].message) +
+            "): this is the whole log's";
+    return std::nullopt;
+  }
+  const double t_from = runs[final_surr].back().kfs.front().t;  // the readings since the last change
+  const double quiet = config.frontend.change.quiet_sigma * config.frontend.ekf.sigma_m;
+  std::vector<std::size_t> owner(n_surr);
+  bool merged = false, apart = false;
+  for (std::size_t s = 0; s < n_surr; ++s) {
+    owner[s] = s;
+    if (s == final_surr || runs[s].empty()) continue;
+    if (magnitude_rms(runs[s], est[final_surr]) <= quiet) {
+      owner[s] = final_surr;
+      for (Part& part : runs[s]) runs[final_surr].push_back(std::move(part));
+      runs[s].clear();
+      merged = true;
+    } else {
+      apart = true;
+      est[s] = solve_surroundings(runs[s]);
     }
-    est[s] = solve_logs(in, config, oracle, nullptr);
+  }
+  if (!apart) return std::nullopt;
+  if (merged) {
+    std::sort(runs[final_surr].begin(), runs[final_surr].end(),
+              [](const Part& x, const Part& y) { return x.kfs.front().t < y.kfs.front().t; });
+    est[final_surr] = solve_surroundings(runs[final_surr]);
   }
   run.estimate = est[final_surr];
   const SmootherEstimate& e = run.estimate;
-  char at[32];
-  std::snprintf(at, sizeof at, "%.1f", t_final);
-  const std::string since = std::isfinite(t_final) ? std::string(" since the change of surroundings at ") + at + " s" : "";
-  r.t_judged_from = t_final;
-  if (!e.usable) {
-    report_prior(log, options, "the readings" + since + ": " + e.message, &r);
-  } else {
-    copy_estimate(e, &r);
-  }
+  if (!e.usable) return std::nullopt;  // the merged solve failed where its parts' did not: the whole log's stands
+  r.t_judged_from = t_from;
+  copy_estimate(e, &r);
   const EkfConfig& ec = options.config.ekf;
   const Mat3d W0 = soft_iron_matrix(ec.w0.data());
   const InverseModel prior(ec.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant())), ec.V0);
   std::vector<InverseModel> model;
-  for (const SmootherEstimate& es : est) model.push_back(es.usable ? InverseModel(es.W, es.V) : prior);
+  for (std::size_t s = 0; s < n_surr; ++s) {
+    const SmootherEstimate& es = est[owner[s]];
+    model.push_back(es.usable ? InverseModel(es.W, es.V) : prior);
+  }
   for (std::size_t i = 0; i < log.size(); ++i) {
     if (log.has_mag[i] && log.mag[i].allFinite()) {
       r.cal[i] = model[surroundings(row_epoch[i])](log.mag[i]);
       r.has_cal[i] = 1;
     }
   }
-  if (e.usable) finish_smoother_result(log, options, e, builder.decimated(), &r);
-  std::size_t solved = 0;
-  for (const SmootherEstimate& es : est) solved += es.usable;
-  r.message += (r.message.empty() ? "" : "; ") + std::string("the frontend saw the surroundings change (") +
-               std::to_string(r.change_events.size()) + " events, " + std::to_string(n_surr) +
-               " surroundings, " + std::to_string(solved) + " solved): the calibration is that of the readings" +
-               (since.empty() ? " of the surroundings at the log's end" : since);
+  finish_smoother_result(log, options, e, builder.decimated(), &r);
+  std::size_t others = 0, own = 0;
+  for (std::size_t s = 0; s < n_surr; ++s) {
+    if (owner[s] != s || s == final_surr || runs[s].empty()) continue;
+    ++others;
+    own += est[s].usable;
+  }
+  std::snprintf(at, sizeof at, "%.1f", t_from);
+  r.message += (r.message.empty() ? "" : "; ") + std::string("the surroundings changed within the log (") +
+               std::to_string(r.change_events.size()) + " change events; " + std::to_string(others) +
+               " other surroundings, " + std::to_string(own) +
+               " with a calibration of their own): the calibration is that of the surroundings at the log's end, "
+               "judged on the readings since " + at + " s";
   return run;
 }
 
@@ -419,11 +484,26 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
   SmootherRun run;
   CalibrationResult& r = run.result;
   r = new_result(log, Method::kBatch, options.config.ekf.field_strength);
-  KeyframeBuilder builder(config);
-  const std::vector<Keyframe> kfs = keyframes_of(log, builder, &r);
-  r.mag_counts = builder.frontend().mag_stats();
-  r.imu_counts = builder.frontend().filter().stats();
-  run.estimate = solve(kfs, builder, config, fix_attitude_to_reference);
+  // The frontend watches for a change of surroundings; with none it is the
+  // plain frontend (the detector acts only at its events).
+  const bool detect = config.frontend.change.enabled;
+  std::optional<KeyframeBuilder> builder;
+  builder.emplace(config, detect);
+  std::vector<std::uint64_t> row_epoch;
+  std::vector<Keyframe> kfs = keyframes_of(log, *builder, &r, detect ? &row_epoch : nullptr);
+  const bool alarm = detect && changes_within(keyframe_epochs(log, kfs, row_epoch));
+  if (alarm) {
+    // At the configured time offset (0 by default: a lag left uncorrected
+    // raises false alarms under fast rotation) an alarm does not split the
+    // log: the whole log is fitted as one, by a frontend without the
+    // detector, and the change looked for at the offset that fit solves.
+    r = new_result(log, Method::kBatch, options.config.ekf.field_strength);
+    builder.emplace(config, false);
+    kfs = keyframes_of(log, *builder, &r);
+  }
+  r.mag_counts = builder->frontend().mag_stats();
+  r.imu_counts = builder->frontend().filter().stats();
+  run.estimate = solve(kfs, *builder, config, fix_attitude_to_reference);
   const SmootherEstimate& e = run.estimate;
   if (!e.usable) {
     report_prior(log, options, e.message, &r);
@@ -437,18 +517,12 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
       r.has_cal[i] = 1;
     }
   }
-  finish_smoother_result(log, options, e, builder.decimated(), &r);
-  // One W, V that the result's checks refuse (the residual, do no harm) may
-  // be two surroundings' mixed: where a change-detecting frontend at the
-  // solved time offset (at 0 ms, lagging the IMU uncorrected, it raises
-  // false alarms on fast rotation) saw the surroundings change, the batch
-  // of the surroundings at the log's end, if usable, is the result.
-  if (!r.usable && config.frontend.change.enabled) {
-    std::optional<SmootherRun> by = batch_by_surroundings(log, options, config, fix_attitude_to_reference, e);
-    if (by && by->result.usable) {
-      by->result.message += " (one W, V for the whole log was refused: " + r.message + ")";
-      return std::move(*by);
-    }
+  finish_smoother_result(log, options, e, builder->decimated(), &r);
+  if (alarm) {
+    std::string note;
+    std::optional<SmootherRun> by = batch_by_surroundings(log, options, config, fix_attitude_to_reference, e, &note);
+    if (by) return std::move(*by);
+    if (!note.empty()) r.message += (r.message.empty() ? "" : "; ") + note;
   }
   return run;
 }

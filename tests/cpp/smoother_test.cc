@@ -917,7 +917,7 @@ TEST(SmootherBatch, AMagnetAttachedMidLogIsSolvedOverTheSurroundingsAtTheEnd) {
               r.change_events.front().t, r.t_judged_from);
   EXPECT_GT(r.t_judged_from, 29.9);
   EXPECT_LT(r.t_judged_from, 33.0);
-  EXPECT_NE(r.message.find("since the change of surroundings"), std::string::npos) << r.message;
+  EXPECT_NE(r.message.find("the surroundings changed within the log"), std::string::npos) << r.message;
   ASSERT_TRUE(r.sigma_V);
   const Vec3d V_after = s.V + dV;
   std::printf("since the change: |V - V_true| %.3f uT, sigma_V %.3f %.3f %.3f\n", (r.V - V_after).norm(),
@@ -939,6 +939,62 @@ TEST(SmootherBatch, AMagnetAttachedMidLogIsSolvedOverTheSurroundingsAtTheEnd) {
     EXPECT_LT(std::sqrt(sq), 1.0) << h;
     EXPECT_NEAR(mean, s.m_e.norm(), 3.0) << h;
   }
+}
+
+TEST(SmootherBatch, ATransientDisturbanceLeavesTheWholeLogsCalibration) {
+  // A magnet passing by for 3 s (the reading 10 µT longer, along itself),
+  // no flags: whatever the frontend's detector makes of it, the result is
+  // the clean log's calibration within its σ, and the rows outside the
+  // disturbance are calibrated with it.
+  const SensorLog clean = test::distort(broad02(), paper_table2_W(), paper_table2_V());
+  SensorLog disturbed = clean;
+  for (std::size_t i = 0; i < disturbed.size(); ++i) {
+    if (disturbed.has_mag[i] && disturbed.t[i] > 60.0 && disturbed.t[i] < 63.0) {
+      disturbed.mag[i] += 10.0 * disturbed.mag[i].normalized();
+    }
+  }
+  const SmootherRun a = calibrate_log_batch(clean, CalibrationOptions(), SmootherConfig());
+  const SmootherRun b = calibrate_log_batch(disturbed, CalibrationOptions(), SmootherConfig());
+  ASSERT_TRUE(a.result.usable) << a.result.message;
+  ASSERT_TRUE(b.result.usable) << b.result.message;
+  // Measured: re-opened at 60.55 and 63.55 s, accepted at 68.55 s. The
+  // calibration after the disturbance explains the magnitudes before it:
+  // both are solved as one, the 3 s between left out.
+  for (const ChangeEvent& e : b.result.change_events) std::printf("%s at %.2f s\n", change_event_name(e.kind), e.t);
+  std::printf("message: %s\n", b.result.message.c_str());
+  const Vec3d sV = *a.result.sigma_V;
+  std::printf("V shift in sigma: %.2f %.2f %.2f\n", (b.result.V - a.result.V).cwiseQuotient(sV).x(),
+              (b.result.V - a.result.V).cwiseQuotient(sV).y(), (b.result.V - a.result.V).cwiseQuotient(sV).z());
+  EXPECT_LT((b.result.V - a.result.V).cwiseQuotient(sV).cwiseAbs().maxCoeff(), 3.0);
+  if (!b.result.change_events.empty()) {
+    EXPECT_GT(b.estimate.keyframes, a.estimate.keyframes * 9 / 10) << "the readings before it solved too";
+    EXPECT_LT(b.estimate.keyframes, a.estimate.keyframes) << "the disturbed ones left out";
+  }
+}
+
+TEST(SmootherBatch, FalseAlarmsAtAnUncorrectedLagDoNotSplitTheLog) {
+  // Trial 07 (fast rotation) through a frontend at 0 ms: its magnetometer's
+  // 12 ms lag raises a dozen false change alarms. The whole log is fitted
+  // as one and the change looked for again at the solved offset, where
+  // there is none: the result is the batch without the detector, bit for
+  // bit.
+  const std::string path = test::shared_data("broad/07_undisturbed_fast_rotation_B.csv");
+  if (!test::exists(path)) GTEST_SKIP() << path << " not present";
+  const SensorLog log = read_log_csv(path);
+  CalibrationOptions off;
+  off.config.change.enabled = false;
+  const SmootherRun plain = calibrate_log_batch(log, off, SmootherConfig());
+  const SmootherRun run = calibrate_log_batch(log, CalibrationOptions(), SmootherConfig());
+  ASSERT_TRUE(run.result.usable) << run.result.message;
+  EXPECT_TRUE(run.result.change_events.empty());
+  EXPECT_EQ(run.result.W, plain.result.W);
+  EXPECT_EQ(run.result.V, plain.result.V);
+  EXPECT_EQ(run.result.message, plain.result.message);
+  // The frontend at 0 ms does raise them (what the refit is for).
+  CalibrationOptions ekf;
+  ekf.method = Method::kEkf;
+  ekf.estimate_time_offset = false;
+  EXPECT_GE(calibrate_log(log, ekf).change_events.size(), 3u);
 }
 
 TEST(SmootherBatch, WholeTrial34NoFlagsIsTheCalibrationAfterTheMagnet) {

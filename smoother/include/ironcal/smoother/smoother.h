@@ -429,12 +429,14 @@ struct SmootherRun {
   CalibrationResult result;
   SmootherEstimate estimate;
 };
-// The batch: one W, V for the whole log. Where the result's checks refuse
-// that fit and a change-detecting frontend (at the solved time offset) sees
-// the surroundings change, the result is instead the batch of the
-// surroundings at the log's end (t_judged_from, change_events), each row
-// calibrated by its own surroundings' solve (docs/design.md, "Persistent
-// change"); estimate is then that solve's.
+// The batch: one W, V for the whole log, unless its frontend (with the
+// change detector unless config.frontend.change is off) sees the
+// surroundings change, a second frontend at the time offset the whole-log
+// fit solved sees it too, and the calibration of the surroundings at the
+// log's end does not explain the others' readings' magnitudes; then the
+// result is that calibration (t_judged_from: the readings since the last
+// change, change_events), each row calibrated by its own surroundings'
+// solve, and estimate is its solve (docs/design.md, "Persistent change").
 SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& options,
                                 const SmootherConfig& config, bool fix_attitude_to_reference = false);
 SmootherRun calibrate_log_window(const SensorLog& log, const CalibrationOptions& options,
