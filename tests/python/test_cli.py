@@ -310,6 +310,27 @@ def test_raw_figures_do_not_depend_on_the_method(tmp_path):
     assert len(raw) == 1, raw
 
 
+def test_batch_over_a_magnet_put_on_is_the_calibration_with_the_magnet(tmp_path):
+    # The shipped piece, no flags: 5 s of rest, the magnet put on at rest
+    # (45 s), then motion. The batch's result is the magnet's calibration,
+    # judged from the change; the rest's rows keep the prior (raw readings).
+    run("calibrate", LOG, "--method", "batch", "--json", tmp_path / "b.json", "--output", tmp_path / "rows.csv")
+    run("calibrate", LOG, "--method", "ekf", "--json", tmp_path / "e.json")
+    b = json.loads((tmp_path / "b.json").read_text())
+    e = json.loads((tmp_path / "e.json").read_text())
+    assert b["usable"], b["message"]
+    assert [c["kind"] for c in b["change_events"]][:1] == ["reopened"]
+    assert 45.0 < b["judged_from_s"] < 47.0
+    assert "the surroundings changed within the log" in b["message"]
+    assert np.linalg.norm(np.subtract(b["V"], e["V"])) < 0.5, (b["V"], e["V"])  # the magnet's hard iron, ~14 uT
+    assert np.linalg.norm(b["V"]) > 10.0
+    rows = np.genfromtxt(tmp_path / "rows.csv", delimiter=",", names=True)
+    raw = np.genfromtxt(LOG, delimiter=",", names=True)
+    rest = (rows["t"] < 44.0) & np.isfinite(rows["cal_mx"])
+    assert rest.sum() > 1000
+    np.testing.assert_allclose(rows["cal_mx"][rest], raw["mx"][rest], atol=1e-6)
+
+
 def _json_equal(a, b, path=""):
     """Exact equality of two JSON-shaped values (NumPy arrays as lists)."""
     if isinstance(b, np.ndarray):
