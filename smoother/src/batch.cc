@@ -68,9 +68,9 @@ double field_direction_spread(const std::vector<std::vector<const Keyframe*>>& k
   return scatter.eigenvalues()[2];
 }
 
-// Keyframes of a whole log; per-row statuses into r when given, and with a
-// frontend that detects changes, its events into r and each row's epoch
-// (FrontendSnapshot::epoch) into *row_epoch.
+// Keyframes of a whole log; per-row statuses and the frontend's change
+// events into r when given, and each row's epoch (epoch_of the frontend
+// after the row) into *row_epoch.
 std::vector<Keyframe> keyframes_of(const SensorLog& log, KeyframeBuilder& builder, CalibrationResult* r,
                                    std::vector<std::uint64_t>* row_epoch = nullptr) {
   std::vector<Keyframe> kfs;
@@ -83,10 +83,9 @@ std::vector<Keyframe> keyframes_of(const SensorLog& log, KeyframeBuilder& builde
     }
     if (log.has_mag[i]) {
       const UpdateStatus s = builder.add_mag(log.t[i], log.mag[i], log.has_ref[i] ? &log.ref_q_es[i] : nullptr);
-      if (r) r->mag_status[i] = s;
-      if (row_epoch && r && record_change(builder.frontend(), &r->change_events)) {
-        const Calibrator& f = builder.frontend();
-        epoch = f.changes(ChangeEvent::Kind::kReopened) + f.changes(ChangeEvent::Kind::kRolledBack);
+      if (r) {
+        r->mag_status[i] = s;
+        if (record_change(builder.frontend(), &r->change_events)) epoch = epoch_of(builder.frontend());
       }
       if (const Keyframe* kf = builder.completed()) kfs.push_back(*kf);
     }
@@ -314,20 +313,9 @@ std::vector<std::size_t> surroundings_of_epochs(const std::vector<ChangeEvent>& 
   return s;
 }
 
-// A keyframe's epoch: that of its first reading's row (its snapshot is
-// taken when the next keyframe starts, which may be after a change).
-std::vector<std::uint64_t> keyframe_epochs(const SensorLog& log, const std::vector<Keyframe>& kfs,
-                                           const std::vector<std::uint64_t>& row_epoch) {
-  std::vector<std::uint64_t> e(kfs.size());
-  for (std::size_t k = 0; k < kfs.size(); ++k) {
-    const auto row = std::lower_bound(log.t.begin(), log.t.end(), kfs[k].t) - log.t.begin();
-    e[k] = row_epoch[std::min<std::size_t>(static_cast<std::size_t>(row), log.size() - 1)];
-  }
-  return e;
-}
-
-bool changes_within(const std::vector<std::uint64_t>& kf_epoch) {
-  return !kf_epoch.empty() && kf_epoch.front() != kf_epoch.back();
+// Whether keyframes of more than one epoch (Keyframe::epoch) are among kfs.
+bool changes_within(const std::vector<Keyframe>& kfs) {
+  return !kfs.empty() && kfs.front().epoch != kfs.back().epoch;
 }
 
 // RMS (µT) of | |W⁻¹(Bp − V)| − F | over the readings of keyframes (the
@@ -374,14 +362,13 @@ std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const Cal
   KeyframeBuilder builder(config, /*detect_changes=*/true);
   std::vector<std::uint64_t> row_epoch;
   const std::vector<Keyframe> kfs = keyframes_of(log, builder, &r, &row_epoch);
-  const std::vector<std::uint64_t> kf_epoch = keyframe_epochs(log, kfs, row_epoch);
-  if (!changes_within(kf_epoch)) return std::nullopt;
+  if (!changes_within(kfs)) return std::nullopt;
   r.mag_counts = builder.frontend().mag_stats();
   r.imu_counts = builder.frontend().filter().stats();
   const std::vector<std::size_t> surr = surroundings_of_epochs(r.change_events);
   auto surroundings = [&](std::uint64_t epoch) { return surr[std::min<std::size_t>(epoch, surr.size() - 1)]; };
   const std::size_t n_surr = *std::max_element(surr.begin(), surr.end()) + 1;
-  const std::size_t final_surr = surroundings(kf_epoch.back());
+  const std::size_t final_surr = surroundings(kfs.back().epoch);
   // Runs of keyframes of one surroundings, each with what the frontend knew
   // at its end (at the log's end for the last run).
   struct Part {
@@ -391,11 +378,11 @@ std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const Cal
   std::vector<std::deque<Part>> runs(n_surr);
   for (std::size_t b = 0; b < kfs.size();) {
     std::size_t e = b;
-    while (e < kfs.size() && kf_epoch[e] == kf_epoch[b]) ++e;
+    while (e < kfs.size() && kfs[e].epoch == kfs[b].epoch) ++e;
     if (e - b >= 10) {
       std::size_t last = e - 1;  // the last snapshot taken in the run's epoch
-      while (last > b && kfs[last].frontend.epoch != kf_epoch[b]) --last;
-      runs[surroundings(kf_epoch[b])].push_back(
+      while (last > b && kfs[last].frontend.epoch != kfs[b].epoch) --last;
+      runs[surroundings(kfs[b].epoch)].push_back(
           Part{std::vector<Keyframe>(kfs.begin() + static_cast<long>(b), kfs.begin() + static_cast<long>(e)),
                e == kfs.size() ? snapshot_of(builder.frontend()) : kfs[last].frontend});
     }
@@ -489,9 +476,8 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
   const bool detect = config.frontend.change.enabled;
   std::optional<KeyframeBuilder> builder;
   builder.emplace(config, detect);
-  std::vector<std::uint64_t> row_epoch;
-  std::vector<Keyframe> kfs = keyframes_of(log, *builder, &r, detect ? &row_epoch : nullptr);
-  const bool alarm = detect && changes_within(keyframe_epochs(log, kfs, row_epoch));
+  std::vector<Keyframe> kfs = keyframes_of(log, *builder, &r);
+  const bool alarm = detect && changes_within(kfs);
   if (alarm) {
     // At the configured time offset (0 by default: a lag left uncorrected
     // raises false alarms under fast rotation) an alarm does not split the

@@ -71,8 +71,12 @@ FrontendSnapshot snapshot_of(const Calibrator& frontend) {
     f.V = f.V_out = ekf.V0();
   }
   f.gyro_bias = frontend.filter().state().gyro_bias;
-  f.epoch = frontend.changes(ChangeEvent::Kind::kReopened) + frontend.changes(ChangeEvent::Kind::kRolledBack);
+  f.epoch = epoch_of(frontend);
   return f;
+}
+
+std::uint64_t epoch_of(const Calibrator& frontend) {
+  return frontend.changes(ChangeEvent::Kind::kReopened) + frontend.changes(ChangeEvent::Kind::kRolledBack);
 }
 
 KeyframeAssembler::KeyframeAssembler(const SmootherSettings& settings)
@@ -151,6 +155,7 @@ bool KeyframeAssembler::mag(double t, const Vec3d& Bp, UpdateStatus s, const Cal
     k.linked = true;
   }
   k.frontend = FrontendSnapshot();
+  k.epoch = epoch_of(frontend);
   dq_.setIdentity();
   J_b_.setZero();
   t_pre_ = t;

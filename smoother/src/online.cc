@@ -120,10 +120,10 @@ void SmootherWorker::deliver(Keyframe& kf) {
 }
 
 void SmootherWorker::take(const Keyframe& kf) {
-  if (!window_ || kf.frontend.epoch != epoch_) {
+  if (!window_ || kf.epoch != epoch_) {
     // Other surroundings (or the first keyframe): a window of its own.
     window_ = std::make_unique<WindowSolver>(window_config_);
-    epoch_ = kf.frontend.epoch;
+    epoch_ = kf.epoch;
   }
   window_->add(kf);
   if (!window_->started()) waiting_.fetch_add(1, std::memory_order_relaxed);

@@ -306,9 +306,9 @@ UpdateStatus SlidingWindowSmoother::update_imu(double t, const Vec3d& gyr, const
 }
 
 void SlidingWindowSmoother::take(const Keyframe& kf) {
-  if (kf.frontend.epoch != epoch_) {
+  if (kf.epoch != epoch_) {
     window_ = std::make_unique<WindowSolver>(config_);
-    epoch_ = kf.frontend.epoch;
+    epoch_ = kf.epoch;
     ++restarts_;
     window_out_ = false;
     restarted_at_ = kf.t;

@@ -559,16 +559,16 @@ TEST(SlidingWindow, AMagnetPutOnInMotionStartsTheWindowAfresh) {
   EXPECT_LT(first.t, 62.0);
   EXPECT_TRUE(off.result.change_events.empty());
   ASSERT_TRUE(on.result.usable) << on.result.message;
-  // Judged from the new window's first keyframe: the one completed at the
-  // re-opening.
-  EXPECT_GT(on.result.t_judged_from, 59.5);
-  EXPECT_LE(on.result.t_judged_from, first.t);
+  // Judged from the new window's first keyframe: the first one taken after
+  // the re-opening (Keyframe::epoch).
+  EXPECT_GE(on.result.t_judged_from, first.t);
+  EXPECT_LT(on.result.t_judged_from, first.t + 0.2);
   const double e_on = output_error(on.result), e_off = output_error(off.result);
   std::printf("output error over 70-120 s: %.2f deg with the window started afresh, %.2f deg without; "
               "|V - V_true| %.2f uT\n",
               e_on, e_off, (on.result.V - (s.V + dV)).norm());
   EXPECT_LT((on.result.V - (s.V + dV)).norm(), 0.5);
-  EXPECT_LT(e_on, 0.5 * e_off);  // measured 1.32° and 13.6°
+  EXPECT_LT(e_on, 0.5 * e_off);  // measured 1.31° and 13.6°
 }
 
 TEST(SlidingWindow, OutputsTheFrontendsCalibrationUntilTheWindowHasWarmedUp) {

@@ -162,6 +162,8 @@ struct FrontendSnapshot {
   std::uint64_t epoch = 0;
 };
 FrontendSnapshot snapshot_of(const Calibrator& frontend);
+// The frontend's re-openings and rollbacks so far (FrontendSnapshot::epoch).
+std::uint64_t epoch_of(const Calibrator& frontend);
 
 // One keyframe: a magnetometer epoch and what the IMU says up to it.
 struct Keyframe {
@@ -182,6 +184,10 @@ struct Keyframe {
   bool linked = false;              // false for the first keyframe and after an IMU gap
   std::vector<AttachedReading> readings;  // the readings up to the next keyframe
   FrontendSnapshot frontend;        // at completion (when the next keyframe started)
+  // The frontend's epoch (FrontendSnapshot::epoch) at the keyframe's own
+  // reading: the surroundings it was taken in. Its snapshot's may be later
+  // (a change detected before the next keyframe started).
+  std::uint64_t epoch = 0;
 };
 
 // Turns the samples a frontend Calibrator has screened into keyframes:
