@@ -111,6 +111,20 @@ def test_each_result_is_the_commands_own(tmp_path, cluster):
             os.remove(f)
 
 
+def test_a_change_within_a_log_is_in_its_row(tmp_path, cluster):
+    # The shipped piece of trial 34: a magnet put on at rest, 5 s in. Every
+    # method that watches for changes says so, and from when its result holds.
+    log = os.path.join(DATA, "broad34_attached_magnet_40-100s.csv")
+    clean = SAMPLE_CSV
+    for method in ("ekf", "batch"):
+        res = fleet.calibrate_many([log, clean], ["--method", method, "--threads", "1"], out=str(tmp_path / method),
+                                   client=cluster, progress=False)
+        row = {r["path"]: r for r in res.rows}
+        assert row[log]["changes_within"] == 1, (method, row[log])
+        assert 45.0 < row[log]["judged_from_s"] < 52.0, (method, row[log]["judged_from_s"])
+        assert row[clean]["changes_within"] == 0, (method, row[clean])
+
+
 def test_bad_logs_and_timeouts_are_rows_and_nothing_else_is_lost(small_fleet, cluster, tmp_path):
     d, man = small_fleet
     garbage = tmp_path / "garbage.csv"

@@ -54,7 +54,7 @@ COLUMNS = [
     "W11", "W22", "W33", "W12", "W13", "W23", "V_x", "V_y", "V_z",
     "sigma_W11", "sigma_W22", "sigma_W33", "sigma_W12", "sigma_W13", "sigma_W23",
     "sigma_V_x", "sigma_V_y", "sigma_V_z", "field_strength", "rms_after", "time_offset_s",
-    "exit_code", "run_time_s", "error", "worker", "key",
+    "changes_within", "judged_from_s", "exit_code", "run_time_s", "error", "worker", "key",
 ]
 _W_IDX = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
 
@@ -181,6 +181,12 @@ def _rows_of(doc: dict) -> dict:
         "reasons": "; ".join(q.get("reasons") or []) or (doc.get("message") or ""),
         "field_strength": doc.get("field_strength"), "rms_after": doc.get("rms_after"),
         "time_offset_s": doc.get("mag_time_offset"),
+        # The change detector's re-openings not rolled back: surroundings
+        # that changed within the log (the result describes the last ones,
+        # from judged_from_s).
+        "changes_within": sum({"reopened": 1, "rolled_back": -1}.get(e.get("kind"), 0)
+                              for e in doc.get("change_events") or []),
+        "judged_from_s": doc.get("judged_from_s"),
         "magnetometer": str((doc.get("source") or {}).get("device", "")) or None,
     }
     for (i, j) in _W_IDX:
