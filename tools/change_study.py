@@ -8,7 +8,7 @@ off (from 100.5 s). World-frame direction error: RMS angle of R_es * Bc (optical
 reference attitude) about its mean over the part, for
   - the online EKF's per-row (causal) output with change detection, and without;
   - the best calibration of each part on its own (batch smoother on that part);
-  - one constant calibration of the whole moving part (batch smoother).
+  - one constant calibration of the whole moving part (batch smoother, change detection off).
 Trial 30: the estimate from the whole log against the same log with the disturbed
 stretches cut out, and against control cuts of clean stretches: |d| / sigma.
 """
@@ -65,8 +65,10 @@ def main():
             o = np.genfromtxt(out, delimiter=",", names=True, dtype=None, encoding=None)
             rows[cd] = (np.column_stack([o["cal_mx"], o["cal_my"], o["cal_mz"]]).astype(float), json.load(open(js)))
         out = os.path.join(tmp, "batch_all.csv")
+        # One W, V for both parts: without the detector, the batch solves the
+        # last part's surroundings instead.
         run(a.cli, "calibrate", log, "--method", "batch", "--field-strength", 44.3, "--t-start", 48.3, "--t-end", 138.3,
-            "--output", out)
+            "--change-detection", "off", "--output", out)
         o = np.genfromtxt(out, delimiter=",", names=True, dtype=None, encoding=None)
         t_all = o["t"].astype(float)
         fin_all = np.column_stack([o["fin_mx"], o["fin_my"], o["fin_mz"]]).astype(float)

@@ -58,7 +58,7 @@ const CommandSpec kCalibrate{
      {"soft-iron-model", "auto|full|diagonal|scale", "batch, EKF output: parameters of W (default auto: the simplest the data support)"},
      {"threads", "N", "batch: Ceres threads (default 0: one per core)"},
      {"hand-back", "on|off", "online: window solves handed back to the EKF (default on)"},
-     {"change-detection", "on|off", "online methods: re-open on a persistent change (default on)"},
+     {"change-detection", "on|off", "online methods: re-open on a persistent change; batch: solve the surroundings at the log's end (default on)"},
      {"chi2-gate", "X|off", "EKF: skip readings whose NIS exceeds X, e.g. 16.3 (default off)"},
      {"sigma-inflation", "on|off", "scale sigma for correlated residuals (default on)"},
      {"reference-attitude", "hold", "batch: attitudes held at the log's reference"},
