@@ -376,10 +376,12 @@ std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const Cal
     FrontendSnapshot frontend;
   };
   std::vector<std::deque<Part>> runs(n_surr);
+  bool last_run = false;  // the run to the log's end is among them
   for (std::size_t b = 0; b < kfs.size();) {
     std::size_t e = b;
     while (e < kfs.size() && kfs[e].epoch == kfs[b].epoch) ++e;
     if (e - b >= 10) {
+      last_run = e == kfs.size();
       std::size_t last = e - 1;  // the last snapshot taken in the run's epoch
       while (last > b && kfs[last].frontend.epoch != kfs[b].epoch) --last;
       runs[surroundings(kfs[b].epoch)].push_back(
@@ -394,13 +396,13 @@ std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const Cal
     return solve_logs(in, config, oracle, nullptr);
   };
   std::vector<SmootherEstimate> est(n_surr);
+  if (last_run) est[final_surr] = solve_surroundings(runs[final_surr]);
   char at[32];
   std::snprintf(at, sizeof at, "%.1f", r.change_events.back().t);
-  if (runs[final_surr].empty() || !(est[final_surr] = solve_surroundings(runs[final_surr])).usable) {
+  if (!est[final_surr].usable) {
     *note = std::string("the frontend saw the surroundings change (last at ") + at +
             " s); the readings since give no calibration of their own (" +
-            (runs[final_surr].empty() ? std::string("fewer than 10 keyframes") : est[final_surr].message) +
-            "): this is the whole log's";
+            (last_run ? est[final_surr].message : std::string("fewer than 10 keyframes")) + "): this is the whole log's";
     return std::nullopt;
   }
   const double t_from = runs[final_surr].back().kfs.front().t;  // the readings since the last change
