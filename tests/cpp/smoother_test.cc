@@ -829,18 +829,22 @@ TEST(SmootherBatch, ARestWeighsAsOneAttitudeNotAsItsDuration) {
   EXPECT_LT((V_weighed - V_motion).norm(), 0.1);
 }
 
+// A magnet passing by: the reading 10 µT longer, along itself, over
+// 60-63 s (a change of |Bp| no attitude can explain).
+SensorLog magnet_passing_by(SensorLog log) {
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_mag[i] && log.t[i] > 60.0 && log.t[i] < 63.0) log.mag[i] += 10.0 * log.mag[i].normalized();
+  }
+  return log;
+}
+
 TEST(SmootherBatch, RobustLossIgnoresATransientDisturbance) {
   // A magnet passing by: the reading 10 µT longer, along itself, for 3 s in
   // the middle of the motion (a change of |Bp| no attitude can explain).
   // The frontend's χ² gate is off, so that the disturbed readings reach the
   // solve and only the loss stands between them and W, V.
   const SensorLog clean = test::distort(broad02(), paper_table2_W(), paper_table2_V());
-  SensorLog disturbed = clean;
-  for (std::size_t i = 0; i < disturbed.size(); ++i) {
-    if (disturbed.has_mag[i] && disturbed.t[i] > 60.0 && disturbed.t[i] < 63.0) {
-      disturbed.mag[i] += 10.0 * disturbed.mag[i].normalized();
-    }
-  }
+  const SensorLog disturbed = magnet_passing_by(clean);
   SmootherConfig c;
   c.frontend_chi2_gate.reset();
   const SmootherRun a = calibrate_log_batch(clean, options(44.3), c);
@@ -947,12 +951,7 @@ TEST(SmootherBatch, ATransientDisturbanceLeavesTheWholeLogsCalibration) {
   // the clean log's calibration within its σ, and the rows outside the
   // disturbance are calibrated with it.
   const SensorLog clean = test::distort(broad02(), paper_table2_W(), paper_table2_V());
-  SensorLog disturbed = clean;
-  for (std::size_t i = 0; i < disturbed.size(); ++i) {
-    if (disturbed.has_mag[i] && disturbed.t[i] > 60.0 && disturbed.t[i] < 63.0) {
-      disturbed.mag[i] += 10.0 * disturbed.mag[i].normalized();
-    }
-  }
+  const SensorLog disturbed = magnet_passing_by(clean);
   const SmootherRun a = calibrate_log_batch(clean, CalibrationOptions(), SmootherConfig());
   const SmootherRun b = calibrate_log_batch(disturbed, CalibrationOptions(), SmootherConfig());
   ASSERT_TRUE(a.result.usable) << a.result.message;
@@ -970,6 +969,14 @@ TEST(SmootherBatch, ATransientDisturbanceLeavesTheWholeLogsCalibration) {
     EXPECT_GT(b.estimate.keyframes, a.estimate.keyframes * 9 / 10) << "the readings before it solved too";
     EXPECT_LT(b.estimate.keyframes, a.estimate.keyframes) << "the disturbed ones left out";
   }
+  const InverseModel final_model(b.result.W, b.result.V);
+  int n = 0;
+  for (std::size_t i = 0; i < disturbed.size(); ++i) {
+    if (!b.result.has_cal[i] || (disturbed.t[i] > 59.5 && disturbed.t[i] < 64.5)) continue;
+    ASSERT_EQ(b.result.cal[i], final_model(disturbed.mag[i])) << "row " << i << " at " << disturbed.t[i] << " s";
+    ++n;
+  }
+  EXPECT_GT(n, 5000);
 }
 
 TEST(SmootherBatch, FalseAlarmsAtAnUncorrectedLagDoNotSplitTheLog) {
