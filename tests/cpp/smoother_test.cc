@@ -841,16 +841,19 @@ SensorLog magnet_passing_by(SensorLog log) {
 TEST(SmootherBatch, RobustLossIgnoresATransientDisturbance) {
   // A magnet passing by: the reading 10 µT longer, along itself, for 3 s in
   // the middle of the motion (a change of |Bp| no attitude can explain).
-  // The frontend's χ² gate is off, so that the disturbed readings reach the
-  // solve and only the loss stands between them and W, V.
+  // The frontend's χ² gate and change detector are off, so that the
+  // disturbed readings reach the solve and only the loss stands between
+  // them and W, V.
   const SensorLog clean = test::distort(broad02(), paper_table2_W(), paper_table2_V());
   const SensorLog disturbed = magnet_passing_by(clean);
   SmootherConfig c;
   c.frontend_chi2_gate.reset();
-  const SmootherRun a = calibrate_log_batch(clean, options(44.3), c);
-  const SmootherRun b = calibrate_log_batch(disturbed, options(44.3), c);
+  CalibrationOptions o = options(44.3);
+  o.config.change.enabled = false;
+  const SmootherRun a = calibrate_log_batch(clean, o, c);
+  const SmootherRun b = calibrate_log_batch(disturbed, o, c);
   c.loss = Loss::kNone;
-  const SmootherRun plain = calibrate_log_batch(disturbed, options(44.3), c);
+  const SmootherRun plain = calibrate_log_batch(disturbed, o, c);
   ASSERT_TRUE(a.result.usable) << a.result.message;
   ASSERT_TRUE(b.result.usable) << b.result.message;
   // In the σ the clean run reports (inflated for the readings' correlation).
