@@ -351,10 +351,11 @@ double magnitude_rms(const Parts& parts, const SmootherEstimate& e) {
 // run, each row calibrated by its own surroundings' solve (the prior where
 // that has none). Nothing when the frontend saw no change, when every other
 // surroundings merged (or had too few keyframes), or when the last ones have
-// no solve (then *note says why).
+// no solve (then the frontend's events and why go into *whole_result, the
+// whole log's).
 std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const CalibrationOptions& options,
                                                  SmootherConfig config, bool oracle, const SmootherEstimate& whole,
-                                                 std::string* note) {
+                                                 CalibrationResult* whole_result) {
   if (whole.time_offset_estimated) config.frontend.mag_time_offset = whole.time_offset;
   SmootherRun run;
   CalibrationResult& r = run.result;
@@ -398,11 +399,17 @@ std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const Cal
   std::vector<SmootherEstimate> est(n_surr);
   if (last_run) est[final_surr] = solve_surroundings(runs[final_surr]);
   char at[32];
-  std::snprintf(at, sizeof at, "%.1f", r.change_events.back().t);
+  std::snprintf(at, sizeof at, "%.1f", kfs.back().t);
+  for (const ChangeEvent& ev : r.change_events) {
+    if (ev.kind != ChangeEvent::Kind::kAccepted) std::snprintf(at, sizeof at, "%.1f", ev.t);
+  }
   if (!est[final_surr].usable) {
-    *note = std::string("the frontend saw the surroundings change (last at ") + at +
-            " s); the readings since give no calibration of their own (" +
-            (last_run ? est[final_surr].message : std::string("fewer than 10 keyframes")) + "): this is the whole log's";
+    whole_result->change_events = r.change_events;
+    whole_result->message += (whole_result->message.empty() ? "" : "; ") +
+                             std::string("the frontend saw the surroundings change (last at ") + at +
+                             " s); the readings since give no calibration of their own (" +
+                             (last_run ? est[final_surr].message : std::string("fewer than 10 keyframes")) +
+                             "): this is the whole log's";
     return std::nullopt;
   }
   const double t_from = runs[final_surr].back().kfs.front().t;  // the readings since the last change
@@ -507,10 +514,8 @@ SmootherRun calibrate_log_batch(const SensorLog& log, const CalibrationOptions& 
   }
   finish_smoother_result(log, options, e, builder->decimated(), &r);
   if (alarm) {
-    std::string note;
-    std::optional<SmootherRun> by = batch_by_surroundings(log, options, config, fix_attitude_to_reference, e, &note);
+    std::optional<SmootherRun> by = batch_by_surroundings(log, options, config, fix_attitude_to_reference, e, &r);
     if (by) return std::move(*by);
-    if (!note.empty()) r.message += (r.message.empty() ? "" : "; ") + note;
   }
   return run;
 }

@@ -948,6 +948,24 @@ TEST(SmootherBatch, AMagnetAttachedMidLogIsSolvedOverTheSurroundingsAtTheEnd) {
   }
 }
 
+TEST(SmootherBatch, AChangeAtRestAtTheEndLeavesTheWholeLogsFitAndSaysSo) {
+  // 40 s of figure 8, then 20 s at rest with a magnet attached 5 s into the
+  // rest: the readings after the change do not determine a calibration.
+  // The whole log's fit stands, and its message says why it is not the
+  // calibration after the change.
+  SimConfig c;
+  c.duration = 40.0;
+  c.rest_after = 20.0;
+  c.attach_time = 45.0;  // V = 0 until then, Table 2's after
+  const SensorLog log = to_sensor_log(simulate(c));
+  const SmootherRun run = calibrate_log_batch(log, CalibrationOptions(), SmootherConfig());
+  const CalibrationResult& r = run.result;
+  ASSERT_FALSE(r.change_events.empty());
+  std::printf("usable %d, message: %s\n", r.usable, r.message.c_str());
+  EXPECT_NE(r.message.find("the readings since give no calibration of their own"), std::string::npos) << r.message;
+  EXPECT_FALSE(std::isfinite(r.t_judged_from));
+}
+
 TEST(SmootherBatch, ATransientDisturbanceLeavesTheWholeLogsCalibration) {
   // A magnet passing by for 3 s (the reading 10 µT longer, along itself),
   // no flags: whatever the frontend's detector makes of it, the result is
