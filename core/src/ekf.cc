@@ -133,6 +133,11 @@ void EkfConfig::validate() const {
   require(positive_finite(init_sigma_V), "init_sigma_V", init_sigma_V, "> 0");
 }
 
+Mat3d EkfConfig::output_W(const Vec6d& w) const {
+  const Mat3d W = soft_iron_matrix(w.data());
+  return field_strength ? W : Mat3d(W / std::cbrt(W.determinant()));
+}
+
 MagEkf::MagEkf(const EkfConfig& config) : config_(config) {
   config_.validate();
   set_prior(config_.w0, config_.V0);
@@ -142,8 +147,7 @@ MagEkf::MagEkf(const EkfConfig& config) : config_(config) {
 void MagEkf::set_prior(const Vec6d& w0, const Vec3d& V0) {
   state_.w0 = w0;
   state_.V0 = V0;
-  const Mat3d W0 = soft_iron_matrix(w0.data());
-  W0_ = config_.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
+  W0_ = config_.output_W(w0);
   prior_ = InverseModel(W0_, V0);
 }
 

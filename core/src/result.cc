@@ -127,10 +127,9 @@ void finish_result(const SensorLog& log, const CalibrationOptions& options, Cali
     return distance_stats(Bc, F).rms;
   };
   const EkfConfig& e = options.config.ekf;
-  const Mat3d W0 = soft_iron_matrix(e.w0.data());
   // The prior in the result's gauge: det W = 1, or scaled to the given field.
   double F0;
-  const Mat3d W0g = F_given ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
+  const Mat3d W0g = e.output_W(e.w0);
   r.rms_prior = sphere_rms(W0g, e.V0, &F0);
   // One output invariant for every method: an estimate that is not finite,
   // not a plausible soft-iron matrix, not an earth field, or whose residual
@@ -268,8 +267,7 @@ void mark_not_usable(CalibrationResult* r, const std::string& why) {
 void report_prior(const SensorLog& log, const CalibrationOptions& options, const std::string& why,
                   CalibrationResult* r) {
   const EkfConfig& e = options.config.ekf;
-  const Mat3d W0 = soft_iron_matrix(e.w0.data());
-  r->W = e.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant()));
+  r->W = e.output_W(e.w0);
   r->V = e.V0;
   finish_result(log, options, r);
   mark_not_usable(r, why);

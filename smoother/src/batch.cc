@@ -441,8 +441,7 @@ std::optional<SmootherRun> batch_by_surroundings(const SensorLog& log, const Cal
   r.t_judged_from = t_from;
   copy_estimate(e, &r);
   const EkfConfig& ec = options.config.ekf;
-  const Mat3d W0 = soft_iron_matrix(ec.w0.data());
-  const InverseModel prior(ec.field_strength ? W0 : Mat3d(W0 / std::cbrt(W0.determinant())), ec.V0);
+  const InverseModel prior(ec.output_W(ec.w0), ec.V0);
   std::vector<InverseModel> model;
   for (std::size_t s = 0; s < n_surr; ++s) {
     const SmootherEstimate& es = est[owner[s]];

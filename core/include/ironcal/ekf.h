@@ -115,6 +115,9 @@ struct EkfConfig {
     return field_strength ? Gauge::kFieldStrength : Gauge::kUnitDeterminant;
   }
   void validate() const;              // throws std::invalid_argument naming field and value
+  // The W of parameters w (e.g. w0) in the output's gauge: as it is with a
+  // field strength, else scaled to det W = 1.
+  Mat3d output_W(const Vec6d& w) const;
 };
 
 // Filter state: a copyable value (save/restore = assignment). x and P are in
