@@ -210,7 +210,7 @@ SmootherEstimate solve_logs(const std::vector<LogKeyframes>& logs_in, const Smoo
   // such a step moves the estimate by ~0.1σ in the metric of the information,
   // and the ones after it by far less. The cost at the optimum is about half
   // the number of residuals, so as a relative change that is 0.01/residuals.
-  so.function_tolerance = std::min(1e-6, 0.01 / std::max(1, P.NumResiduals()));
+  so.function_tolerance = std::min(1e-6, 0.01 / std::max(1, stacked_residuals(P)));
   so.gradient_tolerance = 1e-12;
   so.parameter_tolerance = 1e-10;
   ProgressPrinter progress;

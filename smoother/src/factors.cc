@@ -1,5 +1,6 @@
 #include "ironcal/smoother/factors.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <ceres/manifold.h>
@@ -11,20 +12,26 @@ namespace {
 
 // What the readings of one keyframe share at a point: R_kᵀ, and the
 // attitude Jacobian's keyframe factor K_q = 2·R_kᵀ·[m_e]×·PJᵀ.
+// With tangent, K_q's first three columns are the derivative in δ itself
+// (2·R_kᵀ·[m_e]×) and its fourth is zero.
 struct KeyframeTerms {
   Mat3d Rk_t;
   Eigen::Matrix<double, 3, 4> K_q;
-  KeyframeTerms(const double* q, const double* m_e, bool jacobian) {
+  Eigen::Matrix<double, 4, 3, Eigen::RowMajor> PJ;
+  KeyframeTerms(const double* q, const double* m_e, bool jacobian, bool tangent = false) {
     Rk_t = Eigen::Quaterniond(q[0], q[1], q[2], q[3]).normalized().toRotationMatrix().transpose();
     if (!jacobian) return;
     // dBc/dθ = R_measᵀ·[m_e]× for a rotation Exp(θ) of R_k on the left.
     // ceres::QuaternionManifold's δ is half that rotation (Plus(q, δ) =
     // [cos|δ|, sin|δ|·δ/|δ|]·q) and its PlusJacobian PJ has PJᵀ·PJ = I, so
     // the ambient Jacobian J_q = 2·J_θ·PJᵀ gives J_q·PJ = J_δ.
-    double pj[12];
-    ceres::QuaternionManifold().PlusJacobian(q, pj);
-    const Eigen::Map<const Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> PJ(pj);
-    K_q = 2.0 * Rk_t * skew(Eigen::Map<const Vec3d>(m_e)) * PJ.transpose();
+    ceres::QuaternionManifold().PlusJacobian(q, PJ.data());
+    const Mat3d K_delta = 2.0 * Rk_t * skew(Eigen::Map<const Vec3d>(m_e));
+    if (tangent) {
+      K_q << K_delta, Vec3d::Zero();
+    } else {
+      K_q = K_delta * PJ.transpose();
+    }
   }
 };
 
@@ -109,57 +116,135 @@ bool MagReadingCost::Evaluate(double const* const* p, double* residuals, double*
   return true;
 }
 
+namespace {
+
+// The loss applied to one reading's r and J (when given), in the
+// linearisation mode (factors.h).
+void robustify(const ceres::LossFunction& loss, RobustLinearisation mode, Vec3d* r, ReadingJacobian* J) {
+  Vec3d& rv = *r;
+  const double s = rv.squaredNorm();
+  double rho[3];
+  loss.Evaluate(s, rho);
+  if (mode == RobustLinearisation::kExactCost) {
+    // r̃ = k·r, k = √(ρ/s) (→ √ρ'(0) as s → 0); J̃ = k·J + r·(2·dk/ds)·rᵀJ.
+    const double k = s > 1e-300 ? std::sqrt(rho[0] / s) : std::sqrt(rho[1]);
+    if (J) {
+      const double dk = s > 1e-12 ? (rho[1] * s - rho[0]) / (2.0 * s * s * k) : 0.0;
+      const Eigen::Matrix<double, 1, kCols> rJ = rv.transpose() * *J;
+      *J = k * *J + (2.0 * dk) * rv * rJ;
+    }
+    rv *= k;
+  } else {
+    // ceres::Corrector (internal/ceres/corrector.cc), per reading.
+    const double sqrt_rho1 = std::sqrt(rho[1]);
+    double scale = sqrt_rho1, alpha_sq_norm = 0.0;
+    if (s > 0.0 && rho[2] > 0.0) {
+      const double alpha = 1.0 - std::sqrt(1.0 + 2.0 * s * rho[2] / rho[1]);
+      scale = sqrt_rho1 / (1.0 - alpha);
+      alpha_sq_norm = alpha / s;
+    }
+    if (J) {
+      const Eigen::Matrix<double, 1, kCols> rJ = rv.transpose() * *J;
+      *J = sqrt_rho1 * (*J - alpha_sq_norm * rv * rJ);
+    }
+    rv *= scale;
+  }
+}
+
+// A keyframe's readings in rows of at most 20: the 19 tangent columns and
+// the residual (KeyframeMagCost::Evaluate).
+constexpr int kCompressedRows = kCols;
+using Gram = Eigen::Matrix<double, kCols, kCols>;
+
+// M with MᵀM = G for a positive semidefinite G (rows of zeros past its
+// rank): Cholesky with diagonal pivoting, stopped where what remains of the
+// diagonal is below 1e-14 of G's largest entry (what is left out is below
+// that too). (Eigen's pivoted LDLT, tried first, gave factors that did
+// not reproduce the rank-deficient Grams of real keyframes.)
+void gram_factor(Gram S, Eigen::Matrix<double, kCompressedRows, kCols>* M) {
+  M->setZero();
+  const double tol = 1e-14 * S.diagonal().maxCoeff();
+  for (int k = 0; k < kCompressedRows; ++k) {
+    Eigen::Index p = 0;
+    const double d = S.diagonal().maxCoeff(&p);
+    if (!(d > tol)) break;
+    const Eigen::Matrix<double, 1, kCols> row = S.row(p) / std::sqrt(d);
+    M->row(k) = row;
+    S.noalias() -= row.transpose().lazyProduct(row);
+  }
+}
+
+}  // namespace
+
 KeyframeMagCost::KeyframeMagCost(std::vector<MagReadingResidual> readings, const ceres::LossFunction* loss,
                                  const RobustLinearisation* mode)
     : readings_(std::move(readings)), loss_(loss), mode_(mode) {
   A_t_.reserve(readings_.size());
   for (const MagReadingResidual& f : readings_) A_t_.push_back(dq_transposed(f));
-  set_num_residuals(3 * static_cast<int>(readings_.size()));
+  const int rows = 3 * static_cast<int>(readings_.size());
+  compressed_ = rows > kCompressedRows;
+  set_num_residuals(compressed_ ? kCompressedRows : rows);
   for (int size : {4, 3, 6, 3, 3, 1}) mutable_parameter_block_sizes()->push_back(size);
 }
 
 bool KeyframeMagCost::Evaluate(double const* const* p, double* residuals, double** jac) const {
   bool want[6] = {};
   for (int b = 0; b < 6; ++b) want[b] = jac && jac[b];
-  // Blocks not wanted stay zero: the loss's corrections below act column by
+  // Blocks not wanted stay zero: the loss's corrections act column by
   // column, so they never enter the wanted ones.
   ReadingJacobian Jr = ReadingJacobian::Zero();
-  const KeyframeTerms kt(p[0], p[1], want[0]);
+  const KeyframeTerms kt(p[0], p[1], want[0], /*tangent=*/compressed_);
+  if (!compressed_) {
+    for (std::size_t i = 0; i < readings_.size(); ++i) {
+      Vec3d rv;
+      evaluate_reading(readings_[i], A_t_[i], kt, p, &rv, jac ? &Jr : nullptr, want);
+      if (loss_) robustify(*loss_, *mode_, &rv, jac ? &Jr : nullptr);
+      Eigen::Map<Vec3d>(residuals + 3 * i) = rv;
+      if (jac) put_blocks(jac, i, Jr);
+    }
+    return true;
+  }
+  // Compressed: G = AᵀA over the readings' rows A = [J_δ r J_m J_w J_V J_b
+  // J_δt] (the attitude in its tangent, the residual in the attitude's
+  // spare ambient column), then any M with MᵀM = G (gram_factor) gives
+  // the rows returned, the residual M's column 3. Their
+  // ½|r|², Jᵀr and JᵀJ are the stacked readings' — all a Gauss-Newton or
+  // Levenberg-Marquardt step, a covariance or a marginalisation uses.
+  // Without Jacobians only the cost is asked for: |r| in the first row.
+  if (!jac) {
+    double ss = 0.0;
+    for (std::size_t i = 0; i < readings_.size(); ++i) {
+      Vec3d rv;
+      evaluate_reading(readings_[i], A_t_[i], kt, p, &rv, nullptr, want);
+      if (loss_) robustify(*loss_, *mode_, &rv, nullptr);
+      ss += rv.squaredNorm();
+    }
+    Eigen::Map<Eigen::Matrix<double, kCompressedRows, 1>> out(residuals);
+    out.setZero();
+    out[0] = std::sqrt(ss);
+    return true;
+  }
+  Gram G = Gram::Zero();
   for (std::size_t i = 0; i < readings_.size(); ++i) {
     Vec3d rv;
-    evaluate_reading(readings_[i], A_t_[i], kt, p, &rv, jac ? &Jr : nullptr, want);
-    if (loss_) {
-      const double s = rv.squaredNorm();
-      double rho[3];
-      loss_->Evaluate(s, rho);
-      if (*mode_ == RobustLinearisation::kExactCost) {
-        // r̃ = k·r, k = √(ρ/s) (→ √ρ'(0) as s → 0); J̃ = k·J + r·(2·dk/ds)·rᵀJ.
-        const double k = s > 1e-300 ? std::sqrt(rho[0] / s) : std::sqrt(rho[1]);
-        if (jac) {
-          const double dk = s > 1e-12 ? (rho[1] * s - rho[0]) / (2.0 * s * s * k) : 0.0;
-          const Eigen::Matrix<double, 1, kCols> rJ = rv.transpose() * Jr;
-          Jr = k * Jr + (2.0 * dk) * rv * rJ;
-        }
-        rv *= k;
-      } else {
-        // ceres::Corrector (internal/ceres/corrector.cc), per reading.
-        const double sqrt_rho1 = std::sqrt(rho[1]);
-        double scale = sqrt_rho1, alpha_sq_norm = 0.0;
-        if (s > 0.0 && rho[2] > 0.0) {
-          const double alpha = 1.0 - std::sqrt(1.0 + 2.0 * s * rho[2] / rho[1]);
-          scale = sqrt_rho1 / (1.0 - alpha);
-          alpha_sq_norm = alpha / s;
-        }
-        if (jac) {
-          const Eigen::Matrix<double, 1, kCols> rJ = rv.transpose() * Jr;
-          Jr = sqrt_rho1 * (Jr - alpha_sq_norm * rv * rJ);
-        }
-        rv *= scale;
-      }
-    }
-    Eigen::Map<Vec3d> out(residuals + 3 * i);
-    out = rv;
-    if (jac) put_blocks(jac, i, Jr);
+    evaluate_reading(readings_[i], A_t_[i], kt, p, &rv, &Jr, want);
+    if (loss_) robustify(*loss_, *mode_, &rv, &Jr);
+    Jr.col(3) = rv;
+    G.noalias() += Jr.transpose().lazyProduct(Jr);
+  }
+  Eigen::Matrix<double, kCompressedRows, kCols> M;
+  gram_factor(G, &M);
+  Eigen::Map<Eigen::Matrix<double, kCompressedRows, 1>> r_out(residuals);
+  r_out = M.col(3);
+  if (jac[0]) {
+    Eigen::Map<Eigen::Matrix<double, kCompressedRows, 4, Eigen::RowMajor>> J_q(jac[0]);
+    J_q = M.leftCols<3>() * kt.PJ.transpose();
+  }
+  for (int b = 1; b < 6; ++b) {
+    if (!jac[b]) continue;
+    const int n = kBlockSizes[b];
+    Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(jac[b], kCompressedRows, n) =
+        M.middleCols(kBlockAt[b], n);
   }
   return true;
 }

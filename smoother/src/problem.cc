@@ -160,6 +160,18 @@ std::vector<double> heading_corrections(const std::vector<const Keyframe*>& kfs,
   return out;
 }
 
+int stacked_residuals(const ceres::Problem& P) {
+  std::vector<ceres::ResidualBlockId> ids;
+  P.GetResidualBlocks(&ids);
+  int n = 0;
+  for (ceres::ResidualBlockId id : ids) {
+    const ceres::CostFunction* f = P.GetCostFunctionForResidualBlock(id);
+    const auto* mag = dynamic_cast<const KeyframeMagCost*>(f);
+    n += mag ? 3 * static_cast<int>(mag->readings()) : f->num_residuals();
+  }
+  return n;
+}
+
 int resolve_threads(int n) {
   return n > 0 ? n : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 }

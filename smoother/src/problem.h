@@ -128,6 +128,10 @@ void sigmas_of(const Eigen::MatrixXd& C, std::size_t logs, bool estimate_offset,
 // SmootherConfig::num_threads: 0 means all cores.
 int resolve_threads(int n);
 
+// The residuals P stands for: its rows, a KeyframeMagCost counted as 3 per
+// reading however many rows it returns (a χ² per residual is about 1).
+int stacked_residuals(const ceres::Problem& P);
+
 void fill_globals(const SmootherConfig& c, const Globals& g, SmootherEstimate* est);
 
 // The estimate's calibration, σ, bias, time offset and solver report into a

@@ -117,7 +117,9 @@ struct KeyframePoint {
   const double* params[6];
   static constexpr int kSizes[6] = {4, 3, 6, 3, 3, 1};
 
-  explicit KeyframePoint(std::uint32_t seed) {
+  // spread: of the readings' attitudes about the keyframe's and of their
+  // gyro terms (0: every reading's Jacobian the same, a Gram of rank 4).
+  explicit KeyframePoint(std::uint32_t seed, int n_readings = 6, double spread = 1.0) {
     std::mt19937 rng(seed);
     std::normal_distribution<double> n(0.0, 1.0);
     auto v3 = [&](double s) { return Vec3d(s * n(rng), s * n(rng), s * n(rng)); };
@@ -128,10 +130,11 @@ struct KeyframePoint {
     V = v3(20.0);
     b = v3(0.02);
     dt = 0.01 * n(rng);
-    for (int i = 0; i < 8; ++i) {
-      const Eigen::Quaterniond dq = quat_exp(v3(0.05 * i));
-      MagReadingResidual f{MagAttitudeResidual{Vec3d::Zero(), 1.0 / 0.8}, v3(1.0),
-                           Eigen::Vector4d(dq.w(), dq.x(), dq.y(), dq.z()), i == 0 ? Mat3d::Zero() : skew(v3(0.02))};
+    for (int i = 0; i < n_readings; ++i) {
+      const Eigen::Quaterniond dq = quat_exp(v3(0.05 * i * spread));
+      MagReadingResidual f{MagAttitudeResidual{Vec3d::Zero(), 1.0 / 0.8}, spread * v3(1.0),
+                           Eigen::Vector4d(dq.w(), dq.x(), dq.y(), dq.z()),
+                           i == 0 ? Mat3d::Zero() : skew(spread * v3(0.02))};
       double r[3];
       const double* p[6] = {q, m_e.data(), w.data(), V.data(), b.data(), &dt};
       MagReadingCost(f).Evaluate(p, r, nullptr);  // the reading the model predicts, then noise or an outlier
@@ -194,7 +197,7 @@ TEST(KeyframeMagCost, WithoutALossItIsEachReadingsCostStacked) {
   const KeyframePoint kp(11);
   const RobustLinearisation mode = RobustLinearisation::kExactCost;
   const KeyframeMagCost cost(kp.readings, nullptr, &mode);
-  ASSERT_EQ(cost.num_residuals(), 24);
+  ASSERT_EQ(cost.num_residuals(), 18);
   const Linearised all = linearise(cost, kp);
   for (std::size_t i = 0; i < kp.readings.size(); ++i) {
     const Linearised one = linearise(MagReadingCost(kp.readings[i]), kp);
@@ -265,7 +268,7 @@ struct ConvexLoss : ceres::LossFunction {
 TEST(KeyframeMagCost, TheInformationLinearisationIsCeresOwnWithTheLossPerReading) {
   // kInformation: Jᵀr and JᵀJ equal those ceres::Problem::Evaluate gives for
   // the same readings one block each with the loss given to Ceres.
-  const KeyframePoint kp(13);
+  const KeyframePoint kp(13, 8);  // 24 rows: returned compressed to 20
   for (int which = 0; which < 2; ++which) {
     // Cauchy (ρ'' < 0: Ceres scales by √ρ' alone), and a loss with ρ'' > 0
     // (the corrector's α term).
@@ -288,6 +291,73 @@ TEST(KeyframeMagCost, TheInformationLinearisationIsCeresOwnWithTheLossPerReading
     const Eigen::MatrixXd H_ceres = J.transpose() * J, H = lin.J.transpose() * lin.J;
     EXPECT_LT((H - H_ceres).norm(), 1e-9 * H_ceres.norm()) << "loss " << which;
     EXPECT_LT((lin.J.transpose() * lin.r - J.transpose() * rv).norm(), 1e-9 * (J.transpose() * rv).norm());
+  }
+}
+
+// Residuals and Jacobians of cost at kp with only the blocks in want asked
+// for; the columns of the others zero.
+Linearised linearise_blocks(const ceres::CostFunction& cost, const KeyframePoint& kp, const bool* want) {
+  const int rows = cost.num_residuals();
+  Linearised out{Eigen::VectorXd(rows), Eigen::MatrixXd::Zero(rows, 20)};
+  std::vector<std::vector<double>> J(6);
+  double* jp[6];
+  for (int k = 0; k < 6; ++k) {
+    J[k].resize(static_cast<std::size_t>(rows * KeyframePoint::kSizes[k]));
+    jp[k] = want[k] ? J[k].data() : nullptr;
+  }
+  EXPECT_TRUE(cost.Evaluate(kp.params, out.r.data(), jp));
+  for (int k = 0, at = 0; k < 6; at += KeyframePoint::kSizes[k++]) {
+    if (!want[k]) continue;
+    out.J.middleCols(at, KeyframePoint::kSizes[k]) =
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(jp[k], rows,
+                                                                                           KeyframePoint::kSizes[k]);
+  }
+  return out;
+}
+
+TEST(KeyframeMagCost, MoreThanSixReadingsAreTwentyRowsWithTheStackedReadingsCostGradientAndInformation) {
+  // Above 20 rows the block returns 20 whose ½|r|², Jᵀr and JᵀJ are those of
+  // its readings' rows stacked (each reading a block of its own here): what
+  // a Levenberg-Marquardt step, a covariance or a marginalisation uses. With
+  // and without a loss, in both linearisations, with blocks left out (held
+  // constant), the cost alone (no Jacobians), and readings whose Jacobians
+  // are all the same (a rank-deficient Gram, as at rest).
+  const ceres::CauchyLoss cauchy(3.0);
+  const ConvexLoss convex;
+  for (const auto& [n, spread] : {std::pair{7, 1.0}, std::pair{30, 1.0}, std::pair{12, 0.0}, std::pair{12, 1e-4}, std::pair{12, 1e-2}}) {
+    const KeyframePoint kp(14, n, spread);
+    for (const ceres::LossFunction* loss : {static_cast<const ceres::LossFunction*>(nullptr),
+                                            static_cast<const ceres::LossFunction*>(&cauchy),
+                                            static_cast<const ceres::LossFunction*>(&convex)}) {
+      for (RobustLinearisation mode : {RobustLinearisation::kExactCost, RobustLinearisation::kInformation}) {
+        const KeyframeMagCost cost(kp.readings, loss, &mode);
+        ASSERT_EQ(cost.num_residuals(), 20);
+        for (int held = 0; held < 2; ++held) {
+          // held: m_e and the time offset constant.
+          const bool want[6] = {true, held == 0, true, true, true, held == 0};
+          const Linearised lin = linearise_blocks(cost, kp, want);
+          double cost_ref = 0.0;
+          Eigen::VectorXd g_ref = Eigen::VectorXd::Zero(20);
+          Eigen::MatrixXd H_ref = Eigen::MatrixXd::Zero(20, 20);
+          for (const MagReadingResidual& f : kp.readings) {
+            const KeyframeMagCost one({f}, loss, &mode);
+            const Linearised o = linearise_blocks(one, kp, want);
+            cost_ref += 0.5 * o.r.squaredNorm();
+            g_ref += o.J.transpose() * o.r;
+            H_ref += o.J.transpose() * o.J;
+          }
+          const std::string what = "n " + std::to_string(n) + " spread " + std::to_string(spread) + (loss ? " loss" : "") +
+                                   (mode == RobustLinearisation::kExactCost ? " exact" : " information") +
+                                   (held ? " held" : "");
+          EXPECT_NEAR(0.5 * lin.r.squaredNorm(), cost_ref, 1e-12 * cost_ref) << what;
+          EXPECT_LT((lin.J.transpose() * lin.r - g_ref).norm(), 1e-9 * g_ref.norm()) << what;
+          EXPECT_LT((lin.J.transpose() * lin.J - H_ref).norm(), 1e-9 * H_ref.norm()) << what;
+          Eigen::VectorXd r(20);
+          ASSERT_TRUE(cost.Evaluate(kp.params, r.data(), nullptr));
+          EXPECT_NEAR(0.5 * r.squaredNorm(), cost_ref, 1e-12 * cost_ref) << what;
+        }
+      }
+    }
   }
 }
 

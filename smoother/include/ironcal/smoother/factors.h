@@ -80,10 +80,16 @@ class MagReadingCost : public ceres::SizedCostFunction<3, 4, 3, 6, 3, 3, 1> {
 };
 
 // The magnetometer readings of one keyframe (its own and those attached to
-// it) as one residual block: 3 rows per reading, in order, each
-// MagReadingCost's; same blocks. One block per keyframe instead of one per
-// reading: Ceres' cost per block (evaluation, Jacobian layout, JᵀJ terms)
-// is most of a batch solve with all readings attached.
+// it) as one residual block, same blocks as MagReadingCost. One block per
+// keyframe instead of one per reading: Ceres' cost per block (evaluation,
+// Jacobian layout, JᵀJ terms) is most of a batch solve with all readings
+// attached. Up to 6 readings: 3 rows per reading, in order, each
+// MagReadingCost's. More (a 286 Hz log's keyframe at 20 Hz has 14): 20
+// rows whose ½|r|², Jᵀr and JᵀJ are those of the readings' rows stacked
+// (a factor of the Gram of [J r]; without Jacobians, |r| in the first row
+// and zeros), which is all a Levenberg-Marquardt step, the covariance and
+// the window's marginalisation use: Ceres' work per Jacobian entry then
+// scales with 20 rows, not 3 per reading. A row of it is not one reading's.
 //
 // The robust loss acts on each reading's squared residual s, inside the
 // block (a loss given to Ceres would act on the block's sum), in one of two
@@ -109,6 +115,7 @@ class KeyframeMagCost : public ceres::CostFunction {
   std::vector<Mat3d, Eigen::aligned_allocator<Mat3d>> A_t_;  // each reading's ΔR̄ᵀ
   const ceres::LossFunction* loss_;
   const RobustLinearisation* mode_;
+  bool compressed_;  // more than 20 rows: returned as 20 with the same ½|r|², Jᵀr, JᵀJ
 };
 
 // Gyro residual between consecutive keyframes k, k+1 (3 values):
