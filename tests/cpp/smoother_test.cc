@@ -296,7 +296,7 @@ TEST(KeyframeMagCost, TheInformationLinearisationIsCeresOwnWithTheLossPerReading
 
 // Residuals and Jacobians of cost at kp with only the blocks in want asked
 // for; the columns of the others zero.
-Linearised linearise_blocks(const ceres::CostFunction& cost, const KeyframePoint& kp, const bool* want) {
+Linearised linearise_blocks(const ceres::CostFunction& cost, const double* const* params, const bool* want) {
   const int rows = cost.num_residuals();
   Linearised out{Eigen::VectorXd(rows), Eigen::MatrixXd::Zero(rows, 20)};
   std::vector<std::vector<double>> J(6);
@@ -305,7 +305,7 @@ Linearised linearise_blocks(const ceres::CostFunction& cost, const KeyframePoint
     J[k].resize(static_cast<std::size_t>(rows * KeyframePoint::kSizes[k]));
     jp[k] = want[k] ? J[k].data() : nullptr;
   }
-  EXPECT_TRUE(cost.Evaluate(kp.params, out.r.data(), jp));
+  EXPECT_TRUE(cost.Evaluate(params, out.r.data(), jp));
   for (int k = 0, at = 0; k < 6; at += KeyframePoint::kSizes[k++]) {
     if (!want[k]) continue;
     out.J.middleCols(at, KeyframePoint::kSizes[k]) =
@@ -335,13 +335,13 @@ TEST(KeyframeMagCost, MoreThanSixReadingsAreTwentyRowsWithTheStackedReadingsCost
         for (int held = 0; held < 2; ++held) {
           // held: m_e and the time offset constant.
           const bool want[6] = {true, held == 0, true, true, true, held == 0};
-          const Linearised lin = linearise_blocks(cost, kp, want);
+          const Linearised lin = linearise_blocks(cost, kp.params, want);
           double cost_ref = 0.0;
           Eigen::VectorXd g_ref = Eigen::VectorXd::Zero(20);
           Eigen::MatrixXd H_ref = Eigen::MatrixXd::Zero(20, 20);
           for (const MagReadingResidual& f : kp.readings) {
             const KeyframeMagCost one({f}, loss, &mode);
-            const Linearised o = linearise_blocks(one, kp, want);
+            const Linearised o = linearise_blocks(one, kp.params, want);
             cost_ref += 0.5 * o.r.squaredNorm();
             g_ref += o.J.transpose() * o.r;
             H_ref += o.J.transpose() * o.J;
@@ -542,6 +542,61 @@ TEST(SlidingWindow, BatchAndWindowBeatTheEkfOnShortLimitedMotionWithGyroBias) {
 const SensorLog& broad02() {
   static const SensorLog log = read_log_csv(test::test_data("broad02_slow_rotation_35-85s.csv"));
   return log;
+}
+
+TEST(KeyframeMagCost, OnARealLogsKeyframesTheTwentyRowsHaveTheStackedCostGradientAndInformation) {
+  // The keyframes of the shipped 02 piece (286 Hz, 20 Hz keyframes: 5 s of
+  // rest, then slow rotation), their readings' Grams as rank-deficient as
+  // real data makes them, at the frontend's attitudes and a plausible
+  // point, with the solve's loss: each block's 20 rows against its readings
+  // one block each.
+  const SensorLog& log = broad02();
+  SmootherConfig c;
+  KeyframeBuilder builder(c);
+  std::vector<Keyframe> kfs;
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    if (log.has_imu[i]) builder.add_imu(log.t[i], log.gyr[i], log.acc[i]);
+    if (log.has_mag[i]) {
+      builder.add_mag(log.t[i], log.mag[i]);
+      if (builder.completed()) kfs.push_back(*builder.completed());
+    }
+  }
+  ASSERT_GT(kfs.size(), 500u);
+  const ceres::CauchyLoss loss(3.0);
+  const RobustLinearisation mode = RobustLinearisation::kExactCost;
+  Vec3d m_e(0.0, 20.0, -40.0), V(1.0, -2.0, 3.0), b(0.001, -0.002, 0.001);
+  Vec6d w;
+  w << 1.02, 0.98, 1.0, 0.01, -0.02, 0.01;
+  double dt = 0.01;
+  const bool want[6] = {true, true, true, true, true, true};
+  std::size_t compressed = 0;
+  for (const Keyframe& kf : kfs) {
+    std::vector<MagReadingResidual> readings{
+        {MagAttitudeResidual{kf.Bp, 1.0 / 0.84}, kf.gyr, Eigen::Vector4d(1, 0, 0, 0), Mat3d::Zero()}};
+    for (const AttachedReading& a : kf.readings) {
+      readings.push_back({MagAttitudeResidual{a.Bp, 1.0 / 0.84}, a.gyr,
+                          Eigen::Vector4d(a.dq.w(), a.dq.x(), a.dq.y(), a.dq.z()), a.J_b});
+    }
+    const KeyframeMagCost cost(readings, &loss, &mode);
+    if (cost.num_residuals() != 20) continue;
+    ++compressed;
+    const double q[4] = {kf.q_init.w(), kf.q_init.x(), kf.q_init.y(), kf.q_init.z()};
+    const double* params[6] = {q, m_e.data(), w.data(), V.data(), b.data(), &dt};
+    const Linearised lin = linearise_blocks(cost, params, want);
+    double cost_ref = 0.0;
+    Eigen::VectorXd g_ref = Eigen::VectorXd::Zero(20);
+    Eigen::MatrixXd H_ref = Eigen::MatrixXd::Zero(20, 20);
+    for (const MagReadingResidual& f : readings) {
+      const Linearised o = linearise_blocks(KeyframeMagCost({f}, &loss, &mode), params, want);
+      cost_ref += 0.5 * o.r.squaredNorm();
+      g_ref += o.J.transpose() * o.r;
+      H_ref += o.J.transpose() * o.J;
+    }
+    ASSERT_NEAR(0.5 * lin.r.squaredNorm(), cost_ref, 1e-11 * cost_ref) << "keyframe at " << kf.t;
+    ASSERT_LT((lin.J.transpose() * lin.r - g_ref).norm(), 1e-9 * g_ref.norm()) << "keyframe at " << kf.t;
+    ASSERT_LT((lin.J.transpose() * lin.J - H_ref).norm(), 1e-9 * H_ref.norm()) << "keyframe at " << kf.t;
+  }
+  EXPECT_GT(compressed, kfs.size() / 2);
 }
 
 TEST(SmootherBatch, RecoversPaperDistortionOnRealBroad02) {
