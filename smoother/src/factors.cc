@@ -232,6 +232,9 @@ bool KeyframeMagCost::Evaluate(double const* const* p, double* residuals, double
     Jr.col(3) = rv;
     G.noalias() += Jr.transpose().lazyProduct(Jr);
   }
+  // A non-finite reading would end the factor at its first row and return
+  // zeros; Ceres is told that the evaluation failed instead.
+  if (!G.allFinite()) return false;
   Eigen::Matrix<double, kCompressedRows, kCols> M;
   gram_factor(G, &M);
   Eigen::Map<Eigen::Matrix<double, kCompressedRows, 1>> r_out(residuals);

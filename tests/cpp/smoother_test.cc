@@ -7,6 +7,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <random>
 
 #include <ceres/autodiff_cost_function.h>
@@ -356,6 +357,37 @@ TEST(KeyframeMagCost, MoreThanSixReadingsAreTwentyRowsWithTheStackedReadingsCost
           ASSERT_TRUE(cost.Evaluate(kp.params, r.data(), nullptr));
           EXPECT_NEAR(0.5 * r.squaredNorm(), cost_ref, 1e-12 * cost_ref) << what;
         }
+      }
+    }
+  }
+}
+
+// A reading that is not finite: the evaluation fails or its residuals are
+// not finite, with and without Jacobians, compressed or not, so Ceres
+// refuses the point (never zeros, which would look like a perfect fit).
+TEST(KeyframeMagCost, ANonFiniteReadingIsNeverAFiniteResult) {
+  const ceres::CauchyLoss cauchy(3.0);
+  const RobustLinearisation mode = RobustLinearisation::kExactCost;
+  for (int n : {4, 12}) {
+    for (double bad : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
+      KeyframePoint kp(15, n);
+      kp.readings[2].mag.Bp.y() = bad;
+      for (const ceres::LossFunction* loss : {static_cast<const ceres::LossFunction*>(nullptr),
+                                              static_cast<const ceres::LossFunction*>(&cauchy)}) {
+        const KeyframeMagCost cost(kp.readings, loss, &mode);
+        const std::string what = "n " + std::to_string(n) + " " + std::to_string(bad) + (loss ? " loss" : "");
+        Eigen::VectorXd r(cost.num_residuals());
+        const bool ok_cost = cost.Evaluate(kp.params, r.data(), nullptr);
+        EXPECT_FALSE(ok_cost && r.allFinite()) << what << ": cost only";
+        std::vector<std::vector<double>> J(6);
+        double* jp[6];
+        for (int k = 0; k < 6; ++k) {
+          J[k].assign(static_cast<std::size_t>(cost.num_residuals() * KeyframePoint::kSizes[k]), 0.0);
+          jp[k] = J[k].data();
+        }
+        r.setZero();
+        const bool ok_jac = cost.Evaluate(kp.params, r.data(), jp);
+        EXPECT_FALSE(ok_jac && r.allFinite()) << what << ": with Jacobians";
       }
     }
   }
