@@ -100,20 +100,20 @@ if(IRONCAL_BUILD_PYTHON)
   pybind11_add_module(_ironcal bindings/ironcal_py.cc bindings/convert.cc bindings/configs.cc)
   target_link_libraries(_ironcal PRIVATE ironcal_io ironcal_smoother)
   target_compile_options(_ironcal PRIVATE ${IRONCAL_WARNINGS})
-  if(SKBUILD)
-    install(TARGETS _ironcal LIBRARY DESTINATION ironcal)
-    # The C++ command inside the package: the installed `ironcal` command
-    # (ironcal.command) runs it on CSV logs and on the rows it reads from
-    # flight logs, so both give the same results, reports and files.
-    if(IRONCAL_BUILD_TOOLS)
-      install(TARGETS ironcal RUNTIME DESTINATION ironcal/_bin)
-    endif()
-    install(DIRECTORY bindings/python/ironcal/ DESTINATION ironcal FILES_MATCHING PATTERN "*.py" PATTERN "*.pyi" PATTERN "py.typed")
+  # The wheel's contents: component "python", which scikit-build-core
+  # installs (pyproject.toml) and a plain `cmake --install` leaves out.
+  install(TARGETS _ironcal LIBRARY DESTINATION ironcal COMPONENT python EXCLUDE_FROM_ALL)
+  # The C++ command inside the package: the installed `ironcal` command
+  # (ironcal.command) runs it on CSV logs and on the rows it reads from
+  # flight logs, so both give the same results, reports and files.
+  if(IRONCAL_BUILD_TOOLS)
+    install(TARGETS ironcal RUNTIME DESTINATION ironcal/_bin COMPONENT python EXCLUDE_FROM_ALL)
   endif()
+  install(DIRECTORY bindings/python/ironcal/ DESTINATION ironcal COMPONENT python EXCLUDE_FROM_ALL
+    FILES_MATCHING PATTERN "*.py" PATTERN "*.pyi" PATTERN "py.typed")
 endif()
 
 # ---- install and export: find_package(ironcal [COMPONENTS core smoother io]) --
-if(NOT SKBUILD)
 include(CMakePackageConfigHelpers)
 # One export set per component, so that a core-only consumer needs Eigen only.
 install(TARGETS ironcal_core EXPORT ironcal_coreTargets
@@ -141,7 +141,6 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/ironcalConfigVersio
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/ironcalConfig.cmake
   ${CMAKE_CURRENT_BINARY_DIR}/ironcalConfigVersion.cmake
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ironcal)
-endif()
 
 # ---- tests -----------------------------------------------------------------
 if(IRONCAL_BUILD_TESTS)

@@ -31,9 +31,12 @@ if [ "$need_py" -eq 1 ]; then
   echo "setup: installing Python packages"
   PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q "numpy>=1.24" scipy pytest "pybind11==3.1.0" scikit-build-core matplotlib "pybind11-stubgen==3.0.0" pytest-xdist
 fi
-# The ironcal Python package itself, built by scikit-build-core from the same
-# CMake project (incremental: the build tree is kept in build/python).
+# The ironcal Python package itself, built by scikit-build-core in build/:
+# the tree tools/build.sh builds the C++ suites in (tests on, warnings as
+# errors), so the libraries compile once for both and later runs are
+# incremental. (`pip install .` on its own builds in build/python, tests off.)
 root=$(cd "$(dirname "$0")/.." && pwd)
-PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q --no-build-isolation "$root"
+PIP_ROOT_USER_ACTION=ignore "$py" -m pip install -q --no-build-isolation -C build-dir="$root/build" \
+  -C cmake.define.IRONCAL_BUILD_TESTS=ON -C cmake.define.IRONCAL_WERROR=ON "$root"
 "$py" -c "import ironcal" || { echo "setup: the ironcal package did not install" >&2; exit 1; }
 echo "setup: dependencies and the ironcal Python package ready"
