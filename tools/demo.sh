@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
 # The main job: set up, build, and calibrate the real sample log shipped in
-# tests/data (BROAD trial 34, a magnet attached to the board from 46 s to
-# 99.5 s) with the online EKF, the Ceres batch smoother, and the paper's
-# baselines (gyro-only EKF, ellipsoid fit); prints W, V and the quality
-# report of each, and writes plots and parameter exports for the EKF and batch.
+# tests/data (BROAD trial 34, 40-100 s: rest, a magnet put on the board at
+# rest at about 45 s, then motion) as a user's first run makes it: the whole
+# log, no options beyond the method, with the online EKF, the online pair
+# (EKF and sliding-window smoother), the Ceres batch smoother and the
+# paper's baselines (gyro-only EKF, ellipsoid fit). The change detector finds
+# the magnet; each prints W, V and the quality report, and the EKF and batch
+# runs write plots and parameter exports.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 "$root/tools/setup.sh"
@@ -11,15 +14,14 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 log="$root/tests/data/broad34_attached_magnet_40-100s.csv"
 out="$root/out"
 mkdir -p "$out"
-for method in ekf batch gyro-ekf ellipsoid; do
+for method in ekf online batch gyro-ekf ellipsoid; do
   extra=()
   if [[ $method == ekf || $method == batch ]]; then
     mkdir -p "$out/plots_$method"
     extra=(--plot "$out/plots_$method"
            --export "fusion=$out/$method.fusion.h,matlab=$out/$method.magcal.m,ardupilot=$out/$method.parm,px4=$out/$method.px4.params")
   fi
-  "$root/build/ironcal" calibrate "$log" --t-start 46 --t-end 99.5 --field-strength 44.3 \
-    --method "$method" --json "$out/demo_$method.json" --output "$out/demo_$method.csv" "${extra[@]}"
+  "$root/build/ironcal" calibrate "$log" --method "$method" --json "$out/demo_$method.json" --output "$out/demo_$method.csv" "${extra[@]}"
   echo
 done
 echo "JSON reports and calibrated logs: $out/demo_*.json, $out/demo_*.csv"

@@ -383,6 +383,22 @@ def test_command_and_python_give_bit_identical_results_with_the_defaults(tmp_pat
     assert [s if s != "no_mag" else "absent" for s in status] == list(r.mag_status)
 
 
+@pytest.mark.parametrize("method", ["ekf", "gyro-ekf", "ellipsoid", "smoother", "batch", "online"])
+def test_the_demos_run_the_shipped_log_whole_with_no_flags_gives_the_magnets_calibration(tmp_path, method):
+    # What tools/demo.sh runs, a user's first run: the whole shipped piece of
+    # trial 34 (rest without the magnet, the magnet put on at rest, motion),
+    # no options beyond the method. Measured: V within 0.2 uT of the batch's
+    # [-1.67, 0.70, 13.70] uT and 2.99-3.05 deg against 14.0 deg raw, the
+    # ellipsoid fit (which does not know of the change) 1.0 uT and 3.31 deg.
+    p = run("calibrate", LOG, "--method", method, "--json", tmp_path / "r.json", rc=None)
+    assert p.returncode in (0, 3), p.stderr
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert r["usable"], r["message"]
+    assert np.linalg.norm(np.subtract(r["V"], [-1.67, 0.70, 13.70])) < (1.5 if method == "ellipsoid" else 0.5), r["V"]
+    assert r["world_rms_angle_deg_raw"] > 13.5
+    assert r["world_rms_angle_deg_after"] < (3.6 if method == "ellipsoid" else 3.2), r["world_rms_angle_deg_after"]
+
+
 def test_help_and_version():
     h = run("calibrate", "--help").stdout
     assert h.startswith("usage: ironcal calibrate LOG.csv") and "--field-strength UT" in h and "--export-unusable" in h
