@@ -1,14 +1,25 @@
 #!/usr/bin/env bash
-# Reruns every figure the docs quote and writes docs/measurements.md (the
-# machine, the date and the commit first). Needs the shared data beside the
-# repo (../shared/data). About 25 minutes on a 2-core VM.
-#   tools/measure.sh [--quick]   (--quick: shorter benchmarks)
+# Reruns the commands whose output docs/measurements.md quotes and writes that
+# output to out/measurements.md (the machine, the date and the commit first),
+# to set beside the docs' tables: the docs add the studies around them, so
+# this never overwrites them. Needs the shared data beside the repo
+# (../shared/data). About 40 minutes on a 2-core VM, 20 with --accuracy.
+#   tools/measure.sh [--quick] [--accuracy]
+#     --quick: shorter benchmarks
+#     --accuracy: only the estimators' figures (no speed, flight-log reading or fleet benchmarks)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 quick=()
-[[ "${1:-}" == "--quick" ]] && quick=(--quick)
+accuracy=0
+for a in "$@"; do
+  case "$a" in
+    --quick) quick=(--quick) ;;
+    --accuracy) accuracy=1 ;;
+    *) echo "usage: tools/measure.sh [--quick] [--accuracy]" >&2; exit 1 ;;
+  esac
+done
 data=${IRONCAL_DATA:-$root/../shared/data}
-out=$root/docs/measurements.md
+out=$root/out/measurements.md
 "$root/tools/setup.sh" >/dev/null
 "$root/tools/build.sh" >/dev/null
 B=$root/build/ironcal
@@ -26,7 +37,7 @@ run() {
 {
   echo "# Measurements"
   echo
-  echo "Produced by \`tools/measure.sh\`; every figure below is its output, rerun as a whole."
+  echo "The output of \`tools/measure.sh$([ "$accuracy" -eq 1 ] && echo " --accuracy")\`, every command run in this order."
   echo
   echo "- date: $(date -u '+%Y-%m-%d %H:%M UTC')"
   echo "- commit: $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet || echo ' (with local changes)')"
@@ -45,13 +56,17 @@ run python3 tools/check_defaults.py --data "$data" --jobs 2
 section "Core targets on the shared BROAD logs (field strength given)"
 run tools/targets.sh "$data/broad"
 
+section "The first seconds of motion: trial 34, magnet on, given F"
+run python3 tools/first_seconds.py --data "$data"
+run python3 tools/first_seconds.py --data "$data" --seconds 10
+
 section "Persistent change: trial 34 (magnet removed in motion), trial 30 (a magnet walked past)"
 run python3 tools/change_study.py --data "$data/broad" --cli "$B"
 
 section "The online pair: per row, against the EKF alone and the window alone"
 text "Whole logs, no flags: the per-row (causal) output's world-direction RMS over the moving phase and over" \
      "its first 10 s (the script's docstring says how each log is scored)."
-run python3 tools/online_study.py --cli "$B" --data "$data" --jobs 2 --sims 1
+run python3 tools/online_study.py --cli "$B" --data "$data" --jobs 2 --sims 2
 
 section "The paper's experiments (ironcal reproduce)"
 run "$B" reproduce --data tests/data
@@ -65,6 +80,13 @@ for rw in "" --random-walk; do
   done
 done
 
+section "Joint calibration on real logs of one sensor"
+text "BROAD trials of one IMU: each log's own batch against the batch over them together, no field strength," \
+     "judged on each log's own world direction; target: the joint no worse than each log's own."
+run python3 tools/joint_study.py
+run python3 tools/joint_study.py --trials 02,07
+
+if [ "$accuracy" -eq 0 ]; then
 section "Speed: benchmarks beside VQF, filterpy, SciPy and GTSAM"
 run tools/bench/run.sh "${quick[@]}"
 
@@ -78,15 +100,11 @@ text "200 simulated 3-minute logs through \`ironcal fleet\`'s defaults, each wor
      "LocalCluster; target: 2 workers >= 1.8x the logs per minute of 1."
 run python3 tools/bench/fleet.py --logs 200 --duration 180
 
-section "Joint calibration on real logs of one sensor"
-text "BROAD trials of one IMU: each log's own batch against the batch over them together, no field strength," \
-     "judged on each log's own world direction; target: the joint no worse than each log's own."
-run python3 tools/joint_study.py
-run python3 tools/joint_study.py --trials 02,07
-
 section "Python against the command"
 run python3 tools/bench/python_vs_cli.py
 
-mkdir -p "$root/docs"
+fi
+
+mkdir -p "$root/out"
 mv "$tmp/doc" "$out"
 echo "wrote $out"
