@@ -8,6 +8,11 @@ execute_process(COMMAND ${CMAKE_COMMAND} --install ${BINARY_DIR} --prefix ${WORK
 if(rc)
   message(FATAL_ERROR "install failed: ${rc}")
 endif()
+# The Python package's files are the wheel's (component python), never a
+# plain install's, even from a tree that builds the module.
+if(EXISTS ${WORK_DIR}/prefix/ironcal)
+  message(FATAL_ERROR "a plain install put the Python package's files in ${WORK_DIR}/prefix/ironcal")
+endif()
 foreach(variant all core)
   set(extra "")
   if(variant STREQUAL "core")
