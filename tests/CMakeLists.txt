@@ -1,4 +1,11 @@
 find_package(GTest REQUIRED)
+
+# The suites' own code at -O1 in Release builds: it compiles in about half
+# the time of -O3 (smoother_test.cc 25 s against 49 s). The libraries and
+# the command they test keep the build's flags.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" OR CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  add_compile_options($<$<CONFIG:Release>:-O1>)
+endif()
 find_package(Ceres 2.0 QUIET)  # header-only use of ceres/jet.h in the Jacobian test
 
 set(IRONCAL_CPP_TESTS
