@@ -60,6 +60,7 @@ const CommandSpec kCalibrate{
      {"hand-back", "on|off", "online: window solves handed back to the EKF (default on)"},
      {"change-detection", "on|off", "online methods: re-open on a persistent change; batch: solve the surroundings at the log's end (default on)"},
      {"chi2-gate", "X|off", "EKF: skip readings whose NIS exceeds X, e.g. 16.3 (default off)"},
+     {"random-walk", "W,V|off", "EKF: random walk of W (1/sqrt(s)) and V (uT/sqrt(s)); off: constant (default 1e-5,1e-4)"},
      {"sigma-inflation", "on|off", "scale sigma for correlated residuals (default on)"},
      {"reference-attitude", "hold", "batch: attitudes held at the log's reference"},
      {"columns", "t=NAME,gx=NAME,...", "which header holds each field (t gx gy gz ax ay az mx my mz ref_q*)"},
@@ -290,6 +291,17 @@ int cmd_calibrate(int argc, char** argv) {
   opt.config.change.enabled = a.on("change-detection", true);
   opt.inflate_sigma = a.on("sigma-inflation", true);
   if (a.has("chi2-gate") && a.get("chi2-gate") != "off") opt.config.ekf.chi2_gate = a.number("chi2-gate");
+  if (a.has("random-walk")) {
+    if (a.get("random-walk") == "off") {
+      opt.config.ekf.w_random_walk.reset();
+      opt.config.ekf.V_random_walk.reset();
+    } else {
+      const std::vector<double> q = a.numbers("random-walk", 2);
+      if (!(q[0] > 0.0 && q[1] > 0.0)) throw UsageError("--random-walk takes two positive numbers (W, V) or off");
+      opt.config.ekf.w_random_walk = q[0];
+      opt.config.ekf.V_random_walk = q[1];
+    }
+  }
   if (a.has("kp-scale")) opt.config.filter.kp_scale = a.number("kp-scale");
   if (a.has("sigma-m")) opt.config.ekf.sigma_m = a.number("sigma-m");
   CsvLayout layout;

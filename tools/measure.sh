@@ -72,9 +72,9 @@ section "The paper's experiments (ironcal reproduce)"
 run "$B" reproduce --data tests/data
 
 section "24-hour soak (streaming Calibrator, 100 Hz, generated on the fly)"
-text "W and V within 3σ of the truth at the once-a-second checks, with constant W, V and with a random walk," \
-     "in both gauges."
-for rw in "" --random-walk; do
+text "W and V within 3σ of the truth at the once-a-second checks, with the EKF's default random walk of W, V" \
+     "and with them constant (--random-walk off), in both gauges."
+for rw in "" "--random-walk off"; do
   for g in unit_determinant field_strength; do
     run build/ironcal_soak --hours 24 --report-hours 6 --gauge "$g" $rw
   done

@@ -8,8 +8,9 @@
 //   - memory flat: resident set size at each report.
 // Exit status 1 if the state diverged or P lost symmetry or definiteness.
 //   ironcal_soak [--hours H (24)] [--motion figure8|walking|phone_call|shaking] [--report-hours R (1)]
-//                [--random-walk]   (W, V random walk in the EKF: a slowly changing environment)
-//                [--no-bias]       (no gyro bias)
+//                [--random-walk W,V|off]  (the EKF's random walk of W (1/√s), V (µT/√s);
+//                                          off: constant, the paper's model; default: EkfConfig's)
+//                [--no-bias]    (no gyro bias)
 //                [--gauge field_strength (default)|unit_determinant]
 //                  (the truth's gauge: |Bc| = F, or det W = 1 with the truth scaled to det 1)
 #include <cmath>
@@ -41,7 +42,8 @@ double rss_mb() {
 int main(int argc, char** argv) {
   double hours = 24.0, report_hours = 1.0;
   Motion motion = Motion::kFigure8;
-  bool random_walk = false, no_bias = false, unit_det = false;
+  bool constant = false, walk_given = false, no_bias = false, unit_det = false;
+  double walk_w = 0.0, walk_V = 0.0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--hours" && i + 1 < argc) {
@@ -50,8 +52,16 @@ int main(int argc, char** argv) {
       report_hours = std::atof(argv[++i]);
     } else if (a == "--motion" && i + 1 < argc) {
       motion = motion_from_name(argv[++i]);
-    } else if (a == "--random-walk") {
-      random_walk = true;
+    } else if (a == "--random-walk" && i + 1 < argc) {
+      const std::string v = argv[++i];
+      if (v == "off") {
+        constant = true;
+      } else if (std::sscanf(v.c_str(), "%lf,%lf", &walk_w, &walk_V) == 2 && walk_w > 0.0 && walk_V > 0.0) {
+        walk_given = true;
+      } else {
+        std::fprintf(stderr, "--random-walk takes W,V (two positive numbers) or off\n");
+        return 2;
+      }
     } else if (a == "--no-bias") {
       no_bias = true;
     } else if (a == "--gauge" && i + 1 < argc) {
@@ -62,7 +72,7 @@ int main(int argc, char** argv) {
       }
       unit_det = g == "unit_determinant";
     } else {
-      std::fprintf(stderr, "usage: ironcal_soak [--hours H] [--motion NAME] [--report-hours R] [--random-walk] [--no-bias] [--gauge G]\n");
+      std::fprintf(stderr, "usage: ironcal_soak [--hours H] [--motion NAME] [--report-hours R] [--random-walk W,V|off] [--no-bias] [--gauge G]\n");
       return 2;
     }
   }
@@ -72,9 +82,12 @@ int main(int argc, char** argv) {
   const long long report_every = std::max<long long>(1, static_cast<long long>(report_hours * 3600.0 * rate));
   CalibratorConfig cfg;
   if (!unit_det) cfg.ekf.field_strength = sim.field_strength;  // the truth's gauge
-  if (random_walk) {
-    cfg.ekf.w_random_walk = 1e-5;
-    cfg.ekf.V_random_walk = 1e-3;
+  if (constant) {  // the paper's model; the default is EkfConfig's random walk
+    cfg.ekf.w_random_walk.reset();
+    cfg.ekf.V_random_walk.reset();
+  } else if (walk_given) {
+    cfg.ekf.w_random_walk = walk_w;
+    cfg.ekf.V_random_walk = walk_V;
   }
   Calibrator cal(cfg);
   const Vec3d m_e = sim.field_strength * Vec3d(0.0, std::cos(sim.dip), -std::sin(sim.dip));
@@ -93,7 +106,7 @@ int main(int argc, char** argv) {
   double rss_max = rss0;
   Eigen::Quaterniond q_prev = attitude(0.0);
   std::printf("soak: %.2f h at 100 Hz (%lld steps), motion %s, gyro bias [%.4f %.4f %.4f] rad/s%s%s\n", hours, steps,
-              motion_name(motion), bias.x(), bias.y(), bias.z(), random_walk ? ", W/V random walk" : "",
+              motion_name(motion), bias.x(), bias.y(), bias.z(), constant ? ", W/V constant" : ", W/V random walk",
               unit_det ? ", gauge det W = 1" : ", gauge |Bc| = F");
   std::printf("%8s %10s %10s %10s %10s %12s %12s %8s\n", "hours", "|dV| uT", "max dV/sd", "|dW|_F", "W scale-1",
               "P asym", "3sd frac", "RSS MB");

@@ -213,7 +213,11 @@ TEST(MagEkf, RandomWalkOfWAndVOpensTheirCovariance) {
   // Δt = 4 s: variance grows by q²·Δt = 1 µT² on each V, 4e-4 on each w.
   EXPECT_NEAR(ekf.state().P(kIdxV, kIdxV) - P0(kIdxV, kIdxV), 1.0, 1e-9);
   EXPECT_NEAR(ekf.state().P(kIdxW, kIdxW) - P0(kIdxW, kIdxW), 4e-4, 1e-12);
-  MagEkf off;  // default: no random walk, W and V rows untouched by predict
+  EkfConfig constant;  // unset: W and V rows untouched by predict
+  constant.init_window.reset();
+  constant.w_random_walk.reset();
+  constant.V_random_walk.reset();
+  MagEkf off(constant);
   off.update(Vec3d(10, 20, 30));
   const StateCov Q0 = off.state().P;
   off.predict(Mat3d::Identity(), 4.0);

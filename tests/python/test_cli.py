@@ -193,6 +193,9 @@ def test_plots_are_written(tmp_path):
     (["calibrate", LOG, "--method", "smoother", "--soft-iron-model", "scale"], 1, "goes with --method batch"),
     (["calibrate", LOG, "--method", "batch", "--soft-iron-model", "sphere"], 1,
      "expected auto, full, diagonal or scale"),
+    (["calibrate", LOG, "--random-walk", "1e-5"], 1, "--random-walk needs 2 comma-separated numbers"),
+    (["calibrate", LOG, "--random-walk", "0,1e-3"], 1, "two positive numbers (W, V) or off"),
+    (["calibrate", LOG, "--random-walk", "1e-5,nan"], 1, "needs a finite number"),
 ])
 def test_failure_messages(args, rc, message):
     r = run(*args, rc=rc)
@@ -381,6 +384,29 @@ def test_command_and_python_give_bit_identical_results_with_the_defaults(tmp_pat
     np.testing.assert_array_equal(rows[:, 1:4], r.cal)  # bit for bit, NaN where empty
     status = np.genfromtxt(tmp_path / "rows.csv", delimiter=",", skip_header=1, usecols=(7,), dtype=str)
     assert [s if s != "no_mag" else "absent" for s in status] == list(r.mag_status)
+
+
+@pytest.mark.parametrize("option,walks", [("off", (None, None)), ("2e-5,3e-3", (2e-5, 3e-3))])
+def test_the_random_walk_option_is_the_ekfs_config(tmp_path, option, walks):
+    # --random-walk sets EkfConfig's w_random_walk and V_random_walk (off:
+    # unset, W and V constant): the command and Python with that config agree
+    # bit for bit, and the result is not the default's.
+    import ironcal
+
+    log = ROOT / "tests" / "data" / "broad02_slow_rotation_35-85s.csv"
+    run("calibrate", log, "--random-walk", option, "--json", tmp_path / "r.json")
+    run("calibrate", log, "--json", tmp_path / "default.json")
+    cmd = json.loads((tmp_path / "r.json").read_text())
+    default = json.loads((tmp_path / "default.json").read_text())
+    config = ironcal.CalibratorConfig()
+    assert (config.ekf.w_random_walk, config.ekf.V_random_walk) == (1e-5, 1e-4)  # the documented default
+    config.ekf.w_random_walk, config.ekf.V_random_walk = walks
+    g = ironcal.load_csv(log)
+    r = ironcal.calibrate(g.t, g.gyr, g.acc, g.mag, config=config, ref_q=g.ref_q)
+    py = r.to_dict()
+    for key in ("W", "V", "sigma_W", "sigma_V"):
+        np.testing.assert_array_equal(np.asarray(cmd[key]), np.asarray(py[key]), err_msg=key)
+    assert cmd["sigma_V"] != default["sigma_V"]
 
 
 @pytest.mark.parametrize("method", ["ekf", "gyro-ekf", "ellipsoid", "smoother", "batch", "online"])

@@ -1,7 +1,8 @@
 // 12-state EKF for magnetometer calibration (Li et al. 2020, §4).
 //
 // State x = [Bc (3, µT), W11 W22 W33 W12 W13 W23 (6), V (3, µT)] (paper eq. 11).
-// Predict (eq. 12):  Bc ← dR·Bc; W, V constant (optionally a random walk).
+// Predict (eq. 12):  Bc ← dR·Bc; W, V constant up to a slow random walk
+//                     (EkfConfig::w_random_walk, V_random_walk; unset: the paper's constant W, V).
 // Update (eq. 15):   Bp = W·Bc + V + n, n ~ N(0, σm²·I); H = [W, J_Bp_w, I]
 //                    (eq. 14, 16) from mag_jacobians(); P ← P − K·S·Kᵀ (the
 //                    Joseph form's value for the optimal gain, at a ninth of
@@ -81,8 +82,18 @@ struct EkfConfig {
   double sigma_w0_diag = 0.2;         // initial σ of W11, W22, W33
   double sigma_w0_offdiag = 0.1;      // initial σ of W12, W13, W23
   double sigma_V0 = 100.0;            // µT, initial σ of each V component
-  std::optional<double> w_random_walk;  // 1/√s; set: W drifts (slowly changing iron)
-  std::optional<double> V_random_walk;  // µT/√s; set: V drifts
+  // Random walk of W and V (process noise on their rows; unset: constant,
+  // the paper's model). With W, V constant P only shrinks, as 1/t, while
+  // the estimate keeps an error the model does not know of (the filter's
+  // attitude errors, iron that does drift): on a 24-hour simulated run
+  // (tools/soak.cc) V stood at 3.8σ after a day, 63 % of the once-a-second
+  // checks within 3σ. With these defaults σ stays at the estimate's error
+  // (99.8 % within 3σ, |V − V_true| 0.003–0.007 µT), and on the 3-minute
+  // BROAD trials σ_V is within 0.5 % and V within 0.003 µT of constant's.
+  // W's walk keeps V's σ open too (they are correlated): V's 1e-3 gave the
+  // same fraction with |V − V_true| three times larger.
+  std::optional<double> w_random_walk = 1e-5;  // 1/√s
+  std::optional<double> V_random_walk = 1e-4;  // µT/√s
   std::optional<double> chi2_gate;    // set: reject updates whose NIS (3 dof) exceeds it
   // rad/s; a reading weighs rotation_weight(ω̄, full_weight_rate)
   // (residuals.h): its variance is σm²/weight, ω̄ the mean rotation rate over
@@ -105,8 +116,9 @@ struct EkfConfig {
   // again every kOutputModelEvery recursive updates and at a hand-back
   // (set_calibration); kFull: the state's own. Within an epoch auto never
   // goes back to fewer parameters than it has chosen once: the information
-  // in W only grows (without w_random_walk), and a Wald statistic near its
-  // threshold would flip the output between models, as would a hand-back's
+  // in W, once gained, is lost only as slowly as W's random walk, and a
+  // Wald statistic near its threshold would flip the output between
+  // models, as would a hand-back's
   // covariance, wider than the EKF's, taking back what the EKF's readings
   // had shown (simulated phone call, seed 2: full → diagonal at the first
   // hand-back, the output 0.3–0.6° worse per row for the next 8 s).
