@@ -10,8 +10,12 @@ A log is either a CSV with a reference attitude (`--log`, moving from --rest-bef
 log has a `moving` column) or a simulated one (`--motion`, `--seed`: 120 s of motion after 10 s of
 rest, as online_study.py makes them).
 
+With --bin B the bins are B seconds wide, and each method's column also gives the share of the
+binned span's squared error reached by the bin's end (where a method's first seconds' error lies).
+
 Usage: python3 tools/per_second.py [--cli build/ironcal] (--log LOG.csv | --motion M --seed N)
-                                   [--methods ekf,smoother,online] [--seconds 20] [--rest-before S]
+                                   [--methods ekf,smoother,online] [--seconds 20] [--bin 1]
+                                   [--rest-before S]
 """
 import argparse
 import os
@@ -34,7 +38,8 @@ def main():
     ap.add_argument("--rest-before", type=float, default=None,
                     help="seconds of rest before the motion (simulated logs: 10; a CSV log: 0)")
     ap.add_argument("--methods", default="ekf,smoother,online")
-    ap.add_argument("--seconds", type=int, default=20, help="one-second bins; the rest of the log in one")
+    ap.add_argument("--seconds", type=float, default=20, help="binned span from the start of the motion; the rest of the log in one bin")
+    ap.add_argument("--bin", type=float, default=1.0, help="bin width, s (default 1)")
     args = ap.parse_args()
     if bool(args.log) == bool(args.motion):
         ap.error("give either --log or --motion")
@@ -59,16 +64,26 @@ def main():
         sys.exit("no moving row that every method calibrated")
     ts = t[sel] - t[sel].min()
     a2 = {m: sq_angles(quat_rot(q[sel], np.array([c[round(t[i], 6)] for i in sel])), ref) for m, c in cals.items()}
-    edges = list(range(args.seconds + 1)) + [np.inf]
-    print(f"{os.path.basename(path)}: world-direction RMS (deg) per second of motion, no flags")
+    n = int(round(args.seconds / args.bin))
+    edges = [k * args.bin for k in range(n + 1)] + [np.inf]
+    span = ts < edges[n]
+    shares = args.bin != 1.0
+    print(f"{os.path.basename(path)}: world-direction RMS (deg) per {args.bin:g} s of motion, no flags"
+          + (f"; [share of the first {edges[n]:g} s' squared error reached by the bin's end]" if shares else ""))
     print("| s | " + " | ".join(methods) + " |")
     print("|---|" + "---|" * len(methods))
     for lo, hi in zip(edges[:-1], edges[1:]):
         inside = (ts >= lo) & (ts < hi)
         if not inside.any():
             continue
-        label = f"{lo}-{hi}" if np.isfinite(hi) else f"{lo}-end"
-        print(f"| {label} | " + " | ".join(f"{np.sqrt(a2[m][inside].mean()):.3f}" for m in methods) + " |")
+        label = f"{lo:g}-{hi:g}" if np.isfinite(hi) else f"{lo:g}-end"
+        cells = []
+        for m in methods:
+            cell = f"{np.sqrt(a2[m][inside].mean()):.3f}"
+            if shares and np.isfinite(hi):
+                cell += f" [{a2[m][span & (ts < hi)].sum() / a2[m][span].sum():.0%}]"
+            cells.append(cell)
+        print(f"| {label} | " + " | ".join(cells) + " |")
     print("| all | " + " | ".join(f"{np.sqrt(a2[m].mean()):.3f}" for m in methods) + " |")
 
 
