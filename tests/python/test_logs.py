@@ -125,6 +125,21 @@ def test_a_truncated_or_garbage_ulog_is_a_clear_error(tmp_path):
     assert half and all(np.all(np.diff(lg.t) > 0) for lg in half)
 
 
+@pytest.mark.parametrize("name", ["log.ulg", "LOG.BIN", "flight.bag", "rosbag2.db3", "rosbag2.mcap"])
+def test_a_file_named_as_a_flight_log_that_is_not_one_is_named_so(tmp_path, name):
+    # Not read as a CSV ("binary data, not a CSV log"): the error says which
+    # format the name promised, from Python and from the command.
+    bad = tmp_path / name
+    bad.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(ValueError, match=r"named as .*but it does not begin with that format's header"):
+        logs.load_logs(bad)
+    (tmp_path / "empty.ulg").write_bytes(b"")
+    with pytest.raises(ValueError, match="but it is empty"):
+        logs.detect_format(tmp_path / "empty.ulg")
+    r = ironcal_cmd("calibrate", bad, rc=2)
+    assert "does not begin with that format's header" in r.stderr, r.stderr
+
+
 IMU_CAL = {"SENS_BOARD_ROT": 4, "SENS_BOARD_X_OFF": 0.7, "SENS_BOARD_Y_OFF": -2.9, "CAL_GYRO0_XOFF": 0.012,
            "CAL_GYRO0_YOFF": -0.03, "CAL_GYRO0_ZOFF": 0.005, "CAL_ACC0_XOFF": 0.15, "CAL_ACC0_YOFF": -0.2,
            "CAL_ACC0_ZOFF": 0.1, "CAL_ACC0_XSCALE": 0.99, "CAL_ACC0_YSCALE": 1.01, "CAL_ACC0_ZSCALE": 0.975}

@@ -25,9 +25,18 @@ _MAGIC = [
 ]
 
 
+# A file named as a flight log whose content is not one is refused by name:
+# read as a CSV it would be "binary data, not a CSV log", which hides what
+# is wrong with it.
+_FLIGHT_LOG_NAMES = {".ulg": "a PX4 ULog", ".bin": "an ArduPilot DataFlash log", ".bag": "a ROS 1 bag",
+                     ".db3": "a ROS 2 bag (sqlite3)", ".mcap": "a ROS 2 bag (MCAP)"}
+
+
 def detect_format(path: Union[str, os.PathLike]) -> str:
     """"csv", "ulog", "dataflash", "ros1" or "ros2", from the content (a ROS 2
-    bag is a directory with metadata.yaml, or its .db3 / .mcap file)."""
+    bag is a directory with metadata.yaml, or its .db3 / .mcap file).
+    ValueError for a file named as a flight log (.ulg, .bin, .bag, .db3,
+    .mcap) that does not begin with that format's header."""
     p = os.fspath(path)
     if os.path.isdir(p):
         if os.path.exists(os.path.join(p, "metadata.yaml")):
@@ -41,6 +50,11 @@ def detect_format(path: Union[str, os.PathLike]) -> str:
     for magic, name in _MAGIC:
         if head.startswith(magic):
             return name
+    ext = os.path.splitext(p)[1].lower()
+    if ext in _FLIGHT_LOG_NAMES:
+        what = "it is empty" if not head else "it does not begin with that format's header"
+        raise ValueError(f"{p}: named as {_FLIGHT_LOG_NAMES[ext]} ('{ext}'), but {what}"
+                         " (a damaged or incomplete copy, or another kind of file?)")
     return "csv"
 
 
