@@ -10,8 +10,8 @@ A log is either a CSV with a reference attitude (`--log`, moving from --rest-bef
 log has a `moving` column) or a simulated one (`--motion`, `--seed`: 120 s of motion after 10 s of
 rest, as online_study.py makes them).
 
-With --bin B the bins are B seconds wide, and each method's column also gives the share of the
-binned span's squared error reached by the bin's end (where a method's first seconds' error lies).
+Bins are --bin seconds wide (default 1); in brackets, the share of the binned span's squared error
+reached by the bin's end (where a method's first seconds' error lies).
 
 Usage: python3 tools/per_second.py [--cli build/ironcal] (--log LOG.csv | --motion M --seed N)
                                    [--methods ekf,smoother,online] [--seconds 20] [--bin 1]
@@ -67,9 +67,8 @@ def main():
     n = int(round(args.seconds / args.bin))
     edges = [k * args.bin for k in range(n + 1)] + [np.inf]
     span = ts < edges[n]
-    shares = args.bin != 1.0
-    print(f"{os.path.basename(path)}: world-direction RMS (deg) per {args.bin:g} s of motion, no flags"
-          + (f"; [share of the first {edges[n]:g} s' squared error reached by the bin's end]" if shares else ""))
+    print(f"{os.path.basename(path)}: world-direction RMS (deg) per {args.bin:g} s of motion, no flags; "
+          f"[share of the first {edges[n]:g} s' squared error reached by the bin's end]")
     print("| s | " + " | ".join(methods) + " |")
     print("|---|" + "---|" * len(methods))
     for lo, hi in zip(edges[:-1], edges[1:]):
@@ -80,7 +79,7 @@ def main():
         cells = []
         for m in methods:
             cell = f"{np.sqrt(a2[m][inside].mean()):.3f}"
-            if shares and np.isfinite(hi):
+            if np.isfinite(hi):
                 cell += f" [{a2[m][span & (ts < hi)].sum() / a2[m][span].sum():.0%}]"
             cells.append(cell)
         print(f"| {label} | " + " | ".join(cells) + " |")

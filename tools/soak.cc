@@ -42,8 +42,8 @@ double rss_mb() {
 int main(int argc, char** argv) {
   double hours = 24.0, report_hours = 1.0;
   Motion motion = Motion::kFigure8;
-  bool constant = false, walk_given = false, no_bias = false, unit_det = false;
-  double walk_w = 0.0, walk_V = 0.0;
+  bool no_bias = false, unit_det = false;
+  CalibratorConfig cfg;  // the EKF's random walk of W, V: EkfConfig's unless --random-walk
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--hours" && i + 1 < argc) {
@@ -54,10 +54,13 @@ int main(int argc, char** argv) {
       motion = motion_from_name(argv[++i]);
     } else if (a == "--random-walk" && i + 1 < argc) {
       const std::string v = argv[++i];
-      if (v == "off") {
-        constant = true;
-      } else if (std::sscanf(v.c_str(), "%lf,%lf", &walk_w, &walk_V) == 2 && walk_w > 0.0 && walk_V > 0.0) {
-        walk_given = true;
+      double w = 0.0, V = 0.0;
+      if (v == "off") {  // the paper's model
+        cfg.ekf.w_random_walk.reset();
+        cfg.ekf.V_random_walk.reset();
+      } else if (std::sscanf(v.c_str(), "%lf,%lf", &w, &V) == 2 && w > 0.0 && V > 0.0) {
+        cfg.ekf.w_random_walk = w;
+        cfg.ekf.V_random_walk = V;
       } else {
         std::fprintf(stderr, "--random-walk takes W,V (two positive numbers) or off\n");
         return 2;
@@ -80,15 +83,7 @@ int main(int argc, char** argv) {
   const double rate = 100.0, dt = 1.0 / rate;
   const auto steps = static_cast<long long>(hours * 3600.0 * rate);
   const long long report_every = std::max<long long>(1, static_cast<long long>(report_hours * 3600.0 * rate));
-  CalibratorConfig cfg;
   if (!unit_det) cfg.ekf.field_strength = sim.field_strength;  // the truth's gauge
-  if (constant) {  // the paper's model; the default is EkfConfig's random walk
-    cfg.ekf.w_random_walk.reset();
-    cfg.ekf.V_random_walk.reset();
-  } else if (walk_given) {
-    cfg.ekf.w_random_walk = walk_w;
-    cfg.ekf.V_random_walk = walk_V;
-  }
   Calibrator cal(cfg);
   const Vec3d m_e = sim.field_strength * Vec3d(0.0, std::cos(sim.dip), -std::sin(sim.dip));
   const Mat3d W_true = unit_det ? Mat3d(sim.W / std::cbrt(sim.W.determinant())) : sim.W;
@@ -106,7 +101,7 @@ int main(int argc, char** argv) {
   double rss_max = rss0;
   Eigen::Quaterniond q_prev = attitude(0.0);
   std::printf("soak: %.2f h at 100 Hz (%lld steps), motion %s, gyro bias [%.4f %.4f %.4f] rad/s%s%s\n", hours, steps,
-              motion_name(motion), bias.x(), bias.y(), bias.z(), constant ? ", W/V constant" : ", W/V random walk",
+              motion_name(motion), bias.x(), bias.y(), bias.z(), cfg.ekf.V_random_walk ? ", W/V random walk" : ", W/V constant",
               unit_det ? ", gauge det W = 1" : ", gauge |Bc| = F");
   std::printf("%8s %10s %10s %10s %10s %12s %12s %8s\n", "hours", "|dV| uT", "max dV/sd", "|dW|_F", "W scale-1",
               "P asym", "3sd frac", "RSS MB");

@@ -118,9 +118,8 @@ struct EkfConfig {
   // goes back to fewer parameters than it has chosen once: the information
   // in W, once gained, is lost only as slowly as W's random walk, and a
   // Wald statistic near its threshold would flip the output between
-  // models, as would a hand-back's
-  // covariance, wider than the EKF's, taking back what the EKF's readings
-  // had shown (simulated phone call, seed 2: full → diagonal at the first
+  // models, as would a hand-back's covariance, wider than the EKF's,
+  // taking back what the EKF's readings had shown (simulated phone call, seed 2: full → diagonal at the first
   // hand-back, the output 0.3–0.6° worse per row for the next 8 s).
   SoftIronModel soft_iron_model = SoftIronModel::kAuto;
   Gauge gauge() const {
